@@ -1,0 +1,115 @@
+"""Input checking shared by every public entry point.
+
+Every check raises ``ValueError`` naming the argument and, for arrays of rows, the first
+offending row, as the contract requires. Nothing here is silent: bad rows are never dropped.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+def _first_bad_row(bad: np.ndarray) -> int:
+    rows = bad.reshape(bad.shape[0], -1).any(axis=1)
+    return int(np.flatnonzero(rows)[0])
+
+
+def as_float_rows(name: str, value, width: int = 3, allow_empty: bool = True) -> np.ndarray:
+    """Return ``value`` as a C-contiguous (N, width) float64 array of finite numbers."""
+    try:
+        arr = np.asarray(value)
+    except Exception as exc:  # ragged lists and the like
+        raise ValueError(f"{name}: cannot be read as an array ({exc})") from None
+    if arr.dtype == object or not (np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)):
+        raise ValueError(f"{name}: expected a numeric array, got dtype {arr.dtype}")
+    if arr.ndim != 2 or arr.shape[1] != width:
+        raise ValueError(f"{name}: expected shape (N, {width}), got {arr.shape}")
+    if not allow_empty and arr.shape[0] == 0:
+        raise ValueError(f"{name}: expected at least one row, got none")
+    arr = np.ascontiguousarray(arr, dtype=np.float64)
+    bad = ~np.isfinite(arr)
+    if bad.any():
+        row = _first_bad_row(bad)
+        raise ValueError(f"{name}: row {row} is not finite ({arr[row].tolist()})")
+    return arr
+
+
+def as_faces(name: str, value, n_vertices: int) -> np.ndarray:
+    """Return faces as a C-contiguous (F, 3) int64 array indexing ``n_vertices`` vertices."""
+    arr = np.asarray(value)
+    if arr.ndim != 2 or arr.shape[1] != 3:
+        raise ValueError(f"{name}: expected shape (F, 3), got {arr.shape}")
+    if arr.size and not np.issubdtype(arr.dtype, np.integer):
+        if not np.issubdtype(arr.dtype, np.floating):
+            raise ValueError(f"{name}: expected integer indices, got dtype {arr.dtype}")
+        nonint = ~np.isfinite(arr) | (arr != np.round(arr))
+        if nonint.any():
+            row = _first_bad_row(nonint)
+            raise ValueError(f"{name}: row {row} holds non-integer indices ({arr[row].tolist()})")
+    arr = np.ascontiguousarray(arr, dtype=np.int64)
+    bad = (arr < 0) | (arr >= n_vertices)
+    if bad.any():
+        row = _first_bad_row(bad)
+        raise ValueError(
+            f"{name}: row {row} indexes past the {n_vertices} vertices ({arr[row].tolist()})")
+    return arr
+
+
+def as_pose(name: str, value) -> np.ndarray:
+    """Return a finite 4x4 float64 matrix whose last row is (0, 0, 0, 1)."""
+    if value is None:
+        return np.eye(4)
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except Exception as exc:
+        raise ValueError(f"{name}: cannot be read as a 4x4 matrix ({exc})") from None
+    if arr.shape != (4, 4):
+        raise ValueError(f"{name}: expected a 4x4 matrix, got shape {arr.shape}")
+    bad = ~np.isfinite(arr)
+    if bad.any():
+        row = _first_bad_row(bad)
+        raise ValueError(f"{name}: row {row} is not finite ({arr[row].tolist()})")
+    if not np.allclose(arr[3], [0.0, 0.0, 0.0, 1.0], atol=1e-12):
+        raise ValueError(f"{name}: row 3 must be (0, 0, 0, 1) for a rigid or affine pose, got {arr[3].tolist()}")
+    return np.ascontiguousarray(arr)
+
+
+def as_window(name: str, value, n: int) -> np.ndarray:
+    """Return a scalar or (N,) ray-window bound as an (N,) float64 array (inf allowed, NaN not)."""
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.ndim == 0:
+        arr = np.full(n, float(arr))
+    elif arr.shape != (n,):
+        raise ValueError(f"{name}: expected a scalar or shape ({n},), got {arr.shape}")
+    bad = np.isnan(arr)
+    if bad.any():
+        row = int(np.flatnonzero(bad)[0])
+        raise ValueError(f"{name}: row {row} is NaN")
+    return np.ascontiguousarray(arr)
+
+
+def as_rays(origins, directions, t_min, t_max):
+    """Validate a batch of rays; returns float64 (origins, directions, t_min, t_max)."""
+    o = as_float_rows("origins", origins)
+    d = as_float_rows("directions", directions)
+    if o.shape[0] != d.shape[0]:
+        raise ValueError(f"directions: expected {o.shape[0]} rows to match origins, got {d.shape[0]}")
+    zero = ~np.any(d != 0.0, axis=1)
+    if zero.any():
+        row = int(np.flatnonzero(zero)[0])
+        raise ValueError(f"directions: row {row} has zero length")
+    n = o.shape[0]
+    lo = as_window("t_min", t_min, n)
+    hi = as_window("t_max", t_max, n)
+    bad = lo > hi
+    if bad.any():
+        row = int(np.flatnonzero(bad)[0])
+        raise ValueError(f"t_min: row {row} is greater than t_max ({lo[row]} > {hi[row]})")
+    return o, d, lo, hi
+
+
+def as_positive_int(name: str, value, lo: int, hi: int) -> int:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+        raise ValueError(f"{name}: expected an integer in [{lo}, {hi}], got {value!r}")
+    if not lo <= int(value) <= hi:
+        raise ValueError(f"{name}: expected an integer in [{lo}, {hi}], got {value}")
+    return int(value)

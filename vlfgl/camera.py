@@ -1,0 +1,322 @@
+"""Pinhole cameras in pyrender's convention, and the primary rays through their pixels.
+
+A :class:`Camera` is what pyrender's ``PerspectiveCamera`` plus a node pose is: a vertical field
+of view, an image size (square pixels, so the aspect ratio is ``width / height``), a 4x4
+camera-to-world pose whose camera looks down its own -Z axis with +Y up, and the near/far clip
+distances measured along -Z.  Keeping the same convention means one pose renders the same image
+in vlfgl and in pyrender, which is how vlfgl.compare checks vlfgl against a rasteriser.
+
+Pixel (row j, column i), rows from the top, has its centre at normalised device coordinates
+``x = 2 (i + 0.5) / W - 1``, ``y = 1 - 2 (j + 0.5) / H``, exactly where OpenGL samples a pixel.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ._validate import as_float_rows, as_pose
+
+
+def _positive_int(name: str, value) -> int:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+        raise ValueError(f"{name}: expected a positive integer, got {value!r}")
+    if int(value) <= 0:
+        raise ValueError(f"{name}: expected a positive integer, got {value}")
+    return int(value)
+
+
+def _vec3(name: str, value) -> np.ndarray:
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except Exception as exc:
+        raise ValueError(f"{name}: cannot be read as a 3-vector ({exc})") from None
+    if arr.shape != (3,):
+        raise ValueError(f"{name}: expected 3 numbers, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name}: not finite ({arr.tolist()})")
+    return arr
+
+
+def _yfov(value) -> float:
+    try:
+        y = float(value)
+    except Exception:
+        raise ValueError(f"yfov: expected an angle in radians, got {value!r}") from None
+    if not (0.0 < y < math.pi):
+        raise ValueError(f"yfov: expected radians in (0, pi), got {value!r}")
+    return y
+
+
+class Camera:
+    """A pinhole camera: ``Camera(yfov, width, height, pose, znear=0.05, zfar=None)``.
+
+    yfov: vertical field of view in radians, in (0, pi).  width, height: image size in pixels.
+    pose: 4x4 camera-to-world (the camera looks down its -Z axis, +Y is up); an affine pose with
+    scale is allowed, as in pyrender, but it must be invertible.  znear, zfar: clip distances
+    along -Z, as pyrender's (zfar=None: no far plane); rays only report hits whose depth lies in
+    [znear, zfar], so that both renderers clip the same points.
+    """
+
+    def __init__(self, yfov, width, height, pose=None, znear: float = 0.05, zfar=None):
+        self.yfov = _yfov(yfov)
+        self.width = _positive_int("width", width)
+        self.height = _positive_int("height", height)
+        self.pose = pose
+        try:
+            zn = float(znear)
+        except Exception:
+            raise ValueError(f"znear: expected a positive number, got {znear!r}") from None
+        if not (math.isfinite(zn) and zn >= 0.0):
+            raise ValueError(f"znear: expected a finite number >= 0, got {znear!r}")
+        self.znear = zn
+        if zfar is None:
+            self.zfar = None
+        else:
+            try:
+                zf = float(zfar)
+            except Exception:
+                raise ValueError(f"zfar: expected a number or None, got {zfar!r}") from None
+            if not (zf > zn):
+                raise ValueError(f"zfar: must exceed znear ({zn}), got {zfar!r}")
+            self.zfar = zf
+
+    # -- pose ----------------------------------------------------------------------------------
+    @property
+    def pose(self) -> np.ndarray:
+        return self._pose
+
+    @pose.setter
+    def pose(self, value) -> None:
+        p = as_pose("pose", value)
+        if abs(np.linalg.det(p[:3, :3])) < 1e-12:
+            raise ValueError("pose: the 3x3 part is singular, the camera has no orientation")
+        self._pose = p
+        self._inv = np.linalg.inv(p)
+
+    @property
+    def aspect(self) -> float:
+        return self.width / self.height
+
+    @property
+    def position(self) -> np.ndarray:
+        return self._pose[:3, 3].copy()
+
+    @property
+    def forward(self) -> np.ndarray:
+        """Unit world vector along the camera's -Z axis (the viewing direction)."""
+        f = -self._pose[:3, 2]
+        return f / np.linalg.norm(f)
+
+    @property
+    def xfov(self) -> float:
+        return 2.0 * math.atan(math.tan(self.yfov / 2.0) * self.aspect)
+
+    def __repr__(self) -> str:
+        return (f"Camera(yfov={self.yfov:.4f}, width={self.width}, height={self.height}, "
+                f"position={np.round(self.position, 4).tolist()}, znear={self.znear}, zfar={self.zfar})")
+
+    # -- rays ----------------------------------------------------------------------------------
+    def camera_directions(self) -> np.ndarray:
+        """(H*W, 3) camera-space directions (x, y, -1) through the pixel centres, row-major
+        from the top row.  A point ``t * d`` on such a ray has depth exactly ``t``."""
+        ty = math.tan(self.yfov / 2.0)
+        tx = ty * self.aspect
+        xs = (2.0 * (np.arange(self.width) + 0.5) / self.width - 1.0) * tx
+        ys = (1.0 - 2.0 * (np.arange(self.height) + 0.5) / self.height) * ty
+        d = np.empty((self.height, self.width, 3))
+        d[:, :, 0] = xs[None, :]
+        d[:, :, 1] = ys[:, None]
+        d[:, :, 2] = -1.0
+        return d.reshape(-1, 3)
+
+    def generate_rays(self, normalize: bool = True):
+        """(origins (H*W, 3), directions (H*W, 3)) in world space through the pixel centres,
+        row-major from the top row.  Directions are unit length unless ``normalize=False``, in
+        which case the ray parameter of a hit equals its depth along -Z."""
+        d = self.camera_directions() @ self._pose[:3, :3].T
+        if normalize:
+            d /= np.linalg.norm(d, axis=1, keepdims=True)
+        o = np.broadcast_to(self._pose[:3, 3], d.shape).copy()
+        return o, np.ascontiguousarray(d)
+
+    def ray_window(self, directions):
+        """(t_min, t_max) per ray so that only hits with depth in [znear, zfar] count.
+
+        For a world direction ``d`` the depth of ``o + t d`` is ``t * depth_rate`` where
+        ``depth_rate`` is the -Z component of ``d`` in camera coordinates.
+        """
+        d = as_float_rows("directions", directions)
+        rate = -(d @ self._inv[:3, :3].T)[:, 2]
+        with np.errstate(divide="ignore"):
+            t_min = np.where(rate > 0, self.znear / np.where(rate > 0, rate, 1.0), 0.0)
+            if self.zfar is None:
+                t_max = np.full(len(d), np.inf)
+            else:
+                t_max = np.where(rate > 0, self.zfar / np.where(rate > 0, rate, 1.0), 0.0)
+        return t_min, t_max
+
+    def depth_of(self, points) -> np.ndarray:
+        """(N,) depth along the camera's -Z axis of world points (N, 3), as pyrender reports it."""
+        p = as_float_rows("points", points)
+        return -(p @ self._inv[2, :3] + self._inv[2, 3])
+
+    def project(self, points) -> np.ndarray:
+        """(N, 2) pixel coordinates (column, row; fractional, 0 at the image's top-left corner)
+        of world points; points behind the camera give NaN."""
+        p = as_float_rows("points", points)
+        c = p @ self._inv[:3, :3].T + self._inv[:3, 3]
+        z = -c[:, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ty = math.tan(self.yfov / 2.0)
+            x = c[:, 0] / (z * ty * self.aspect)
+            y = c[:, 1] / (z * ty)
+            col = (x + 1.0) * 0.5 * self.width
+            row = (1.0 - y) * 0.5 * self.height
+        out = np.stack([col, row], axis=1)
+        out[z <= 0] = np.nan
+        return out
+
+    def pixel_footprint(self, depth) -> np.ndarray:
+        """World size of one pixel (vertically) at the given depth."""
+        return np.asarray(depth, dtype=np.float64) * 2.0 * math.tan(self.yfov / 2.0) / self.height
+
+    # -- constructors --------------------------------------------------------------------------
+    @classmethod
+    def look_at(cls, eye, target, up=(0.0, 1.0, 0.0), yfov=math.radians(50.0), width=640,
+                height=480, znear=None, zfar=None) -> "Camera":
+        """A camera at ``eye`` looking at ``target`` with ``up`` roughly up in the image.
+
+        znear=None picks 1e-3 of the eye-target distance (pyrender's 0.05 would clip a scene
+        0.15 units tall seen from close by, and a fixed tiny value wastes depth precision)."""
+        eye = _vec3("eye", eye)
+        target = _vec3("target", target)
+        up = _vec3("up", up)
+        z = eye - target
+        dist = np.linalg.norm(z)
+        if dist == 0.0:
+            raise ValueError("target: equals eye, the viewing direction is undefined")
+        z /= dist
+        x = np.cross(up, z)
+        if np.linalg.norm(x) < 1e-9 * max(np.linalg.norm(up), 1e-300):
+            raise ValueError("up: parallel to the viewing direction (or zero)")
+        x /= np.linalg.norm(x)
+        y = np.cross(z, x)
+        pose = np.eye(4)
+        pose[:3, 0], pose[:3, 1], pose[:3, 2], pose[:3, 3] = x, y, z, eye
+        if znear is None:
+            znear = 1e-3 * dist
+        return cls(yfov, width, height, pose, znear=znear, zfar=zfar)
+
+    @classmethod
+    def frame_bounds(cls, bounds, yfov=math.radians(50.0), width=640, height=480, **kwargs) -> "Camera":
+        return frame_bounds(bounds, yfov, width, height, **kwargs)
+
+    @classmethod
+    def from_pyrender(cls, node_or_camera, pose=None, width=None, height=None) -> "Camera":
+        """A Camera equal to a pyrender PerspectiveCamera (or a pyrender.Node holding one).
+
+        pose: camera-to-world; by default the node's matrix (its world pose when the node is a
+        root of its scene; pass the world pose, e.g. ``scene.get_pose(node)``, otherwise).
+        width, height: pyrender cameras carry no image size; when only one is given (or neither)
+        the other follows from the camera's aspectRatio, and 640x480 is the default.
+        """
+        import pyrender  # lazily: only this method needs it
+
+        cam = node_or_camera
+        if isinstance(node_or_camera, pyrender.Node):
+            cam = node_or_camera.camera
+            if cam is None:
+                raise ValueError("node_or_camera: the node holds no camera")
+            if pose is None:
+                pose = node_or_camera.matrix
+        if not isinstance(cam, pyrender.PerspectiveCamera):
+            raise ValueError("node_or_camera: expected a pyrender.PerspectiveCamera or a Node with one, "
+                             f"got {type(cam).__name__}")
+        if pose is None:
+            raise ValueError("pose: required when a bare camera (not a Node) is given")
+        ar = cam.aspectRatio
+        if width is None and height is None:
+            height = 480
+        if width is None:
+            width = int(round(height * ar)) if ar else int(round(height * 4 / 3))
+        elif height is None:
+            height = int(round(width / ar)) if ar else int(round(width * 3 / 4))
+        width = _positive_int("width", width)
+        height = _positive_int("height", height)
+        if ar and abs(ar - width / height) > 0.01 * ar:
+            raise ValueError(f"width: {width}x{height} disagrees with the camera's aspectRatio {ar} "
+                             "(vlfgl cameras have square pixels)")
+        return cls(cam.yfov, width, height, pose, znear=cam.znear, zfar=cam.zfar)
+
+    def to_pyrender(self):
+        """The equivalent pyrender.PerspectiveCamera (its pose is ``self.pose``)."""
+        import pyrender
+
+        return pyrender.PerspectiveCamera(yfov=self.yfov, znear=self.znear, zfar=self.zfar,
+                                          aspectRatio=self.aspect)
+
+
+def _as_bounds(bounds) -> np.ndarray:
+    try:
+        b = np.asarray(bounds, dtype=np.float64)
+    except Exception as exc:
+        raise ValueError(f"bounds: cannot be read as a (2, 3) array ({exc})") from None
+    if b.shape != (2, 3):
+        raise ValueError(f"bounds: expected shape (2, 3) (min corner, max corner), got {b.shape}")
+    if not np.all(np.isfinite(b)):
+        raise ValueError("bounds: not finite")
+    if np.any(b[1] < b[0]):
+        raise ValueError(f"bounds: max corner below min corner ({b.tolist()})")
+    return b
+
+
+def frame_bounds(bounds, yfov=math.radians(50.0), width=640, height=480,
+                 direction=(0.55, 0.4, 1.0), up=(0.0, 1.0, 0.0), margin=1.1) -> Camera:
+    """A camera that sees the whole of an axis-aligned box.
+
+    bounds: (2, 3) min and max corners (e.g. ``scene.bounds()``).  direction: from the box's
+    centre towards the eye (default: from the front, a little right and above, for +Y-up
+    content such as glTF).  All eight corners of the box project inside the image, and
+    ``margin`` (>= 1) scales the distance beyond the box's nearest corner plane to leave a
+    border; znear sits halfway between the eye and that plane, so nothing in the box is clipped
+    whatever its scale.
+    """
+    b = _as_bounds(bounds)
+    direction = _vec3("direction", direction)
+    n = np.linalg.norm(direction)
+    if n == 0.0:
+        raise ValueError("direction: zero vector")
+    margin = float(margin)
+    if not margin >= 1.0:
+        raise ValueError(f"margin: expected >= 1, got {margin}")
+    yfov = _yfov(yfov)
+    width = _positive_int("width", width)
+    height = _positive_int("height", height)
+    up = _vec3("up", up)
+    back = direction / n
+    if np.linalg.norm(np.cross(up, back)) < 1e-9 * np.linalg.norm(up):
+        up = np.array([0.0, 0.0, -1.0]) if abs(back[1]) > 0.5 else np.array([0.0, 1.0, 0.0])
+    centre = b.mean(axis=0)
+    extent = np.linalg.norm(b[1] - b[0])
+    if extent == 0.0:
+        extent = 1.0  # a single point: any distance frames it
+    # The camera basis for this viewing direction (as look_at builds it).
+    right = np.cross(up, back)
+    right /= np.linalg.norm(right)
+    cam_up = np.cross(back, right)
+    corners = np.array([[b[i][0], b[j][1], b[k][2]] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
+    rel = corners - centre
+    x, y, z = rel @ right, rel @ cam_up, rel @ back
+    tan_y = math.tan(yfov / 2.0)
+    tan_x = tan_y * width / height
+    # Corner depth is dist - z; it stays inside the frustum when |x| <= tan_x (dist - z) and
+    # |y| <= tan_y (dist - z).  The farthest such distance over the corners frames the box
+    # (a box's projection is the hull of its corners'), then the margin widens the view.
+    need = np.max(np.maximum(np.abs(x) / tan_x, np.abs(y) / tan_y) + z)
+    nearest = float(np.max(z))            # every point of the box has depth >= dist - nearest
+    dist = max(need, nearest + 1e-3 * extent)
+    dist = nearest + margin * (dist - nearest)
+    eye = centre + back * dist
+    return Camera.look_at(eye, centre, up, yfov, width, height,
+                          znear=0.5 * (dist - nearest), zfar=None)

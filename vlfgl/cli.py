@@ -1,0 +1,37 @@
+"""The `vlfgl` command: info, demo, render, compare.
+
+Each subcommand's options and handler live beside the code they drive (``add_arguments`` and
+``main`` in vlfgl.demo, vlfgl.render_cli and vlfgl.compare); this file only wires them up, so
+that `vlfgl info` never imports pyrender or builds anything.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+_SUBCOMMANDS = {
+    "info": ("vlfgl.glcontext", "GL vendor, renderer, version, context path and capabilities used"),
+    "demo": ("vlfgl.demo", "the built-in static + dynamic scene: a still PNG, an animation, timings"),
+    "render": ("vlfgl.render_cli", "ray-trace a mesh or scene file to a PNG"),
+    "compare": ("vlfgl.compare", "vlfgl against pyrender: side-by-side image + metrics JSON"),
+}
+
+
+def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = argparse.ArgumentParser(prog="vlfgl", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    # Only the chosen subcommand's module is imported (argparse needs its options).
+    chosen = argv[0] if argv and argv[0] in _SUBCOMMANDS else None
+    for name, (module_name, help_text) in _SUBCOMMANDS.items():
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        if name == chosen:
+            importlib.import_module(module_name).add_arguments(p)
+    args = parser.parse_args(argv)
+    module = importlib.import_module(_SUBCOMMANDS[args.command][0])
+    return int(module.main(args) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,183 @@
+"""Directions: recursive subdivision of a regular tetrahedron, one per antipodal pair.
+
+Beams are undirected, so a direction and its opposite share one stored vector: the subdivided
+tetrahedron's vertices (and, implicitly, their antipodes) are folded onto one hemisphere and
+merged. The nearest stored direction (the argmax of |dot|) is found in constant time through a
+lookup grid over the octahedral parameterisation of the hemisphere [Slater 2002's precomputed
+index image]: every cell lists the few directions that can be nearest somewhere inside it, so a
+query tests only those.
+"""
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+from ._validate import as_float_rows, as_positive_int
+
+MAX_LEVEL = 6
+
+
+def _tetrahedron_points(level: int) -> np.ndarray:
+    verts = np.array([[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]], float) / np.sqrt(3.0)
+    faces = np.array([[0, 1, 2], [0, 3, 1], [0, 2, 3], [1, 3, 2]])
+    for _ in range(level):
+        # Split every face into four through its (re-normalised) edge midpoints.
+        a, b, c = verts[faces[:, 0]], verts[faces[:, 1]], verts[faces[:, 2]]
+        ab, bc, ca = (a + b), (b + c), (c + a)
+        mids = np.concatenate([ab, bc, ca])
+        mids /= np.linalg.norm(mids, axis=1)[:, None]
+        base = len(verts)
+        nf = len(faces)
+        verts = np.concatenate([verts, mids])
+        iab = base + np.arange(nf)
+        ibc = base + nf + np.arange(nf)
+        ica = base + 2 * nf + np.arange(nf)
+        faces = np.concatenate([
+            np.stack([faces[:, 0], iab, ica], 1), np.stack([iab, faces[:, 1], ibc], 1),
+            np.stack([ica, ibc, faces[:, 2]], 1), np.stack([iab, ibc, ica], 1)])
+        verts, faces = _merge(verts, faces)
+    return verts
+
+
+def _merge(verts: np.ndarray, faces: np.ndarray):
+    keys = np.round(verts * 1e9).astype(np.int64)
+    _, first, inverse = np.unique(keys, axis=0, return_index=True, return_inverse=True)
+    return verts[first], inverse.reshape(-1)[faces]
+
+
+def _fold(v: np.ndarray) -> np.ndarray:
+    """Flip each vector onto the canonical hemisphere (z > 0, ties broken by y then x)."""
+    eps = 1e-12
+    flip = (v[:, 2] < -eps) | ((np.abs(v[:, 2]) <= eps) & ((v[:, 1] < -eps) |
+                                                           ((np.abs(v[:, 1]) <= eps) & (v[:, 0] < 0))))
+    return np.where(flip[:, None], -v, v)
+
+
+def _octa_ab(v: np.ndarray) -> np.ndarray:
+    """Hemisphere point -> rotated octahedral coordinates (a, b) in [-1, 1]^2."""
+    v = np.where((v[:, 2] < 0)[:, None], -v, v)
+    p = v / np.abs(v).sum(axis=1)[:, None]
+    return np.stack([p[:, 0] + p[:, 1], p[:, 0] - p[:, 1]], axis=1)
+
+
+def _ab_to_dir(ab: np.ndarray) -> np.ndarray:
+    px = 0.5 * (ab[..., 0] + ab[..., 1])
+    py = 0.5 * (ab[..., 0] - ab[..., 1])
+    pz = 1.0 - np.abs(px) - np.abs(py)
+    d = np.stack([px, py, np.maximum(pz, 0.0)], axis=-1)
+    return d / np.linalg.norm(d, axis=-1)[..., None]
+
+
+class DirectionSet:
+    """L unit directions on a hemisphere from a subdivided tetrahedron, with O(1) nearest()."""
+
+    def __init__(self, level: int = 3):
+        self.level = as_positive_int("level", level, 0, MAX_LEVEL)
+        pts = _fold(_tetrahedron_points(self.level))
+        keys = np.round(pts * 1e9).astype(np.int64)
+        _, first = np.unique(keys, axis=0, return_index=True)
+        self.vectors = np.ascontiguousarray(pts[np.sort(first)])
+        self.max_angle = self._covering_radius()
+        self._build_lookup()
+
+    def __len__(self) -> int:
+        return len(self.vectors)
+
+    def __repr__(self) -> str:
+        return f"DirectionSet(level={self.level}, L={len(self)}, max_angle={np.degrees(self.max_angle):.2f} deg)"
+
+    # -- the honest bound ------------------------------------------------------------------------
+    def _covering_radius(self) -> float:
+        """Largest angle from any unit vector to its nearest stored direction (or its opposite).
+
+        The stored vectors and their antipodes form a centrally symmetric point set; the largest
+        empty cap of a spherical point set is centred on a vertex of its spherical Voronoi diagram,
+        i.e. on the normal of a facet of its convex hull, so the bound is exact up to rounding.
+        """
+        from scipy.spatial import ConvexHull
+
+        both = np.concatenate([self.vectors, -self.vectors])
+        hull = ConvexHull(both)
+        normals = hull.equations[:, :3]
+        offsets = -hull.equations[:, 3]            # plane distance from the origin
+        cosines = np.clip(offsets / np.linalg.norm(normals, axis=1), -1.0, 1.0)
+        return float(np.arccos(cosines.min())) + 1e-12
+
+    # -- constant-time lookup --------------------------------------------------------------------
+    def _build_lookup(self) -> None:
+        L = len(self.vectors)
+        grid = int(max(8, 4 * np.ceil(np.sqrt(L))))
+        edges = np.linspace(-1.0, 1.0, grid + 1)
+        a0, b0 = np.meshgrid(edges[:-1], edges[:-1], indexing="ij")
+        a1, b1 = a0 + 2.0 / grid, b0 + 2.0 / grid
+        centre = _ab_to_dir(np.stack([(a0 + a1) / 2, (b0 + b1) / 2], -1))
+        # A cell's image on the sphere is bounded by great-circle arcs whose ends are the square's
+        # corners and the points where its sides cross the octahedron's folds (a = b, a = -b), so
+        # the farthest point of the cell from its centre direction is one of those.
+        ring = [np.stack([a0, b0], -1), np.stack([a1, b0], -1), np.stack([a1, b1], -1),
+                np.stack([a0, b1], -1)]
+        for lo, hi, fixed, horizontal in ((a0, a1, b0, True), (a0, a1, b1, True),
+                                           (b0, b1, a0, False), (b0, b1, a1, False)):
+            for sign in (1.0, -1.0):           # fold lines a = b and a = -b
+                cross = np.clip(sign * fixed, lo, hi)
+                ring.append(np.stack([cross, fixed], -1) if horizontal else np.stack([fixed, cross], -1))
+        radius = np.zeros(centre.shape[:2])
+        for pt in ring:
+            cosang = np.clip(np.einsum("ijk,ijk->ij", centre, _ab_to_dir(pt)), -1.0, 1.0)
+            radius = np.maximum(radius, np.arccos(cosang))
+        radius = radius * (1.0 + 1e-9) + 1e-9
+
+        ang = np.arccos(np.clip(np.abs(centre.reshape(-1, 3) @ self.vectors.T), 0.0, 1.0))
+        limit = ang.min(axis=1) + 2.0 * radius.reshape(-1)
+        cand = ang <= limit[:, None]
+        counts = cand.sum(axis=1)
+        self._grid = grid
+        self._cell_offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        # candidates of a cell, nearest-to-centre first so that typical queries settle early
+        order = np.argsort(np.where(cand, ang, np.inf), axis=1, kind="stable")
+        self._cell_items = np.concatenate([order[i, :counts[i]] for i in range(len(counts))]).astype(np.int64)
+        self.max_candidates = int(counts.max())
+
+    @property
+    def lookup(self):
+        """(grid, cell_offsets, cell_items, vectors): the arrays numba kernels take."""
+        return self._grid, self._cell_offsets, self._cell_items, self.vectors
+
+    def nearest(self, d) -> np.ndarray:
+        d = as_float_rows("d", d, allow_empty=False)
+        zero = ~np.any(d != 0.0, axis=1)
+        if zero.any():
+            raise ValueError(f"d: row {int(np.flatnonzero(zero)[0])} has zero length")
+        out = np.empty(len(d), np.int64)
+        _nearest_many(d, self._grid, self._cell_offsets, self._cell_items, self.vectors, out)
+        return out
+
+
+@nb.njit(cache=True, inline="always")
+def nearest_direction(dx, dy, dz, grid, cell_offsets, cell_items, vectors):
+    """Index of the stored direction maximising |dot(d, v)|, testing only its cell's candidates."""
+    if dz < 0.0:
+        dx, dy, dz = -dx, -dy, -dz
+    s = abs(dx) + abs(dy) + dz
+    px = dx / s
+    py = dy / s
+    ia = int((px + py + 1.0) * 0.5 * grid)
+    ib = int((px - py + 1.0) * 0.5 * grid)
+    ia = min(max(ia, 0), grid - 1)
+    ib = min(max(ib, 0), grid - 1)
+    cell = ia * grid + ib
+    best = -1.0
+    best_i = 0
+    for k in range(cell_offsets[cell], cell_offsets[cell + 1]):
+        i = cell_items[k]
+        c = abs(dx * vectors[i, 0] + dy * vectors[i, 1] + dz * vectors[i, 2])
+        if c > best:
+            best = c
+            best_i = i
+    return best_i
+
+
+@nb.njit(parallel=True, cache=True)
+def _nearest_many(d, grid, cell_offsets, cell_items, vectors, out):
+    for r in nb.prange(d.shape[0]):
+        out[r] = nearest_direction(d[r, 0], d[r, 1], d[r, 2], grid, cell_offsets, cell_items, vectors)

@@ -1,0 +1,209 @@
+"""The visibility field: static tile lists (ordered) plus dynamic tile lists (stamped).
+
+Data flow::
+
+    Scene --static_triangles--> GridFrames.fit --tiler--> raw CSR --lists.order--> static lists
+    Scene --dynamic_triangles-> GridFrames.fit --tiler--> raw CSR --stamp GV-----> dynamic lists
+    rays --traversal.trace(static lists, dynamic lists)--> RayHits / occluded
+
+The static part is built once. Every ``update()`` increments the generation GV and tiles the
+dynamic meshes at their current poses into a grid fitted to where they are now (so a mover may
+leave the static cuboid and stay exact); each tile it touches gets the stamp V = GV, and tiles
+it misses keep an older stamp, so their stale entries are ignored without being visited.
+"""
+from __future__ import annotations
+
+import logging
+import time
+
+import numpy as np
+
+from ._validate import as_positive_int, as_rays
+from .directions import DirectionSet
+from .frames import GridFrames, direction_bases
+from .hits import RayHits
+from .lists import order_static_lists
+from .scene import Scene
+from .tiling import BACKENDS
+
+log = logging.getLogger("vlfgl")
+
+MAX_RESOLUTION = 4096
+RAY_CHUNK = 1 << 20          # rays per traversal call: bounds the temporaries of huge batches
+
+
+class VisibilityField:
+    """Exact ray queries against a Scene through per-direction tile lists."""
+
+    def __init__(self, scene: Scene, level: int = 3, resolution: int = 64, backend: str = "gl",
+                 directions: DirectionSet | None = None, progress: bool = False, gl_options=None):
+        if not isinstance(scene, Scene):
+            raise ValueError(f"scene: expected a vlfgl.Scene, got {type(scene).__name__}")
+        if backend not in BACKENDS:
+            raise ValueError(f"backend: expected one of {BACKENDS}, got {backend!r}")
+        self.scene = scene
+        self.resolution = as_positive_int("resolution", resolution, 1, MAX_RESOLUTION)
+        if directions is None:
+            directions = DirectionSet(level)
+        elif not isinstance(directions, DirectionSet):
+            raise ValueError(f"directions: expected a vlfgl.DirectionSet, got {type(directions).__name__}")
+        self.directions = directions
+        self.backend = backend
+        self.progress = progress
+        self._basis = direction_bases(directions.vectors)
+        self._tiler = _make_tiler(backend, gl_options or {})
+        self.generation = 0
+        self._timing = {"build_seconds": 0.0, "update_seconds": 0.0, "static_tile_seconds": 0.0,
+                        "dynamic_tile_seconds": 0.0}
+        self._build_static()
+        self._dyn_capacity_tiles = self._static_frames.n_tiles
+        self._dyn_stamps = np.full(self._dyn_capacity_tiles, -1, np.int64)
+        self._dyn_offsets = np.zeros(self._dyn_capacity_tiles, np.int64)
+        self._dyn_counts = np.zeros(self._dyn_capacity_tiles, np.int64)
+        self._dyn_ids = np.zeros(0, np.int32)
+        self._refresh_dynamic()
+
+    # -- building -----------------------------------------------------------------------------
+    def _build_static(self) -> None:
+        t0 = time.perf_counter()
+        scene = self.scene
+        bounds = scene.bounds()
+        self._centre = 0.5 * (bounds[0] + bounds[1])
+        self._scale = float(np.linalg.norm(bounds[1] - bounds[0])) or 1.0
+        tris, mesh_of, prim_of = scene.static_triangles()
+        self._s_tris, self._s_mesh, self._s_prim = tris, mesh_of, prim_of
+        frames = GridFrames.fit(self._basis, self._centre, tris.reshape(-1, 3), self.resolution, self._scale)
+        t1 = time.perf_counter()
+        offsets, ids = self._tiler.tile(tris, frames, what="static", progress=self.progress)
+        t2 = time.perf_counter()
+        self._s_offsets, self._s_ids, self._s_qnear, self._s_qmaxfar = order_static_lists(tris, frames, offsets, ids)
+        self._static_frames = frames
+        self._static_version = scene.static_version
+        self._timing["static_tile_seconds"] = t2 - t1
+        self._timing["static_raw_entries"] = int(len(ids))
+        self._timing["build_seconds"] = time.perf_counter() - t0
+
+    def _refresh_dynamic(self) -> None:
+        """Tile the dynamic meshes at their current poses and stamp the tiles with GV."""
+        t0 = time.perf_counter()
+        scene = self.scene
+        tris, mesh_of, prim_of = scene.dynamic_triangles()
+        self._d_tris, self._d_mesh, self._d_prim = tris, mesh_of, prim_of
+        frames = GridFrames.fit(self._basis, self._centre, tris.reshape(-1, 3), self.resolution, self._scale)
+        self._dynamic_frames = frames
+        self._dynamic_version = scene.dynamic_version
+        if len(tris):
+            t1 = time.perf_counter()
+            offsets, ids = self._tiler.tile_dynamic(scene, frames)
+            self._timing["dynamic_tile_seconds"] = time.perf_counter() - t1
+            counts = np.diff(offsets)
+            touched = np.flatnonzero(counts)
+            # only the tiles this generation wrote are visited; the rest keep an old stamp V != GV
+            self._dyn_stamps[touched] = self.generation
+            self._dyn_offsets[touched] = offsets[touched]
+            self._dyn_counts[touched] = counts[touched]
+            self._dyn_ids = ids        # the previous generation's entries are reclaimed here
+        else:
+            self._dyn_ids = np.zeros(0, np.int32)
+        self._timing["update_seconds"] = time.perf_counter() - t0
+
+    def update(self) -> None:
+        """Re-tile the dynamic meshes at their current poses; GV += 1. Static lists untouched
+        (unless the static geometry itself changed since the build: then it is rebuilt)."""
+        if self.scene.static_version != self._static_version:
+            log.warning("vlfgl: static meshes changed since the field was built; rebuilding the static lists")
+            self._build_static()
+        self.generation += 1
+        self._refresh_dynamic()
+
+    # -- queries ------------------------------------------------------------------------------
+    def _run(self, origins, directions, t_min, t_max, any_hit: bool):
+        from .traversal import trace
+
+        o, d, lo, hi = as_rays(origins, directions, t_min, t_max)
+        n = len(o)
+        out_t = np.empty(n)
+        out_tri = np.empty(n, np.int64)
+        out_uv = np.empty((n, 2))
+        out_normal = np.empty((n, 3))
+        out_occ = np.zeros(n, np.bool_)
+        ds = self.directions
+        sf, df = self._static_frames, self._dynamic_frames
+        for a in range(0, n, RAY_CHUNK):
+            b = min(n, a + RAY_CHUNK)
+            trace(o[a:b], d[a:b], lo[a:b], hi[a:b], any_hit,
+                  ds._grid, ds._cell_offsets, ds._cell_items, ds.vectors, self._basis, self._centre,
+                  self.resolution,
+                  sf.origin, sf.inv_size, sf.depth, self._s_offsets, self._s_ids, self._s_qnear,
+                  self._s_qmaxfar, self._s_tris,
+                  df.origin, df.inv_size, df.depth, self._dyn_offsets, self._dyn_counts, self._dyn_ids,
+                  self._dyn_stamps, self.generation, self._d_tris,
+                  out_t[a:b], out_tri[a:b], out_uv[a:b], out_normal[a:b], out_occ[a:b])
+        return out_t, out_tri, out_uv, out_normal, out_occ
+
+    def cast_rays(self, origins, directions, t_min=0.0, t_max=np.inf) -> RayHits:
+        self._check_current()
+        t, tri, uv, normal, _ = self._run(origins, directions, t_min, t_max, False)
+        hit = tri >= 0
+        mesh_all = np.concatenate([self._s_mesh, self._d_mesh])
+        prim_all = np.concatenate([self._s_prim, self._d_prim])
+        safe = np.where(hit, tri, 0)
+        mesh_id = np.where(hit, mesh_all[safe], -1) if len(mesh_all) else np.full(len(t), -1)
+        prim_id = np.where(hit, prim_all[safe], -1) if len(prim_all) else np.full(len(t), -1)
+        return RayHits(t=t, mesh_id=mesh_id.astype(np.int64), prim_id=prim_id.astype(np.int64),
+                       uv=uv, normal=normal)
+
+    def occluded(self, origins, directions, t_max=np.inf, t_min=0.0) -> np.ndarray:
+        self._check_current()
+        return self._run(origins, directions, t_min, t_max, True)[4]
+
+    def _check_current(self) -> None:
+        if self.scene.dynamic_version != self._dynamic_version or \
+                self.scene.static_version != self._static_version:
+            # A query must answer for the scene as the field holds it; say so once per change.
+            if getattr(self, "_warned_version", None) != (self.scene.static_version, self.scene.dynamic_version):
+                self._warned_version = (self.scene.static_version, self.scene.dynamic_version)
+                log.info("vlfgl: scene changed since the last update(); queries use the field's poses")
+
+    # -- reporting ----------------------------------------------------------------------------
+    def stats(self) -> dict:
+        static_bytes = (self._s_offsets.nbytes + self._s_ids.nbytes + self._s_qnear.nbytes
+                        + self._s_qmaxfar.nbytes)
+        dyn_bytes = (self._dyn_stamps.nbytes + self._dyn_offsets.nbytes + self._dyn_counts.nbytes
+                     + self._dyn_ids.nbytes)
+        tri_bytes = self._s_tris.nbytes + self._d_tris.nbytes
+        L = len(self.directions)
+        n_static = len(self._s_tris)
+        static_entries = int(len(self._s_ids))
+        out = {
+            "backend": self.backend,
+            "gl_renderer": self._tiler.renderer,
+            "context": self._tiler.context_path,
+            "directions": L,
+            "level": self.directions.level,
+            "resolution": self.resolution,
+            "max_angle_deg": float(np.degrees(self.directions.max_angle)),
+            "static_triangles": n_static,
+            "dynamic_triangles": len(self._d_tris),
+            "static_entries": static_entries,
+            "dynamic_entries": int(len(self._dyn_ids)),
+            "entries_per_triangle_direction": static_entries / max(1, n_static * L),
+            "bytes_per_entry": 8,
+            "bytes": int(static_bytes + dyn_bytes + tri_bytes),
+            "generation": self.generation,
+        }
+        out.update(self._timing)
+        st = self._timing["static_tile_seconds"]
+        out["static_tiler_tri_dirs_per_second"] = (n_static * L / st) if st > 0 else None
+        out.update(self._tiler.stats())
+        return out
+
+
+def _make_tiler(backend: str, gl_options: dict):
+    if backend == "cpu":
+        from .tiling.cpu import CpuTiler
+
+        return CpuTiler()
+    from .tiling.gl import GLTiler
+
+    return GLTiler(**gl_options)

@@ -1,0 +1,70 @@
+"""Per-direction tile grids: the rotated cuboid of each stored direction.
+
+For direction l with unit vector v, the basis (e1, e2, v) rotates v onto the canonical z axis.
+A point p projects to tile coordinates x = (e1.(p - c) - u0) / du and y = (e2.(p - c) - w0) / dw,
+with depth s = v.(p - c), where c is a fixed world centre (kept so that float32 GPU arithmetic
+works on small numbers whatever the scene's offset). Tile (i, j) is the beam over the square
+[i, i+1] x [j, j+1]; the cuboid is that n x n base times the depth range [s_lo, s_hi].
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def direction_bases(vectors: np.ndarray) -> np.ndarray:
+    """(L, 3, 3) orthonormal rows (e1, e2, v) for every direction v."""
+    v = np.asarray(vectors, dtype=np.float64)
+    helper = np.where((np.abs(v[:, 0]) < 0.9)[:, None], [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+    e1 = np.cross(v, helper)
+    e1 /= np.linalg.norm(e1, axis=1)[:, None]
+    e2 = np.cross(v, e1)
+    return np.ascontiguousarray(np.stack([e1, e2, v], axis=1))
+
+
+@dataclass
+class GridFrames:
+    """The n x n tile grids of all L directions over one set of triangles."""
+
+    basis: np.ndarray      # (L, 3, 3) rows e1, e2, v
+    centre: np.ndarray     # (3,) world point the projections are taken about
+    origin: np.ndarray     # (L, 2) u0, w0 of tile (0, 0)'s corner
+    inv_size: np.ndarray   # (L, 2) 1/du, 1/dw: tiles per world unit
+    depth: np.ndarray      # (L, 2) s_lo, s_hi of the cuboid along v
+    n: int
+
+    @classmethod
+    def fit(cls, basis: np.ndarray, centre: np.ndarray, points: np.ndarray, n: int,
+            scale: float) -> "GridFrames":
+        """Grids whose cuboids hold ``points`` (world, (P, 3)) for every direction.
+
+        ``scale`` is a length of the scene (its diagonal); the cuboid is padded by a tiny part
+        of it so that no vertex lies on the outer boundary, and a flat extent (a planar scene
+        seen edge-on) still gets tiles of a positive size.
+        """
+        L = len(basis)
+        if len(points) == 0:
+            origin = np.zeros((L, 2))
+            return cls(basis, centre, origin, np.ones((L, 2)), np.zeros((L, 2)), n)
+        rel = points - centre
+        proj = np.einsum("lij,pj->lpi", basis, rel)              # (L, P, 3)
+        lo = proj.min(axis=1)
+        hi = proj.max(axis=1)
+        pad = 1e-7 * scale + 1e-300
+        lo -= pad
+        hi += pad
+        size = (hi[:, :2] - lo[:, :2]) / n
+        return cls(basis=basis, centre=np.asarray(centre, np.float64), origin=lo[:, :2].copy(),
+                   inv_size=1.0 / size, depth=np.stack([lo[:, 2], hi[:, 2]], axis=1), n=n)
+
+    @property
+    def n_tiles(self) -> int:
+        return len(self.basis) * self.n * self.n
+
+    def project(self, l: int, points: np.ndarray) -> np.ndarray:
+        """(P, 3) tile coordinates x, y and depth s of world points in direction l (for tests)."""
+        q = (points - self.centre) @ self.basis[l].T
+        q[:, 0] = (q[:, 0] - self.origin[l, 0]) * self.inv_size[l, 0]
+        q[:, 1] = (q[:, 1] - self.origin[l, 1]) * self.inv_size[l, 1]
+        return q

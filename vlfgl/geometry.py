@@ -1,0 +1,85 @@
+"""Ray/triangle intersection shared by the traversal and by brute force.
+
+The test is the watertight one of Woop, Benthin and Wald (JCGT 2013), in float64 and
+double-sided: a ray through a shared edge or vertex of a closed mesh never slips between the
+triangles. Both the field's traversal and the brute-force reference call this same function, so
+"exact" means: the field finds the same closest hit as testing every triangle.
+"""
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+NO_HIT = np.inf
+
+
+@nb.njit(cache=True, inline="always", fastmath=False)
+def ray_shear(d0, d1, d2):
+    """Per-ray constants of the watertight test: the dominant axis kz and the shear."""
+    a0, a1, a2 = abs(d0), abs(d1), abs(d2)
+    if a0 >= a1 and a0 >= a2:
+        kz = 0
+    elif a1 >= a2:
+        kz = 1
+    else:
+        kz = 2
+    kx = (kz + 1) % 3
+    ky = (kx + 1) % 3
+    dz = d0 if kz == 0 else (d1 if kz == 1 else d2)
+    if dz < 0.0:
+        kx, ky = ky, kx
+    dx = d0 if kx == 0 else (d1 if kx == 1 else d2)
+    dy = d0 if ky == 0 else (d1 if ky == 1 else d2)
+    return kx, ky, kz, dx / dz, dy / dz, 1.0 / dz
+
+
+@nb.njit(cache=True, inline="always", fastmath=False)
+def intersect_sheared(o, kx, ky, kz, sx, sy, sz, tris, i, t_lo, t_hi):
+    """Test triangle ``tris[i]`` (3x3 corners) against the sheared ray.
+
+    Returns (t, u, v) with t = inf on a miss; u, v weight corners 1 and 2.
+    """
+    ax = tris[i, 0, kx] - o[kx]
+    ay = tris[i, 0, ky] - o[ky]
+    az = tris[i, 0, kz] - o[kz]
+    bx = tris[i, 1, kx] - o[kx]
+    by = tris[i, 1, ky] - o[ky]
+    bz = tris[i, 1, kz] - o[kz]
+    cx = tris[i, 2, kx] - o[kx]
+    cy = tris[i, 2, ky] - o[ky]
+    cz = tris[i, 2, kz] - o[kz]
+    ax = ax - sx * az
+    ay = ay - sy * az
+    bx = bx - sx * bz
+    by = by - sy * bz
+    cx = cx - sx * cz
+    cy = cy - sy * cz
+    eu = cx * by - cy * bx
+    ev = ax * cy - ay * cx
+    ew = bx * ay - by * ax
+    if (eu < 0.0 or ev < 0.0 or ew < 0.0) and (eu > 0.0 or ev > 0.0 or ew > 0.0):
+        return NO_HIT, 0.0, 0.0
+    det = eu + ev + ew
+    if det == 0.0:
+        return NO_HIT, 0.0, 0.0
+    t = (eu * az + ev * bz + ew * cz) * sz / det
+    if not (t >= t_lo and t <= t_hi):
+        return NO_HIT, 0.0, 0.0
+    return t, ev / det, ew / det
+
+
+@nb.njit(cache=True, inline="always")
+def unit_normal(tris, i):
+    e1x = tris[i, 1, 0] - tris[i, 0, 0]
+    e1y = tris[i, 1, 1] - tris[i, 0, 1]
+    e1z = tris[i, 1, 2] - tris[i, 0, 2]
+    e2x = tris[i, 2, 0] - tris[i, 0, 0]
+    e2y = tris[i, 2, 1] - tris[i, 0, 1]
+    e2z = tris[i, 2, 2] - tris[i, 0, 2]
+    nx = e1y * e2z - e1z * e2y
+    ny = e1z * e2x - e1x * e2z
+    nz = e1x * e2y - e1y * e2x
+    s = np.sqrt(nx * nx + ny * ny + nz * nz)
+    if s == 0.0:
+        return 0.0, 0.0, 0.0
+    return nx / s, ny / s, nz / s

@@ -1,0 +1,377 @@
+"""Surface properties at ray hits, read from each mesh's trimesh visuals.
+
+Colours follow glTF's (and pyrender's) convention so that both renderers agree: base colour
+factors, face colours and vertex colours are linear RGB; textures are sRGB-encoded images and
+are decoded to linear before filtering.  Texture coordinates follow trimesh / glTF / OpenGL:
+(0, 0) is the image's bottom-left corner, v grows upwards, and the wrap mode is repeat.
+
+Per-mesh arrays (linear colours, decoded textures, vertex normals) are computed once and cached
+on the scene, keyed by mesh id and invalidated when the mesh's source object changes.  A
+per-mesh :class:`Material` override (colour, specular, shininess, reflectivity) is stored on the
+scene with :func:`set_material`, or passed to a single render call.
+"""
+from __future__ import annotations
+
+import math
+import weakref
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+DEFAULT_ALBEDO = (0.7, 0.7, 0.7)     # linear grey for meshes without visuals
+DEFAULT_SPECULAR = 0.15
+DEFAULT_SHININESS = 32.0
+# Faces whose three vertex normals all lie within this angle of the face normal are shaded
+# smoothly; others (box corners, cylinder rims: vertices shared across a hard edge) flat.
+SMOOTH_CREASE_DEG = 40.0
+
+
+@dataclass(frozen=True)
+class Material:
+    """Override of a mesh's surface. Fields left None keep what the visuals (or defaults) say.
+
+    color: linear RGB in [0, 1] (three floats) or 0-255 integers; replaces the visuals' colour.
+    specular: Blinn-Phong specular weight in [0, 1].  shininess: Blinn-Phong exponent (> 0).
+    reflectivity: mirror weight in [0, 1] (used when rendering with reflections > 0).
+    smooth: interpolate vertex normals (True/False), or None for the crease-angle rule.
+    filter: texture filtering, "bilinear" or "nearest".
+    """
+
+    color: tuple | None = None
+    specular: float | None = None
+    shininess: float | None = None
+    reflectivity: float | None = None
+    smooth: bool | None = None
+    filter: str | None = None
+
+    def __post_init__(self):
+        if self.color is not None:
+            object.__setattr__(self, "color", tuple(_as_rgb("color", self.color).tolist()))
+        for name, lo, hi in (("specular", 0.0, 1.0), ("reflectivity", 0.0, 1.0)):
+            v = getattr(self, name)
+            if v is not None:
+                v = float(v)
+                if not lo <= v <= hi:
+                    raise ValueError(f"{name}: expected a number in [{lo}, {hi}], got {v}")
+                object.__setattr__(self, name, v)
+        if self.shininess is not None:
+            v = float(self.shininess)
+            if not (v > 0 and math.isfinite(v)):
+                raise ValueError(f"shininess: expected a positive number, got {self.shininess!r}")
+            object.__setattr__(self, "shininess", v)
+        if self.filter is not None and self.filter not in ("bilinear", "nearest"):
+            raise ValueError(f"filter: expected 'bilinear' or 'nearest', got {self.filter!r}")
+
+    def merged(self, other: "Material | None") -> "Material":
+        """This material with the fields ``other`` sets replacing ours."""
+        if other is None:
+            return self
+        return replace(self, **{k: getattr(other, k) for k in self.__dataclass_fields__
+                                if getattr(other, k) is not None})
+
+
+def _as_rgb(name: str, value) -> np.ndarray:
+    arr = np.asarray(value)
+    if arr.shape not in ((3,), (4,)):
+        raise ValueError(f"{name}: expected an RGB triple, got shape {arr.shape}")
+    if np.issubdtype(arr.dtype, np.integer):
+        arr = arr.astype(np.float64) / 255.0
+    arr = np.asarray(arr[:3], dtype=np.float64)
+    if not np.all(np.isfinite(arr)) or arr.min() < 0 or arr.max() > 1:
+        raise ValueError(f"{name}: expected components in [0, 1] (or 0-255 integers), got {arr.tolist()}")
+    return arr
+
+
+# -- colour space ---------------------------------------------------------------------------------
+def srgb_to_linear(c):
+    c = np.asarray(c, dtype=np.float32)
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4).astype(np.float32)
+
+
+def linear_to_srgb(c):
+    c = np.clip(np.asarray(c, dtype=np.float32), 0.0, 1.0)
+    return np.where(c <= 0.0031308, c * 12.92, 1.055 * np.power(c, 1.0 / 2.4) - 0.055).astype(np.float32)
+
+
+def encode_srgb8(linear) -> np.ndarray:
+    """Linear RGB floats to sRGB-encoded uint8 (what a PNG viewer expects)."""
+    return np.round(linear_to_srgb(linear) * 255.0).astype(np.uint8)
+
+
+# -- textures -------------------------------------------------------------------------------------
+def texture_to_linear(image) -> np.ndarray:
+    """A PIL image or (h, w[, c]) uint8 array (sRGB) -> (h, w, 3) float32 linear RGB."""
+    if hasattr(image, "convert"):
+        image = np.asarray(image.convert("RGB"))
+    arr = np.asarray(image)
+    if arr.ndim == 2:
+        arr = np.repeat(arr[:, :, None], 3, axis=2)
+    if arr.ndim != 3 or arr.shape[2] < 3 or arr.shape[0] == 0 or arr.shape[1] == 0:
+        raise ValueError(f"image: expected (h, w, 3) pixels, got shape {arr.shape}")
+    arr = arr[:, :, :3]
+    if np.issubdtype(arr.dtype, np.integer):
+        arr = arr.astype(np.float32) / 255.0
+    return srgb_to_linear(arr)
+
+
+def sample_texture(texture, uv, filter: str = "bilinear") -> np.ndarray:
+    """Sample a (h, w, C) texture at (N, 2) texture coordinates, wrap mode repeat.
+
+    uv follows OpenGL: u to the right, v upwards, (0, 0) at the bottom-left corner of the image
+    (whose row 0 is its top).  Texel (row r, column c) has its centre at
+    ((c + 0.5) / w, 1 - (r + 0.5) / h).  "bilinear" blends the four nearest texel centres,
+    "nearest" takes the texel the coordinate falls in.
+    """
+    tex = np.asarray(texture)
+    if tex.ndim != 3:
+        raise ValueError(f"texture: expected (h, w, C), got shape {tex.shape}")
+    uv = np.asarray(uv, dtype=np.float64)
+    if uv.ndim != 2 or uv.shape[1] != 2:
+        raise ValueError(f"uv: expected shape (N, 2), got {uv.shape}")
+    h, w = tex.shape[:2]
+    uv = np.nan_to_num(uv, nan=0.0, posinf=0.0, neginf=0.0)
+    if filter == "nearest":
+        col = np.floor(uv[:, 0] * w).astype(np.int64) % w
+        row = np.floor((1.0 - uv[:, 1]) * h).astype(np.int64) % h
+        return tex[row, col]
+    if filter != "bilinear":
+        raise ValueError(f"filter: expected 'bilinear' or 'nearest', got {filter!r}")
+    x = uv[:, 0] * w - 0.5
+    y = (1.0 - uv[:, 1]) * h - 0.5
+    x0 = np.floor(x)
+    y0 = np.floor(y)
+    fx = (x - x0)[:, None].astype(np.float32)
+    fy = (y - y0)[:, None].astype(np.float32)
+    c0 = x0.astype(np.int64) % w
+    r0 = y0.astype(np.int64) % h
+    c1 = (c0 + 1) % w
+    r1 = (r0 + 1) % h
+    top = tex[r0, c0] * (1 - fx) + tex[r0, c1] * fx
+    bot = tex[r1, c0] * (1 - fx) + tex[r1, c1] * fx
+    return top * (1 - fy) + bot * fy
+
+
+# -- per-mesh surface data ------------------------------------------------------------------------
+@dataclass
+class MeshSurface:
+    """What shading needs of one mesh, in its local frame, computed once."""
+
+    kind: str                          # "uniform", "face", "vertex" or "texture"
+    base: np.ndarray                   # (3,) linear factor (the colour for "uniform")
+    faces: np.ndarray                  # (F, 3) int64
+    face_colors: np.ndarray | None = None    # (F, 3) float32 linear
+    vertex_colors: np.ndarray | None = None  # (V, 3) float32 linear
+    uv: np.ndarray | None = None             # (V, 2) float64
+    texture: np.ndarray | None = None        # (h, w, 3) float32 linear
+    vertex_normals: np.ndarray | None = None  # (V, 3) float64 unit, local frame
+    smooth_faces: np.ndarray | None = None    # (F,) bool: faces shaded with vertex normals
+    specular: float = DEFAULT_SPECULAR
+    shininess: float = DEFAULT_SHININESS
+    reflectivity: float = 0.0
+    filter: str = "bilinear"
+
+
+def _color_rows(colors) -> np.ndarray:
+    c = np.asarray(colors)
+    if np.issubdtype(c.dtype, np.integer):
+        c = c.astype(np.float32) / 255.0
+    return np.ascontiguousarray(c[:, :3], dtype=np.float32)
+
+
+def _material_from_source(source):
+    """Base colour, specular, shininess from a trimesh material (SimpleMaterial or PBRMaterial)."""
+    base = np.ones(3)
+    image = None
+    specular, shininess = DEFAULT_SPECULAR, DEFAULT_SHININESS
+    if source is None:
+        return base, image, specular, shininess
+    factor = getattr(source, "baseColorFactor", None)
+    if factor is None:
+        factor = getattr(source, "diffuse", None)
+    if factor is not None:
+        f = np.asarray(factor)
+        base = (f[:3].astype(np.float64) / 255.0) if np.issubdtype(f.dtype, np.integer) else f[:3].astype(np.float64)
+    image = getattr(source, "baseColorTexture", None)
+    if image is None:
+        image = getattr(source, "image", None)
+    rough = getattr(source, "roughnessFactor", None)
+    if rough is not None:
+        # A rough PBR surface has a weak, wide highlight; map roughness to Blinn-Phong.
+        r = float(np.clip(rough, 0.05, 1.0))
+        shininess = max(2.0, 2.0 / (r ** 4) - 2.0)
+        specular = 0.04 + 0.2 * (1.0 - r)
+    return base, image, specular, shininess
+
+
+def build_surface(record) -> MeshSurface:
+    """MeshSurface of a scene MeshRecord from its source trimesh's visuals."""
+    faces = record.faces
+    src = record.source
+    nv = len(record.vertices)
+    surf = MeshSurface(kind="uniform", base=np.array(DEFAULT_ALBEDO), faces=faces)
+    visual = getattr(src, "visual", None)
+    kind = getattr(visual, "kind", None) if visual is not None else None
+    # Visuals only apply when they describe the very vertices and faces the scene holds.
+    same_topology = src is not None and len(src.vertices) == nv and len(src.faces) == len(faces)
+    if same_topology and kind == "face":
+        surf.kind, surf.base = "face", np.ones(3)
+        surf.face_colors = _color_rows(visual.face_colors)
+    elif same_topology and kind == "vertex":
+        surf.kind, surf.base = "vertex", np.ones(3)
+        surf.vertex_colors = _color_rows(visual.vertex_colors)
+    elif same_topology and kind == "texture":
+        base, image, surf.specular, surf.shininess = _material_from_source(getattr(visual, "material", None))
+        surf.base = base
+        uv = getattr(visual, "uv", None)
+        if image is not None and uv is not None and len(uv) == nv:
+            surf.kind = "texture"
+            surf.uv = np.ascontiguousarray(np.asarray(uv, dtype=np.float64)[:, :2])
+            surf.texture = texture_to_linear(image)
+    if same_topology:
+        try:
+            vn = np.asarray(src.vertex_normals, dtype=np.float64)
+        except Exception:  # degenerate meshes can fail here; flat shading is always available
+            vn = None
+        if vn is not None and vn.shape == (nv, 3) and np.all(np.isfinite(vn)):
+            surf.vertex_normals = vn
+    surf.smooth_faces = _smooth_faces(record.vertices, faces, surf.vertex_normals)
+    return surf
+
+
+def _smooth_faces(vertices, faces, vertex_normals):
+    if vertex_normals is None or len(faces) == 0:
+        return np.zeros(len(faces), bool)
+    tri = vertices[faces]
+    fn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    ln = np.linalg.norm(fn, axis=1)
+    fn = fn / np.where(ln > 0, ln, 1.0)[:, None]
+    vn = vertex_normals[faces]                                  # (F, 3, 3)
+    cosines = np.abs(np.einsum("fj,fkj->fk", fn, vn))           # sign-free: winding may vary
+    return (ln > 0) & np.all(cosines >= math.cos(math.radians(SMOOTH_CREASE_DEG)), axis=1)
+
+
+# -- cache and overrides, kept beside the scene (Scene itself knows nothing of shading) ----------
+_SURFACES: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+_OVERRIDES: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
+def set_material(scene, mesh_id, material: Material | None = None, **fields) -> Material:
+    """Attach an override to mesh ``mesh_id`` of ``scene``; fields merge into any earlier one.
+
+    ``set_material(scene, mid, reflectivity=0.8)`` or ``set_material(scene, mid, Material(...))``.
+    """
+    scene.mesh(mesh_id)  # raises ValueError on an unknown id
+    new = (material or Material()).merged(Material(**fields))
+    table = _OVERRIDES.setdefault(scene, {})
+    table[int(mesh_id)] = table.get(int(mesh_id), Material()).merged(new)
+    return table[int(mesh_id)]
+
+
+def get_material(scene, mesh_id) -> Material:
+    scene.mesh(mesh_id)
+    return _OVERRIDES.get(scene, {}).get(int(mesh_id), Material())
+
+
+def clear_material(scene, mesh_id=None) -> None:
+    table = _OVERRIDES.get(scene, {})
+    if mesh_id is None:
+        table.clear()
+    else:
+        table.pop(int(mesh_id), None)
+
+
+def mesh_surface(scene, mesh_id) -> MeshSurface:
+    """The cached MeshSurface of a mesh (rebuilt when its source or geometry object changed)."""
+    rec = scene.mesh(mesh_id)
+    table = _SURFACES.setdefault(scene, {})
+    key = int(mesh_id)
+    entry = table.get(key)
+    if entry is None or entry[0] is not rec.source or entry[1] is not rec.faces:
+        entry = (rec.source, rec.faces, build_surface(rec))
+        table[key] = entry
+    return entry[2]
+
+
+def resolve(scene, mesh_id, overrides=None) -> tuple[MeshSurface, Material]:
+    """Surface data and the effective override (scene's, then the per-call ``overrides``)."""
+    surf = mesh_surface(scene, mesh_id)
+    mat = get_material(scene, mesh_id)
+    if overrides:
+        extra = overrides.get(int(mesh_id))
+        if extra is not None:
+            if not isinstance(extra, Material):
+                extra = Material(**extra)
+            mat = mat.merged(extra)
+    return surf, mat
+
+
+@dataclass
+class SurfaceSample:
+    """Per-hit shading inputs (N rows)."""
+
+    albedo: np.ndarray        # (N, 3) float32 linear
+    specular: np.ndarray      # (N,) float32
+    shininess: np.ndarray     # (N,) float32
+    reflectivity: np.ndarray  # (N,) float32
+    normal: np.ndarray        # (N, 3) float64 unit shading normal, world space
+
+
+def surface_at(scene, mesh_id, prim_id, uv, geometric_normal, overrides=None) -> SurfaceSample:
+    """Shading inputs at N hits (all hits, mesh_id >= 0).  One vectorised pass per mesh."""
+    mesh_id = np.asarray(mesh_id)
+    prim_id = np.asarray(prim_id)
+    uv = np.asarray(uv, dtype=np.float64)
+    n = len(mesh_id)
+    albedo = np.empty((n, 3), np.float32)
+    spec = np.empty(n, np.float32)
+    shin = np.empty(n, np.float32)
+    refl = np.empty(n, np.float32)
+    normal = np.array(geometric_normal, dtype=np.float64, copy=True)
+    if n == 0:
+        return SurfaceSample(albedo, spec, shin, refl, normal)
+    order = np.argsort(mesh_id, kind="stable")
+    ids, starts = np.unique(mesh_id[order], return_index=True)
+    ends = np.append(starts[1:], n)
+    for mid, s, e in zip(ids, starts, ends):
+        rows = order[s:e]
+        surf, mat = resolve(scene, int(mid), overrides)
+        f = prim_id[rows]
+        w1 = uv[rows, 0:1]
+        w2 = uv[rows, 1:2]
+        w0 = 1.0 - w1 - w2
+        corners = surf.faces[f]
+        if mat.color is not None:
+            a = np.broadcast_to(np.asarray(mat.color, np.float32), (len(rows), 3))
+        elif surf.kind == "face":
+            a = surf.face_colors[f] * surf.base.astype(np.float32)
+        elif surf.kind == "vertex":
+            vc = surf.vertex_colors
+            a = (vc[corners[:, 0]] * w0 + vc[corners[:, 1]] * w1 + vc[corners[:, 2]] * w2)
+        elif surf.kind == "texture":
+            tuv = surf.uv
+            t = tuv[corners[:, 0]] * w0 + tuv[corners[:, 1]] * w1 + tuv[corners[:, 2]] * w2
+            a = sample_texture(surf.texture, t, mat.filter or surf.filter) * surf.base.astype(np.float32)
+        else:
+            a = np.broadcast_to(surf.base.astype(np.float32), (len(rows), 3))
+        albedo[rows] = a
+        spec[rows] = surf.specular if mat.specular is None else mat.specular
+        shin[rows] = surf.shininess if mat.shininess is None else mat.shininess
+        refl[rows] = surf.reflectivity if mat.reflectivity is None else mat.reflectivity
+        smooth = surf.smooth_faces[f] if mat.smooth is None else np.full(len(rows), bool(mat.smooth))
+        if surf.vertex_normals is not None and smooth.any():
+            sub = rows[smooth]
+            c = corners[smooth]
+            vn = surf.vertex_normals
+            ln = (vn[c[:, 0]] * w0[smooth] + vn[c[:, 1]] * w1[smooth] + vn[c[:, 2]] * w2[smooth])
+            pose = scene.mesh(int(mid)).pose
+            # Normals transform by the inverse transpose (poses may scale).
+            wn = ln @ np.linalg.inv(pose[:3, :3])
+            length = np.linalg.norm(wn, axis=1, keepdims=True)
+            ok = length[:, 0] > 1e-12
+            wn = wn / np.where(ok[:, None], length, 1.0)
+            # Keep the shading normal on the geometric normal's side (it has already been turned
+            # to face the viewer); vertex normals of either winding are accepted.
+            g = normal[sub]
+            wn *= np.where(np.einsum("ij,ij->i", wn, g) < 0, -1.0, 1.0)[:, None]
+            normal[sub] = np.where(ok[:, None], wn, g)
+    return SurfaceSample(albedo, spec, shin, refl, normal)

@@ -1,0 +1,158 @@
+"""pyrender as the reference rasteriser: the same meshes, poses, camera and lights as vlfgl's.
+
+This is the only module (with vlfgl.compare, which calls it) that imports pyrender, and it does
+so inside functions: ``import vlfgl`` never loads it.  pyrender picks its OpenGL platform when
+OpenGL is first imported, so ``PYOPENGL_PLATFORM`` defaults to "egl" (headless) before that.
+
+Differences from a plain ``pyrender.OffscreenRenderer.render`` call, each there so that the two
+renderers sample the same thing:
+
+- faces are drawn double-sided (``SKIP_CULL_FACES``), as vlfgl's rays hit both sides;
+- multisampling is off by default (``msaa=False``): pyrender renders into a 4x multisampled
+  framebuffer and resolves depth from one sample, which sits about a third of a pixel off the
+  pixel centre where vlfgl's primary rays go, so silhouettes would shift by a fraction of a pixel;
+- each mesh is split into the faces vlfgl shades with interpolated vertex normals and those it
+  shades flat (the crease-angle rule of vlfgl.materials), so shading matches too;
+- meshes without visuals, and meshes with a colour override, get vlfgl's colour.
+"""
+from __future__ import annotations
+
+import contextlib
+import os
+
+import numpy as np
+
+from .camera import Camera
+
+
+def _pyrender():
+    os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+    import pyrender
+
+    return pyrender
+
+
+@contextlib.contextmanager
+def _single_sample(pyrender, enabled: bool):
+    """While active, pyrender's multisampled renderbuffers are allocated with 0 samples
+    (an ordinary single-sample buffer, per the GL spec), so the resolve blit is a plain copy."""
+    if not enabled:
+        yield
+        return
+    import pyrender.renderer as prr
+
+    original = prr.glRenderbufferStorageMultisample
+
+    def storage(target, samples, internalformat, width, height):
+        return original(target, 0, internalformat, width, height)
+
+    prr.glRenderbufferStorageMultisample = storage
+    try:
+        yield
+    finally:
+        prr.glRenderbufferStorageMultisample = original
+
+
+def _pose_looking_along(direction):
+    """A 4x4 rotation whose -Z axis is ``direction`` (pyrender's directional lights shine along -Z)."""
+    z = -np.asarray(direction, dtype=np.float64)
+    z /= np.linalg.norm(z)
+    helper = np.array([0.0, 1.0, 0.0]) if abs(z[1]) < 0.9 else np.array([1.0, 0.0, 0.0])
+    x = np.cross(helper, z)
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    pose = np.eye(4)
+    pose[:3, 0], pose[:3, 1], pose[:3, 2] = x, y, z
+    return pose
+
+
+def _roughness(shininess: float) -> float:
+    # The inverse of materials._material_from_source's roughness -> shininess mapping.
+    return float(np.clip((2.0 / (shininess + 2.0)) ** 0.25, 0.05, 1.0))
+
+
+def _pyrender_mesh(pyrender, scene, mid, overrides):
+    import trimesh
+
+    from .materials import resolve
+
+    rec = scene.mesh(mid)
+    surf, mat = resolve(scene, mid, overrides)
+    src = rec.source
+    usable = isinstance(src, trimesh.Trimesh) and len(src.vertices) == len(rec.vertices) \
+        and len(src.faces) == len(rec.faces)
+    tm = src if usable else trimesh.Trimesh(rec.vertices, rec.faces, process=False)
+    material = None
+    shininess = mat.shininess if mat.shininess is not None else surf.shininess
+    if mat.color is not None or surf.kind == "uniform":
+        # surf.base is vlfgl's colour of a uniform mesh: the default grey without visuals, or the
+        # material's base colour factor when it has no texture.
+        color = mat.color if mat.color is not None else surf.base
+        material = pyrender.MetallicRoughnessMaterial(
+            baseColorFactor=[*np.asarray(color, dtype=float)[:3], 1.0], metallicFactor=0.0,
+            roughnessFactor=_roughness(shininess), doubleSided=True)
+    if surf.kind == "face":
+        # pyrender cannot interpolate normals on a face-coloured mesh.
+        return pyrender.Mesh.from_trimesh(tm, material=material, smooth=False)
+    smooth = surf.smooth_faces if mat.smooth is None else np.full(len(rec.faces), bool(mat.smooth))
+    if smooth.all() or not smooth.any():
+        return pyrender.Mesh.from_trimesh(tm, material=material, smooth=bool(smooth.all()))
+    parts = []
+    for flag in (True, False):
+        sub = tm.submesh([np.flatnonzero(smooth == flag)], append=True)
+        part = pyrender.Mesh.from_trimesh(sub, material=material, smooth=flag)
+        parts.extend(part.primitives)
+    return pyrender.Mesh(primitives=parts)
+
+
+def build_pyrender_scene(scene, cam: Camera, lights=None, background=(0.0, 0.0, 0.0), materials=None):
+    """A pyrender.Scene holding ``scene``'s meshes at their current poses, ``cam`` and ``lights``
+    (vlfgl light objects; None: vlfgl.rendering.default_lights)."""
+    pyrender = _pyrender()
+    from .rendering import AmbientLight, DirectionalLight, PointLight, _check_lights, default_lights
+
+    lights = default_lights(scene, cam) if lights is None else _check_lights(lights)
+    ambient = np.zeros(3)
+    for light in lights:
+        if isinstance(light, AmbientLight):
+            ambient += light.color * light.intensity
+    bg = np.asarray(background)
+    bg = bg / 255.0 if np.issubdtype(bg.dtype, np.integer) else bg.astype(float)
+    pr = pyrender.Scene(ambient_light=ambient, bg_color=[*bg, 1.0])
+    for mid, rec in enumerate(scene.meshes):
+        pr.add(_pyrender_mesh(pyrender, scene, mid, materials), pose=rec.pose, name=rec.name)
+    pr.add(cam.to_pyrender(), pose=cam.pose)
+    for light in lights:
+        if isinstance(light, PointLight):
+            pose = np.eye(4)
+            pose[:3, 3] = light.position
+            pr.add(pyrender.PointLight(color=light.color, intensity=light.intensity), pose=pose)
+        elif isinstance(light, DirectionalLight):
+            pr.add(pyrender.DirectionalLight(color=light.color, intensity=light.intensity),
+                   pose=_pose_looking_along(light.direction))
+    return pr
+
+
+def render_reference(scene, cam: Camera, lights=None, width=None, height=None, *,
+                     background=(0.0, 0.0, 0.0), materials=None, msaa: bool = False):
+    """(color (H, W, 3) uint8, depth (H, W) float32) of ``scene`` through ``cam``, by pyrender.
+
+    width, height: override the camera's image size (the field of view is kept).  Depth is
+    pyrender's: along the camera's -Z axis, 0 where nothing is drawn.  No shadows (pyrender's
+    shadow maps are approximate; vlfgl's are exact), no reflections.
+    """
+    if not isinstance(cam, Camera):
+        raise ValueError(f"cam: expected a vlfgl.Camera, got {type(cam).__name__}")
+    if width is not None or height is not None:
+        cam = Camera(cam.yfov, cam.width if width is None else width,
+                     cam.height if height is None else height, cam.pose, cam.znear, cam.zfar)
+    pyrender = _pyrender()
+    pr = build_pyrender_scene(scene, cam, lights, background, materials)
+    flags = pyrender.RenderFlags.SKIP_CULL_FACES
+    with _single_sample(pyrender, not msaa):
+        renderer = pyrender.OffscreenRenderer(cam.width, cam.height)
+        try:
+            color, depth = renderer.render(pr, flags=flags)
+        finally:
+            renderer.delete()
+    return np.ascontiguousarray(color[:, :, :3], dtype=np.uint8), np.ascontiguousarray(depth, dtype=np.float32)

@@ -1,0 +1,143 @@
+"""`vlfgl render SCENE --out IMG.png`: ray-trace any file trimesh loads to a PNG.
+
+The file is loaded with ``trimesh.load(path, force="scene")`` (node transforms become mesh
+poses), the camera frames the whole scene unless --eye/--target are given, and the default
+light is vlfgl.rendering.default_lights' headlight.  The camera, field and loading helpers here
+are shared with `vlfgl compare`.
+"""
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+BUILTIN_NAMES = ("builtin", "demo")
+
+
+def load_scene(path, dynamic: bool = False):
+    """A vlfgl Scene from a file trimesh loads, or the built-in demo scene for 'builtin'."""
+    if str(path) in BUILTIN_NAMES:
+        from .builtin import demo_scene
+
+        return demo_scene()[0]
+    import trimesh
+
+    from .scene import Scene
+
+    p = Path(path)
+    if not p.is_file():
+        raise ValueError(f"scene: no such file {str(path)!r} (or use 'builtin')")
+    try:
+        loaded = trimesh.load(str(p), force="scene")
+    except Exception as exc:
+        raise ValueError(f"scene: trimesh cannot load {str(path)!r} ({exc})") from None
+    scene = Scene.from_trimesh(loaded, dynamic=dynamic)
+    if len(scene) == 0:
+        raise ValueError(f"scene: {str(path)!r} holds no triangle mesh")
+    return scene
+
+
+def _positive(kind):
+    def parse(text):
+        v = kind(text)
+        if not v > 0:
+            raise ValueError(f"expected a positive number, got {text}")
+        return v
+    parse.__name__ = kind.__name__
+    return parse
+
+
+def add_camera_arguments(parser, width=640, height=480) -> None:
+    g = parser.add_argument_group("camera")
+    g.add_argument("--width", type=_positive(int), default=width, help=f"image width (default {width})")
+    g.add_argument("--height", type=_positive(int), default=height, help=f"image height (default {height})")
+    g.add_argument("--yfov", type=_positive(float), default=50.0,
+                   help="vertical field of view in degrees (default 50)")
+    g.add_argument("--eye", type=float, nargs=3, metavar=("X", "Y", "Z"),
+                   help="camera position (default: framing the whole scene)")
+    g.add_argument("--target", type=float, nargs=3, metavar=("X", "Y", "Z"),
+                   help="point looked at (default: the scene's centre)")
+    g.add_argument("--up", type=float, nargs=3, metavar=("X", "Y", "Z"), default=(0.0, 1.0, 0.0),
+                   help="up direction (default 0 1 0)")
+
+
+def add_field_arguments(parser) -> None:
+    g = parser.add_argument_group("visibility field")
+    g.add_argument("--level", type=int, default=3, help="direction-set level (default 3)")
+    g.add_argument("--resolution", type=int, default=64, help="tiles per side per direction (default 64)")
+    g.add_argument("--backend", choices=("gl", "cpu"), default="gl",
+                   help="tiling backend: gl (rasterised, default) or cpu (scan-line)")
+
+
+def camera_from_args(args, scene):
+    """The camera the options ask for: --eye/--target, else one framing the scene (for the
+    built-in scene, its own camera)."""
+    import numpy as np
+
+    from .camera import Camera, frame_bounds
+
+    yfov = math.radians(args.yfov)
+    if not 0 < yfov < math.pi:
+        raise ValueError(f"yfov: expected degrees in (0, 180), got {args.yfov}")
+    bounds = scene.bounds()
+    if args.eye is None and args.target is None:
+        if str(getattr(args, "scene", "")) in BUILTIN_NAMES:
+            from .builtin import demo_camera
+
+            return demo_camera(args.width, args.height, yfov=yfov)
+        return frame_bounds(bounds, yfov, args.width, args.height, up=args.up)
+    target = np.asarray(args.target if args.target is not None else bounds.mean(axis=0), float)
+    if args.eye is None:
+        cam = frame_bounds(bounds, yfov, args.width, args.height, up=args.up)
+        eye = cam.position + (target - bounds.mean(axis=0))
+    else:
+        eye = np.asarray(args.eye, float)
+    return Camera.look_at(eye, target, args.up, yfov, args.width, args.height)
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("scene", help="a mesh or scene file trimesh loads (glTF/GLB, OBJ, PLY, STL), "
+                                      "or 'builtin' for the built-in demo scene")
+    parser.add_argument("--out", required=True, help="output PNG path")
+    add_camera_arguments(parser)
+    add_field_arguments(parser)
+    parser.add_argument("--shadows", dest="shadows", action="store_true", default=True,
+                        help="trace hard shadows (default)")
+    parser.add_argument("--no-shadows", dest="shadows", action="store_false", help="no shadows")
+    parser.add_argument("--reflections", type=int, default=0, help="mirror bounces (default 0)")
+    parser.add_argument("--ao", type=int, default=0, help="ambient-occlusion rays per pixel (default 0)")
+    parser.add_argument("--depth-out", default=None, help="also write a depth picture to this PNG")
+
+
+def main(args) -> int:
+    import imageio.v3 as iio
+
+    from .field import VisibilityField
+    from .rendering import depth_image, render
+
+    t0 = time.perf_counter()
+    scene = load_scene(args.scene)
+    cam = camera_from_args(args, scene)
+    t_load = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    field = VisibilityField(scene, level=args.level, resolution=args.resolution, backend=args.backend)
+    t_build = time.perf_counter() - t0
+    lights = None
+    if str(args.scene) in BUILTIN_NAMES:
+        from .builtin import demo_lights
+
+        lights = demo_lights()
+    img = render(field, cam, lights=lights, shadows=args.shadows, reflections=args.reflections,
+                 ao_samples=args.ao)
+    out = Path(args.out)
+    if out.parent and not out.parent.exists():
+        out.parent.mkdir(parents=True, exist_ok=True)
+    iio.imwrite(out, img.color)
+    if args.depth_out:
+        iio.imwrite(args.depth_out, depth_image(img))
+    n_tris = sum(len(m.faces) for m in scene.meshes)
+    stages = ", ".join(f"{k} {v:.3f}" for k, v in img.timings.items() if k != "total")
+    print(f"{args.scene}: {len(scene)} meshes, {n_tris} triangles; load {t_load:.2f} s, "
+          f"field ({args.backend}) {t_build:.2f} s, render {img.timings['total']:.2f} s ({stages}); "
+          f"{img.mask.mean() * 100:.1f}% of pixels hit -> {out}")
+    return 0

@@ -1,0 +1,400 @@
+"""Images by ray tracing through a visibility field: Lambert + Blinn-Phong, hard shadows,
+mirror reflections and ambient occlusion, vectorised over all pixels.
+
+Every ray goes through the field (``field.cast_rays`` for closest hits, ``field.occluded`` for
+shadow and AO rays), so an image is a direct picture of what the field answers.  Shading is done
+in linear RGB and encoded to sRGB at the end.  Light units follow pyrender's (a directional
+light's intensity is an irradiance, a point light's is divided by the squared distance, and the
+diffuse term is albedo / pi), so the same lights give images of similar brightness in both.
+
+Secondary rays start at the hit point pushed along the (viewer-facing) geometric normal by
+``epsilon``, 1e-5 of the scene's bounding-box diagonal by default: large enough to clear the
+surface they leave at any scene scale, small enough not to jump through thin walls.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field as dc_field
+
+import numpy as np
+
+from .camera import Camera
+from .materials import encode_srgb8, srgb_to_linear, surface_at
+
+
+# -- lights ---------------------------------------------------------------------------------------
+def _rgb(name, value):
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.shape != (3,) or not np.all(np.isfinite(arr)) or arr.min() < 0:
+        raise ValueError(f"{name}: expected three non-negative numbers, got {value!r}")
+    return arr
+
+
+def _intensity(value):
+    v = float(value)
+    if not (math.isfinite(v) and v >= 0):
+        raise ValueError(f"intensity: expected a non-negative number, got {value!r}")
+    return v
+
+
+@dataclass
+class PointLight:
+    """Light from a point; irradiance ``color * intensity / distance**2`` (as pyrender)."""
+
+    position: tuple
+    color: tuple = (1.0, 1.0, 1.0)
+    intensity: float = 10.0
+
+    def __post_init__(self):
+        p = np.asarray(self.position, dtype=np.float64)
+        if p.shape != (3,) or not np.all(np.isfinite(p)):
+            raise ValueError(f"position: expected three finite numbers, got {self.position!r}")
+        self.position = p
+        self.color = _rgb("color", self.color)
+        self.intensity = _intensity(self.intensity)
+
+
+@dataclass
+class DirectionalLight:
+    """Parallel light travelling along ``direction`` (from the light into the scene), irradiance
+    ``color * intensity`` (as pyrender's, whose light shines down its node's -Z axis)."""
+
+    direction: tuple
+    color: tuple = (1.0, 1.0, 1.0)
+    intensity: float = 3.0
+
+    def __post_init__(self):
+        d = np.asarray(self.direction, dtype=np.float64)
+        if d.shape != (3,) or not np.all(np.isfinite(d)) or not np.any(d != 0):
+            raise ValueError(f"direction: expected a non-zero finite 3-vector, got {self.direction!r}")
+        self.direction = d / np.linalg.norm(d)
+        self.color = _rgb("color", self.color)
+        self.intensity = _intensity(self.intensity)
+
+
+@dataclass
+class AmbientLight:
+    """Uniform light from everywhere: adds ``albedo * color * intensity`` (times the ambient
+    occlusion factor when ``ao_samples > 0``)."""
+
+    color: tuple = (1.0, 1.0, 1.0)
+    intensity: float = 0.15
+
+    def __post_init__(self):
+        self.color = _rgb("color", self.color)
+        self.intensity = _intensity(self.intensity)
+
+
+def default_lights(scene, cam: Camera) -> list:
+    """A headlight: a point light just above and left of the camera, bright enough to light the
+    scene's centre at pyrender's usual irradiance of 3, plus a little ambient light.
+
+    A point light (not a directional one) because a camera may sit inside a closed room, where a
+    directional light's shadow rays would all be blocked by the walls.
+    """
+    b = scene.bounds()
+    centre = b.mean(axis=0)
+    dist = float(np.linalg.norm(centre - cam.position)) or 0.5 * float(np.linalg.norm(b[1] - b[0])) or 1.0
+    up = cam.pose[:3, 1] / np.linalg.norm(cam.pose[:3, 1])
+    right = cam.pose[:3, 0] / np.linalg.norm(cam.pose[:3, 0])
+    # A small offset: enough for shadows to show beside objects, small enough that a camera
+    # close under a ceiling does not put its light on the other side of it.
+    pos = cam.position + (0.08 * up - 0.05 * right) * dist
+    d_centre = max(float(np.linalg.norm(centre - pos)), 1e-12)
+    return [PointLight(pos, intensity=3.0 * d_centre ** 2), AmbientLight(intensity=0.12)]
+
+
+def _check_lights(lights):
+    lights = list(lights)
+    for i, light in enumerate(lights):
+        if not isinstance(light, (PointLight, DirectionalLight, AmbientLight)):
+            raise ValueError(f"lights: item {i} is a {type(light).__name__}, expected PointLight, "
+                             "DirectionalLight or AmbientLight")
+    return lights
+
+
+# -- results --------------------------------------------------------------------------------------
+@dataclass
+class RenderResult:
+    color: np.ndarray            # (H, W, 3) uint8, sRGB
+    depth: np.ndarray            # (H, W) float32, depth along the camera's -Z, 0 on a miss
+    normal: np.ndarray           # (H, W, 3) float32 world shading normal, zeros on a miss
+    mesh_id: np.ndarray          # (H, W) int64, -1 on a miss
+    linear: np.ndarray = dc_field(repr=False, default=None)   # (H, W, 3) float32 linear colour
+    timings: dict = dc_field(default_factory=dict)            # seconds per stage
+    rays: dict = dc_field(default_factory=dict)               # rays traced per kind
+
+    @property
+    def mask(self) -> np.ndarray:
+        return self.depth > 0
+
+
+class _Clock:
+    def __init__(self):
+        self.t = {}
+
+    def add(self, key, seconds):
+        self.t[key] = self.t.get(key, 0.0) + seconds
+
+
+def _timed(clock, key, fn, *args, **kwargs):
+    t0 = time.perf_counter()
+    out = fn(*args, **kwargs)
+    clock.add(key, time.perf_counter() - t0)
+    return out
+
+
+# -- helpers --------------------------------------------------------------------------------------
+def _dot(a, b):
+    return np.einsum("ij,ij->i", a, b)
+
+
+def _normalize(v):
+    n = np.linalg.norm(v, axis=1, keepdims=True)
+    return v / np.where(n > 0, n, 1.0)
+
+
+def _basis(n):
+    """Two unit tangents (t, b) completing each unit normal n (Frisvad / Duff et al. 2017)."""
+    sign = np.where(n[:, 2] >= 0, 1.0, -1.0)
+    a = -1.0 / (sign + n[:, 2])
+    b = n[:, 0] * n[:, 1] * a
+    t = np.stack([1.0 + sign * n[:, 0] ** 2 * a, sign * b, -sign * n[:, 0]], axis=1)
+    bb = np.stack([b, sign + n[:, 1] ** 2 * a, -n[:, 1]], axis=1)
+    return t, bb
+
+
+def cosine_hemisphere(normals, samples, rng):
+    """(N*samples, 3) cosine-weighted unit directions about each normal (rows grouped per normal),
+    stratified on a jittered sqrt(samples) grid when samples is a square."""
+    n = len(normals)
+    k = int(samples)
+    g = int(round(math.sqrt(k)))
+    if g * g == k:
+        i, j = np.meshgrid(np.arange(g), np.arange(g), indexing="ij")
+        base1 = (i.ravel() + rng.random((n, k))) / g
+        base2 = (j.ravel() + rng.random((n, k))) / g
+    else:
+        base1, base2 = rng.random((n, k)), rng.random((n, k))
+    phi = 2.0 * math.pi * base1
+    r = np.sqrt(base2)
+    x, y, z = r * np.cos(phi), r * np.sin(phi), np.sqrt(np.maximum(0.0, 1.0 - base2))
+    t, b = _basis(normals)
+    d = (x[:, :, None] * t[:, None, :] + y[:, :, None] * b[:, None, :] + z[:, :, None] * normals[:, None, :])
+    return d.reshape(-1, 3)
+
+
+# -- the renderer ---------------------------------------------------------------------------------
+class _Tracer:
+    def __init__(self, field, lights, shadows, ao_samples, ao_distance, epsilon, background,
+                 materials, clock, rng):
+        self.field = field
+        self.scene = field.scene
+        self.lights = lights
+        self.shadows = shadows
+        self.ao_samples = ao_samples
+        self.ao_distance = ao_distance
+        self.eps = epsilon
+        self.background = background
+        self.materials = materials
+        self.clock = clock
+        self.rng = rng
+        self.rays = {"primary": 0, "shadow": 0, "ao": 0, "reflection": 0}
+
+    def trace(self, origins, dirs, t_min, t_max, kind):
+        self.rays[kind] += len(origins)
+        return _timed(self.clock, "trace", self.field.cast_rays, origins, dirs, t_min=t_min, t_max=t_max)
+
+    def occluded(self, origins, dirs, t_max, kind):
+        self.rays[kind] += len(origins)
+        return _timed(self.clock, kind, self.field.occluded, origins, dirs, t_max=t_max)
+
+    def shade(self, origins, dirs, hits, depth_left, primary=False):
+        """Linear colour (N, 3) for rays (unit dirs) and their hits; recursion for mirrors."""
+        n = len(origins)
+        out = np.empty((n, 3), np.float64)
+        hit = np.isfinite(hits.t)
+        out[~hit] = self.background
+        if not hit.any():
+            return out, None
+        idx = np.flatnonzero(hit)
+        d = dirs[idx]
+        p = origins[idx] + d * hits.t[idx, None]
+        t0 = time.perf_counter()
+        ng = hits.normal[idx].astype(np.float64)
+        ng *= np.where(_dot(ng, d) > 0, -1.0, 1.0)[:, None]  # double-sided: face the viewer
+        surf = surface_at(self.scene, hits.mesh_id[idx], hits.prim_id[idx], hits.uv[idx], ng,
+                          self.materials)
+        self.clock.add("materials", time.perf_counter() - t0)
+        nrm = surf.normal
+        albedo = surf.albedo.astype(np.float64)
+        wo = -d
+        origin_off = p + ng * self.eps
+        color = np.zeros((len(idx), 3))
+
+        ambient = np.zeros(3)
+        for light in self.lights:
+            if isinstance(light, AmbientLight):
+                ambient += light.color * light.intensity
+        if ambient.any():
+            ao = np.ones(len(idx))
+            if primary and self.ao_samples > 0:
+                ao = self.ambient_occlusion(origin_off, ng)
+            color += albedo * ambient * ao[:, None]
+
+        for light in self.lights:
+            if isinstance(light, AmbientLight):
+                continue
+            t0 = time.perf_counter()
+            if isinstance(light, PointLight):
+                to_l = light.position - p
+                dist = np.linalg.norm(to_l, axis=1)
+                L = to_l / np.maximum(dist, 1e-300)[:, None]
+                irr = light.intensity / np.maximum(dist, 1e-300) ** 2
+                t_max = np.maximum(dist - 2.0 * self.eps, 0.0)
+            else:
+                L = np.broadcast_to(-light.direction, p.shape)
+                irr = np.full(len(idx), light.intensity)
+                t_max = np.full(len(idx), np.inf)
+            cos = _dot(nrm, L)
+            # A light behind the geometric surface is blocked by the surface itself.
+            lit = (cos > 0) & (_dot(ng, L) > 0)
+            self.clock.add("shade", time.perf_counter() - t0)
+            if self.shadows and lit.any():
+                li = np.flatnonzero(lit)
+                occ = self.occluded(origin_off[li], np.ascontiguousarray(L[li]), t_max[li], "shadow")
+                lit[li[occ]] = False
+            if not lit.any():
+                continue
+            t0 = time.perf_counter()
+            li = np.flatnonzero(lit)
+            E = (irr[li] * cos[li])[:, None] * light.color
+            h = _normalize(L[li] + wo[li])
+            nh = np.maximum(_dot(nrm[li], h), 0.0)
+            s = surf.shininess[li].astype(np.float64)
+            spec = surf.specular[li] * (s + 8.0) / (8.0 * math.pi) * nh ** s
+            color[li] += E * (albedo[li] / math.pi + spec[:, None])
+            self.clock.add("shade", time.perf_counter() - t0)
+
+        refl = surf.reflectivity.astype(np.float64)
+        if depth_left > 0 and np.any(refl > 0):
+            ri = np.flatnonzero(refl > 0)
+            rd = d[ri] - 2.0 * _dot(d[ri], nrm[ri])[:, None] * nrm[ri]
+            # A shading normal can tilt the mirror direction below the surface; use the
+            # geometric one there so the reflected ray leaves on the viewer's side.
+            below = _dot(rd, ng[ri]) <= 0
+            if below.any():
+                dg = d[ri][below]
+                rd[below] = dg - 2.0 * _dot(dg, ng[ri][below])[:, None] * ng[ri][below]
+            rd = _normalize(rd)
+            ro = origin_off[ri]
+            rh = self.trace(ro, rd, 0.0, np.inf, "reflection")
+            rc, _ = self.shade(ro, rd, rh, depth_left - 1)
+            k = refl[ri, None]
+            color[ri] = (1.0 - k) * color[ri] + k * rc
+        out[idx] = color
+        return out, nrm
+
+    def ambient_occlusion(self, origins, normals):
+        k = self.ao_samples
+        t0 = time.perf_counter()
+        dirs = cosine_hemisphere(normals, k, self.rng)
+        o = np.repeat(origins, k, axis=0)
+        self.clock.add("ao", time.perf_counter() - t0)
+        occ = self.occluded(o, dirs, self.ao_distance, "ao")
+        return 1.0 - occ.reshape(-1, k).mean(axis=1)
+
+
+def render(field, cam: Camera, lights=None, shadows: bool = True, reflections: int = 0,
+           ao_samples: int = 0, *, materials=None, background=(0.0, 0.0, 0.0), ao_distance=None,
+           epsilon=None, seed: int = 0) -> RenderResult:
+    """Ray-trace ``field``'s scene as seen by ``cam``.
+
+    lights: a list of PointLight / DirectionalLight / AmbientLight (None: default_lights()).
+    shadows: trace a shadow ray per hit and light.  reflections: mirror bounces for surfaces with
+    reflectivity > 0.  ao_samples: cosine-weighted hemisphere rays per primary hit scaling the
+    ambient term; they reach ``ao_distance`` (default 10% of the scene's bounding-box diagonal).
+    materials: {mesh_id: Material or dict} overrides for this call only.  background: sRGB colour
+    (0-1 floats or 0-255 integers) of pixels that hit nothing, written as is (as pyrender's
+    bg_color).  seed: random state of the AO samples (images are reproducible).
+    """
+    if not isinstance(cam, Camera):
+        raise ValueError(f"cam: expected a vlfgl.Camera, got {type(cam).__name__}")
+    for name in ("cast_rays", "occluded", "scene"):
+        if not hasattr(field, name):
+            raise ValueError(f"field: expected a VisibilityField (no attribute {name!r})")
+    if isinstance(reflections, (bool, np.bool_)) or not isinstance(reflections, (int, np.integer)) \
+            or not 0 <= reflections <= 16:
+        raise ValueError(f"reflections: expected an integer in [0, 16], got {reflections!r}")
+    if isinstance(ao_samples, (bool, np.bool_)) or not isinstance(ao_samples, (int, np.integer)) \
+            or not 0 <= ao_samples <= 4096:
+        raise ValueError(f"ao_samples: expected an integer in [0, 4096], got {ao_samples!r}")
+    bg = np.asarray(background)
+    if bg.shape != (3,):
+        raise ValueError(f"background: expected an RGB triple, got {background!r}")
+    bg_disp = bg.astype(np.float64) / 255.0 if np.issubdtype(bg.dtype, np.integer) else bg.astype(np.float64)
+    if not (np.all(np.isfinite(bg_disp)) and bg_disp.min() >= 0 and bg_disp.max() <= 1):
+        raise ValueError(f"background: components must lie in [0, 1] (or 0-255), got {background!r}")
+
+    t_start = time.perf_counter()
+    clock = _Clock()
+    scene = field.scene
+    lights = default_lights(scene, cam) if lights is None else _check_lights(lights)
+    b = scene.bounds()
+    diag = float(np.linalg.norm(b[1] - b[0])) or 1.0
+    eps = 1e-5 * diag if epsilon is None else float(epsilon)
+    if not (eps >= 0 and math.isfinite(eps)):
+        raise ValueError(f"epsilon: expected a non-negative number, got {epsilon!r}")
+    ao_dist = 0.1 * diag if ao_distance is None else float(ao_distance)
+    if not (ao_dist > 0):
+        raise ValueError(f"ao_distance: expected a positive number, got {ao_distance!r}")
+
+    t0 = time.perf_counter()
+    origins, dirs = cam.generate_rays()
+    t_min, t_max = cam.ray_window(dirs)
+    clock.add("rays", time.perf_counter() - t0)
+
+    tracer = _Tracer(field, lights, bool(shadows), int(ao_samples), ao_dist, eps,
+                     srgb_to_linear(bg_disp).astype(np.float64), materials, clock,
+                     np.random.default_rng(seed))
+    hits = tracer.trace(origins, dirs, t_min, t_max, "primary")
+    linear, nrm = tracer.shade(origins, dirs, hits, int(reflections), primary=True)
+
+    t0 = time.perf_counter()
+    H, W = cam.height, cam.width
+    hit = np.isfinite(hits.t)
+    color = encode_srgb8(linear).reshape(H, W, 3)
+    # Misses keep the background exactly as given (no sRGB round trip), as pyrender does.
+    color.reshape(-1, 3)[~hit] = np.round(bg_disp * 255.0).astype(np.uint8)
+    depth = np.zeros(H * W, np.float32)
+    if hit.any():
+        depth[hit] = cam.depth_of(origins[hit] + dirs[hit] * hits.t[hit, None])
+    normal = np.zeros((H * W, 3), np.float32)
+    if nrm is not None:
+        normal[hit] = nrm
+    clock.add("encode", time.perf_counter() - t0)
+    clock.t["total"] = time.perf_counter() - t_start
+    return RenderResult(color=color, depth=depth.reshape(H, W), normal=normal.reshape(H, W, 3),
+                        mesh_id=np.asarray(hits.mesh_id).reshape(H, W).astype(np.int64),
+                        linear=linear.reshape(H, W, 3).astype(np.float32),
+                        timings=dict(clock.t), rays=dict(tracer.rays))
+
+
+def normal_image(result: RenderResult) -> np.ndarray:
+    """(H, W, 3) uint8 picture of the shading normals (world xyz mapped from [-1, 1] to [0, 255])."""
+    img = np.round((result.normal * 0.5 + 0.5) * 255.0).astype(np.uint8)
+    img[~result.mask] = 0
+    return img
+
+
+def depth_image(result: RenderResult) -> np.ndarray:
+    """(H, W, 3) uint8 grey picture of the depth (near bright, far dark, misses black)."""
+    d = result.depth
+    m = d > 0
+    img = np.zeros(d.shape, np.uint8)
+    if m.any():
+        lo, hi = float(d[m].min()), float(d[m].max())
+        span = hi - lo if hi > lo else 1.0
+        img[m] = np.round(255.0 * (1.0 - 0.85 * (d[m] - lo) / span)).astype(np.uint8)
+    return np.repeat(img[:, :, None], 3, axis=2)

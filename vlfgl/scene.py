@@ -1,0 +1,144 @@
+"""Scenes: triangle meshes with poses, each flagged static or dynamic.
+
+A Scene only holds geometry and poses; it knows nothing of directions, tiles or GL. Fields read
+it through :meth:`Scene.static_triangles` / :meth:`Scene.dynamic_triangles`, and watch its
+``static_version`` to notice when the static part changed under them.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field as dc_field
+
+import numpy as np
+
+from ._validate import as_faces, as_float_rows, as_pose
+
+
+@dataclass
+class MeshRecord:
+    """One mesh of a scene: local geometry, its pose and the source object (for materials)."""
+
+    vertices: np.ndarray          # (V, 3) float64, in the mesh's own frame
+    faces: np.ndarray             # (F, 3) int64
+    pose: np.ndarray              # (4, 4) float64 mesh-to-world
+    dynamic: bool
+    name: str
+    source: object = None         # the trimesh.Trimesh it came from, if any (visuals for shading)
+    world_cache: tuple = dc_field(default=None, repr=False)
+
+    def world_triangles(self) -> np.ndarray:
+        """(F, 3, 3) float64 corners of every face at the current pose."""
+        if self.world_cache is not None and self.world_cache[0] is self.pose:
+            return self.world_cache[1]
+        v = self.vertices @ self.pose[:3, :3].T + self.pose[:3, 3]
+        tris = np.ascontiguousarray(v[self.faces])
+        self.world_cache = (self.pose, tris)
+        return tris
+
+
+class Scene:
+    """An ordered set of meshes; ``add`` returns ids 0, 1, 2, ..."""
+
+    def __init__(self):
+        self._meshes: list[MeshRecord] = []
+        self.static_version = 0    # bumped whenever the static geometry changes
+        self.dynamic_version = 0   # bumped whenever a dynamic pose or the dynamic set changes
+
+    # -- building -----------------------------------------------------------------------------
+    def add(self, mesh, dynamic: bool = False, pose=None, name: str | None = None) -> int:
+        vertices, faces, source = _mesh_arrays(mesh)
+        rec = MeshRecord(vertices=vertices, faces=faces, pose=as_pose("pose", pose),
+                         dynamic=bool(dynamic), name=name or f"mesh{len(self._meshes)}",
+                         source=source)
+        self._meshes.append(rec)
+        self._bump(rec.dynamic)
+        return len(self._meshes) - 1
+
+    def set_pose(self, mesh_id, pose) -> None:
+        rec = self.mesh(mesh_id)
+        rec.pose = as_pose("pose", pose)
+        self._bump(rec.dynamic)
+
+    @classmethod
+    def from_trimesh(cls, obj, dynamic: bool = False) -> "Scene":
+        import trimesh
+
+        scene = cls()
+        if isinstance(obj, trimesh.Trimesh):
+            scene.add(obj, dynamic=dynamic)
+        elif isinstance(obj, trimesh.Scene):
+            for node in obj.graph.nodes_geometry:
+                transform, geom_name = obj.graph[node]
+                geom = obj.geometry[geom_name]
+                if not isinstance(geom, trimesh.Trimesh) or len(geom.faces) == 0:
+                    continue
+                scene.add(geom, dynamic=dynamic, pose=transform, name=str(node))
+        else:
+            raise ValueError(f"obj: expected a trimesh.Trimesh or trimesh.Scene, got {type(obj).__name__}")
+        return scene
+
+    # -- reading ------------------------------------------------------------------------------
+    def __len__(self) -> int:
+        return len(self._meshes)
+
+    def mesh(self, mesh_id) -> MeshRecord:
+        if isinstance(mesh_id, (bool, np.bool_)) or not isinstance(mesh_id, (int, np.integer)) \
+                or not 0 <= int(mesh_id) < len(self._meshes):
+            raise ValueError(f"mesh_id: unknown mesh id {mesh_id!r} (the scene has {len(self._meshes)} meshes)")
+        return self._meshes[int(mesh_id)]
+
+    @property
+    def meshes(self) -> list[MeshRecord]:
+        return list(self._meshes)
+
+    def _gather(self, dynamic: bool):
+        ids = [i for i, m in enumerate(self._meshes) if m.dynamic == dynamic]
+        if not ids:
+            return np.zeros((0, 3, 3)), np.zeros(0, np.int64), np.zeros(0, np.int64)
+        tris = np.concatenate([self._meshes[i].world_triangles() for i in ids])
+        mesh_of = np.concatenate([np.full(len(self._meshes[i].faces), i, np.int64) for i in ids])
+        prim_of = np.concatenate([np.arange(len(self._meshes[i].faces), dtype=np.int64) for i in ids])
+        return np.ascontiguousarray(tris), mesh_of, prim_of
+
+    def static_triangles(self):
+        """(tris (T,3,3) world float64, mesh id per tri, face index per tri) of the static meshes."""
+        return self._gather(False)
+
+    def dynamic_triangles(self):
+        """The same for the dynamic meshes, at their current poses."""
+        return self._gather(True)
+
+    def all_triangles(self):
+        tris_s, mesh_s, prim_s = self.static_triangles()
+        tris_d, mesh_d, prim_d = self.dynamic_triangles()
+        return (np.concatenate([tris_s, tris_d]), np.concatenate([mesh_s, mesh_d]),
+                np.concatenate([prim_s, prim_d]))
+
+    def bounds(self) -> np.ndarray:
+        """(2, 3) world AABB of everything at the current poses (zeros for an empty scene)."""
+        tris = self.all_triangles()[0]
+        if len(tris) == 0:
+            return np.zeros((2, 3))
+        pts = tris.reshape(-1, 3)
+        return np.stack([pts.min(0), pts.max(0)])
+
+    def _bump(self, dynamic: bool) -> None:
+        if dynamic:
+            self.dynamic_version += 1
+        else:
+            self.static_version += 1
+
+
+def _mesh_arrays(mesh):
+    """(vertices float64, faces int64, source) from a trimesh.Trimesh or a (V, F) pair."""
+    source = None
+    if hasattr(mesh, "vertices") and hasattr(mesh, "faces"):
+        source = mesh
+        vertices, faces = mesh.vertices, mesh.faces
+    elif isinstance(mesh, (tuple, list)) and len(mesh) == 2:
+        vertices, faces = mesh
+    else:
+        raise ValueError("mesh: expected a trimesh.Trimesh or a (vertices, faces) pair, "
+                         f"got {type(mesh).__name__}")
+    v = as_float_rows("mesh.vertices", vertices)
+    f = as_faces("mesh.faces", faces, len(v))
+    return v, f, source

@@ -1,0 +1,10 @@
+"""Tilers: triangles -> per-tile lists for every direction, as CSR (offsets, ids).
+
+Two interchangeable backends with one signature, ``tile(tris, frames) -> (offsets, ids)``:
+``cpu`` (the paper's scan-line fill, numba; the reference and fallback) and ``gl`` (GPU
+rasterisation through moderngl). Both return every exact entry; an extra entry may only be a
+triangle that touches a tile within float tolerance of its border.
+"""
+from __future__ import annotations
+
+BACKENDS = ("gl", "cpu")

@@ -1,0 +1,119 @@
+"""The paper's CPU tiler: orthographic projection plus a 2D scan-line fill, per direction.
+
+For every direction and triangle, each tile row the projected triangle reaches is cut out of the
+triangle (a convex polygon), and the x-range of that piece gives the run of tiles in the row.
+This is exact; tiles are widened by ``eps`` (in tile units) so that float64 rounding can only
+add an entry that touches a tile border, never lose one. Directions run in parallel, each
+writing only its own tiles, so no atomics are needed: a count pass, a prefix sum, a fill pass.
+"""
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+from ..frames import GridFrames
+
+CPU_EPS = 1e-7   # tile units; float64 projection error is ~1e-13 tile units
+
+
+@nb.njit(cache=True, inline="always")
+def _project(basis, centre, origin, inv_size, l, p):
+    rx = p[0] - centre[0]
+    ry = p[1] - centre[1]
+    rz = p[2] - centre[2]
+    x = (basis[l, 0, 0] * rx + basis[l, 0, 1] * ry + basis[l, 0, 2] * rz - origin[l, 0]) * inv_size[l, 0]
+    y = (basis[l, 1, 0] * rx + basis[l, 1, 1] * ry + basis[l, 1, 2] * rz - origin[l, 1]) * inv_size[l, 1]
+    return x, y
+
+
+@nb.njit(cache=True, inline="always")
+def _row_span(xs, ys, ylo, yhi):
+    """x-range of the triangle (xs, ys) cut to the strip ylo <= y <= yhi (empty: lo > hi)."""
+    lo = np.inf
+    hi = -np.inf
+    for k in range(3):
+        if ys[k] >= ylo and ys[k] <= yhi:
+            lo = min(lo, xs[k])
+            hi = max(hi, xs[k])
+        k2 = (k + 1) % 3
+        ya, yb = ys[k], ys[k2]
+        if ya != yb:
+            for yc in (ylo, yhi):
+                if (ya - yc) * (yb - yc) <= 0.0:
+                    x = xs[k] + (yc - ya) / (yb - ya) * (xs[k2] - xs[k])
+                    lo = min(lo, x)
+                    hi = max(hi, x)
+    return lo, hi
+
+
+@nb.njit(cache=True)
+def _scan(tris, basis, centre, origin, inv_size, n, l, eps, counts, offsets, ids, fill):
+    """Count (fill=False) or write (fill=True) every (tile, triangle) entry of direction l."""
+    xs = np.empty(3)
+    ys = np.empty(3)
+    base = l * n * n
+    for t in range(tris.shape[0]):
+        for k in range(3):
+            xs[k], ys[k] = _project(basis, centre, origin, inv_size, l, tris[t, k])
+        ymin = min(ys[0], min(ys[1], ys[2]))
+        ymax = max(ys[0], max(ys[1], ys[2]))
+        j0 = max(int(np.floor(ymin - eps)), 0)
+        j1 = min(int(np.floor(ymax + eps)), n - 1)
+        for j in range(j0, j1 + 1):
+            lo, hi = _row_span(xs, ys, j - eps, j + 1.0 + eps)
+            if lo > hi:
+                continue
+            i0 = max(int(np.floor(lo - eps)), 0)
+            i1 = min(int(np.floor(hi + eps)), n - 1)
+            for i in range(i0, i1 + 1):
+                tile = base + j * n + i
+                if fill:
+                    ids[offsets[tile] + counts[tile]] = t
+                counts[tile] += 1
+
+
+@nb.njit(parallel=True, cache=True)
+def _count_all(tris, basis, centre, origin, inv_size, n, eps, counts):
+    dummy = np.empty(0, np.int64)
+    dummy_ids = np.empty(0, np.int32)
+    for l in nb.prange(basis.shape[0]):
+        _scan(tris, basis, centre, origin, inv_size, n, l, eps, counts, dummy, dummy_ids, False)
+
+
+@nb.njit(parallel=True, cache=True)
+def _fill_all(tris, basis, centre, origin, inv_size, n, eps, counts, offsets, ids):
+    for l in nb.prange(basis.shape[0]):
+        _scan(tris, basis, centre, origin, inv_size, n, l, eps, counts, offsets, ids, True)
+
+
+def tile_cpu(tris: np.ndarray, frames: GridFrames, eps: float = CPU_EPS):
+    """CSR tile lists: (offsets (L*n*n + 1,) int64, ids (E,) int32), ids ascending per tile."""
+    n_tiles = frames.n_tiles
+    counts = np.zeros(n_tiles, np.int64)
+    if len(tris) == 0:
+        return np.zeros(n_tiles + 1, np.int64), np.zeros(0, np.int32)
+    args = (np.ascontiguousarray(tris, np.float64), frames.basis, frames.centre, frames.origin,
+            frames.inv_size, frames.n, eps)
+    _count_all(*args, counts)
+    offsets = np.zeros(n_tiles + 1, np.int64)
+    np.cumsum(counts, out=offsets[1:])
+    ids = np.empty(int(offsets[-1]), np.int32)
+    counts[:] = 0
+    _fill_all(*args, counts, offsets, ids)
+    return offsets, ids
+
+
+class CpuTiler:
+    """Backend "cpu": the scan-line tiler behind the same interface as the GL one."""
+
+    renderer = None
+    context_path = None
+
+    def tile(self, tris, frames, what="static", progress=False):
+        return tile_cpu(tris, frames)
+
+    def tile_dynamic(self, scene, frames):
+        return tile_cpu(scene.dynamic_triangles()[0], frames)
+
+    def stats(self) -> dict:
+        return {}

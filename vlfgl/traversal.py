@@ -1,0 +1,215 @@
+"""CPU traversal of the visibility field: numba, parallel over rays, float64 throughout.
+
+Per ray: the nearest stored direction v (O(1) lookup), the ray in that direction's tile frame,
+the window [t_min, t_max] clipped to the cuboid, and a conservative walk over every tile the
+projected segment crosses (tile rows in ray order, then the columns of each row, every range
+widened by WALK_EPS tile units so that rounding can only add a tile, never skip one). In each
+tile the static entries are searched through their depth order (see lists.py) and the dynamic
+entries, when their stamp equals the field's generation, linearly. The walk stops once the next
+tile starts beyond the best hit. This module knows nothing of OpenGL.
+"""
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+from .directions import nearest_direction
+from .geometry import intersect_sheared, ray_shear, unit_normal
+from .lists import Q_MAX
+
+WALK_EPS = 1e-9   # tile units; << CPU_EPS, the widening every stored list already has
+
+
+@nb.njit(cache=True, inline="always")
+def _slab(p0, dp, lo, hi, ta, tb):
+    """Clip [ta, tb] to lo <= p0 + t dp <= hi."""
+    if dp == 0.0:
+        if p0 < lo or p0 > hi:
+            return 1.0, 0.0
+        return ta, tb
+    t0 = (lo - p0) / dp
+    t1 = (hi - p0) / dp
+    if t0 > t1:
+        t0, t1 = t1, t0
+    return max(ta, t0), min(tb, t1)
+
+
+@nb.njit(cache=True)
+def _walk(o, d, kx, ky, kz, sx, sy, sz, l, basis, centre, origin, inv_size, depth, n,
+          offsets, counts, ids, qnear, qmaxfar, stamps, generation, tris, tri_base,
+          t_lo, best_t, best_i, best_u, best_v, any_hit):
+    """Search one grid (static: ordered; dynamic: stamps/linear) for hits closer than best_t.
+
+    Returns the updated (best_t, best_i, best_u, best_v, found). With any_hit, returns at the
+    first hit in [t_lo, best_t].
+    """
+    ordered = stamps.shape[0] == 0
+    found = False
+    rx = o[0] - centre[0]
+    ry = o[1] - centre[1]
+    rz = o[2] - centre[2]
+    x0 = (basis[l, 0, 0] * rx + basis[l, 0, 1] * ry + basis[l, 0, 2] * rz - origin[l, 0]) * inv_size[l, 0]
+    y0 = (basis[l, 1, 0] * rx + basis[l, 1, 1] * ry + basis[l, 1, 2] * rz - origin[l, 1]) * inv_size[l, 1]
+    s0 = basis[l, 2, 0] * rx + basis[l, 2, 1] * ry + basis[l, 2, 2] * rz
+    dx = (basis[l, 0, 0] * d[0] + basis[l, 0, 1] * d[1] + basis[l, 0, 2] * d[2]) * inv_size[l, 0]
+    dy = (basis[l, 1, 0] * d[0] + basis[l, 1, 1] * d[1] + basis[l, 1, 2] * d[2]) * inv_size[l, 1]
+    dsd = basis[l, 2, 0] * d[0] + basis[l, 2, 1] * d[1] + basis[l, 2, 2] * d[2]
+    eps = WALK_EPS
+    span = depth[l, 1] - depth[l, 0]
+    pad_s = 1e-9 * span + 1e-300
+    ta, tb = _slab(x0, dx, -eps, n + eps, t_lo, best_t)
+    ta, tb = _slab(y0, dy, -eps, n + eps, ta, tb)
+    ta, tb = _slab(s0, dsd, depth[l, 0] - pad_s, depth[l, 1] + pad_s, ta, tb)
+    if not ta <= tb:
+        return best_t, best_i, best_u, best_v, found
+    qscale = Q_MAX / span if span > 0.0 else 0.0
+    s_ref = depth[l, 0]
+    ya = y0 + ta * dy
+    yb = y0 + tb * dy
+    if dy >= 0.0:
+        j_first = max(int(np.floor(ya - eps)), 0)
+        j_last = min(int(np.floor(yb + eps)), n - 1)
+        j_step = 1
+    else:
+        j_first = min(int(np.floor(ya + eps)), n - 1)
+        j_last = max(int(np.floor(yb - eps)), 0)
+        j_step = -1
+    n_rows = (j_last - j_first) * j_step + 1
+    for jr in range(n_rows):
+        j = j_first + jr * j_step
+        r0, r1 = _slab(y0, dy, j - eps, j + 1.0 + eps, ta, min(tb, best_t))
+        if r0 > best_t:
+            break
+        if not r0 <= r1:
+            continue
+        xa = x0 + r0 * dx
+        xb = x0 + r1 * dx
+        if dx >= 0.0:
+            i_first = max(int(np.floor(xa - eps)), 0)
+            i_last = min(int(np.floor(xb + eps)), n - 1)
+            i_step = 1
+        else:
+            i_first = min(int(np.floor(xa + eps)), n - 1)
+            i_last = max(int(np.floor(xb - eps)), 0)
+            i_step = -1
+        n_cols = (i_last - i_first) * i_step + 1
+        for ic in range(n_cols):
+            i = i_first + ic * i_step
+            c0, c1 = _slab(x0, dx, i - eps, i + 1.0 + eps, r0, min(r1, best_t))
+            if c0 > best_t:
+                break
+            if not c0 <= c1:
+                continue
+            tile = (l * n + j) * n + i
+            if ordered:
+                a = offsets[tile]
+                b = offsets[tile + 1]
+                if a == b:
+                    continue
+                q_enter = (s0 + c0 * dsd - s_ref) * qscale
+                if dsd > 0.0:
+                    # skip entries wholly before the entry depth: running max far < q_enter
+                    lo = a
+                    hi = b
+                    while lo < hi:
+                        mid = (lo + hi) >> 1
+                        if qmaxfar[mid] < q_enter:
+                            lo = mid + 1
+                        else:
+                            hi = mid
+                    for k in range(lo, b):
+                        q_exit = (s0 + min(c1, best_t) * dsd - s_ref) * qscale
+                        if qnear[k] > q_exit:
+                            break
+                        t, u, v = intersect_sheared(o, kx, ky, kz, sx, sy, sz, tris, ids[k], t_lo, best_t)
+                        if t < np.inf:
+                            best_t, best_i, best_u, best_v, found = t, tri_base + ids[k], u, v, True
+                            if any_hit:
+                                return best_t, best_i, best_u, best_v, found
+                else:
+                    # moving against v: skip entries starting beyond the entry depth, walk back
+                    lo = a
+                    hi = b
+                    while lo < hi:
+                        mid = (lo + hi) >> 1
+                        if qnear[mid] <= q_enter:
+                            lo = mid + 1
+                        else:
+                            hi = mid
+                    for k in range(lo - 1, a - 1, -1):
+                        q_exit = (s0 + min(c1, best_t) * dsd - s_ref) * qscale
+                        if qmaxfar[k] < q_exit:
+                            break
+                        t, u, v = intersect_sheared(o, kx, ky, kz, sx, sy, sz, tris, ids[k], t_lo, best_t)
+                        if t < np.inf:
+                            best_t, best_i, best_u, best_v, found = t, tri_base + ids[k], u, v, True
+                            if any_hit:
+                                return best_t, best_i, best_u, best_v, found
+            else:
+                if stamps[tile] != generation:
+                    continue          # written by an older generation: stale, never visited again
+                a = offsets[tile]
+                for k in range(a, a + counts[tile]):
+                    t, u, v = intersect_sheared(o, kx, ky, kz, sx, sy, sz, tris, ids[k], t_lo, best_t)
+                    if t < np.inf:
+                        best_t, best_i, best_u, best_v, found = t, tri_base + ids[k], u, v, True
+                        if any_hit:
+                            return best_t, best_i, best_u, best_v, found
+    return best_t, best_i, best_u, best_v, found
+
+
+@nb.njit(parallel=True, cache=True)
+def trace(origins, dirs, t_min, t_max, any_hit,
+          grid, cell_offsets, cell_items, vectors, basis, centre, n,
+          s_origin, s_inv, s_depth, s_offsets, s_ids, s_qnear, s_qmaxfar, s_tris,
+          d_origin, d_inv, d_depth, d_offsets, d_counts, d_ids, d_stamps, generation, d_tris,
+          out_t, out_tri, out_uv, out_normal, out_occluded):
+    """Closest hit (any_hit=False) or occlusion (any_hit=True) for every ray."""
+    no_i64 = np.empty(0, np.int64)
+    no_u16 = np.empty(0, np.uint16)
+    n_static = s_tris.shape[0]
+    for r in nb.prange(origins.shape[0]):
+        o = origins[r]
+        d = dirs[r]
+        l = nearest_direction(d[0], d[1], d[2], grid, cell_offsets, cell_items, vectors)
+        kx, ky, kz, sx, sy, sz = ray_shear(d[0], d[1], d[2])
+        best_t = t_max[r]
+        best_i = -1
+        best_u = 0.0
+        best_v = 0.0
+        hit = False
+        if n_static > 0:
+            best_t, best_i, best_u, best_v, found = _walk(
+                o, d, kx, ky, kz, sx, sy, sz, l, basis, centre, s_origin, s_inv, s_depth, n,
+                s_offsets, no_i64, s_ids, s_qnear, s_qmaxfar, no_i64, 0, s_tris, 0,
+                t_min[r], best_t, best_i, best_u, best_v, any_hit)
+            hit = found
+        if d_tris.shape[0] > 0 and not (any_hit and hit):
+            best_t, best_i, best_u, best_v, found = _walk(
+                o, d, kx, ky, kz, sx, sy, sz, l, basis, centre, d_origin, d_inv, d_depth, n,
+                d_offsets, d_counts, d_ids, no_u16, no_u16, d_stamps, generation, d_tris, n_static,
+                t_min[r], best_t, best_i, best_u, best_v, any_hit)
+            hit = hit or found
+        if any_hit:
+            out_occluded[r] = hit
+            continue
+        if hit:
+            out_t[r] = best_t
+            out_tri[r] = best_i
+            out_uv[r, 0] = best_u
+            out_uv[r, 1] = best_v
+            if best_i < n_static:
+                nx, ny, nz = unit_normal(s_tris, best_i)
+            else:
+                nx, ny, nz = unit_normal(d_tris, best_i - n_static)
+            out_normal[r, 0] = nx
+            out_normal[r, 1] = ny
+            out_normal[r, 2] = nz
+        else:
+            out_t[r] = np.inf
+            out_tri[r] = -1
+            out_uv[r, 0] = 0.0
+            out_uv[r, 1] = 0.0
+            out_normal[r, 0] = 0.0
+            out_normal[r, 1] = 0.0
+            out_normal[r, 2] = 0.0
