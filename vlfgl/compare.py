@@ -195,10 +195,10 @@ def add_arguments(parser) -> None:
 
 
 def main(args) -> int:
-    from .render_cli import camera_from_args, load_scene
+    from .render_cli import camera_from_args, load_scene, scene_lights
 
     scene = load_scene(args.scene)
     cam = camera_from_args(args, scene)
-    m = compare(scene, cam, out=args.out, level=args.level, resolution=args.resolution,
-                backend=args.backend, shadows=args.shadows, msaa=args.msaa)
+    m = compare(scene, cam, lights=scene_lights(args.scene), out=args.out, level=args.level,
+                resolution=args.resolution, backend=args.backend, shadows=args.shadows, msaa=args.msaa)
     return 0 if m["mask_iou"] > 0 or m["hit_reference"] == 0 else 1

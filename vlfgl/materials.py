@@ -19,7 +19,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 DEFAULT_ALBEDO = (0.7, 0.7, 0.7)     # linear grey for meshes without visuals
-DEFAULT_SPECULAR = 0.15
+DEFAULT_SPECULAR = 0.1
 DEFAULT_SHININESS = 32.0
 # Faces whose three vertex normals all lie within this angle of the face normal are shaded
 # smoothly; others (box corners, cylinder rims: vertices shared across a hard edge) flat.

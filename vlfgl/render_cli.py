@@ -37,6 +37,16 @@ def load_scene(path, dynamic: bool = False):
     return scene
 
 
+def scene_lights(path):
+    """The lights a scene comes with: the built-in room's ceiling light, else None (the
+    renderer's default headlight)."""
+    if str(path) in BUILTIN_NAMES:
+        from .builtin import demo_lights
+
+        return demo_lights()
+    return None
+
+
 def _positive(kind):
     def parse(text):
         v = kind(text)
@@ -122,12 +132,7 @@ def main(args) -> int:
     t0 = time.perf_counter()
     field = VisibilityField(scene, level=args.level, resolution=args.resolution, backend=args.backend)
     t_build = time.perf_counter() - t0
-    lights = None
-    if str(args.scene) in BUILTIN_NAMES:
-        from .builtin import demo_lights
-
-        lights = demo_lights()
-    img = render(field, cam, lights=lights, shadows=args.shadows, reflections=args.reflections,
+    img = render(field, cam, lights=scene_lights(args.scene), shadows=args.shadows, reflections=args.reflections,
                  ao_samples=args.ao)
     out = Path(args.out)
     if out.parent and not out.parent.exists():

@@ -1,0 +1,120 @@
+"""`vlfgl demo`: the built-in static + dynamic scene, end to end.
+
+Builds the visibility field of vlfgl.builtin's room, renders a still (shadows, mirror
+reflections, ambient occlusion), a depth | normal picture, and an animation in which the
+dynamic objects move: per frame ``animate`` poses them, ``field.update()`` re-rasterises only
+the dynamic meshes, and the frame is traced.  Writes still.png, depth_normal.png,
+animation.gif and timings.json into --out (default vlfgl-demo).
+"""
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def add_arguments(parser) -> None:
+    from .render_cli import add_field_arguments
+
+    parser.add_argument("--out", default="vlfgl-demo", help="output folder (default: vlfgl-demo)")
+    parser.add_argument("--width", type=int, default=320, help="image width (default 320)")
+    parser.add_argument("--height", type=int, default=240, help="image height (default 240)")
+    parser.add_argument("--frames", type=int, default=24, help="animation frames (default 24)")
+    parser.add_argument("--fps", type=float, default=12.0, help="animation frame rate (default 12)")
+    add_field_arguments(parser)
+    parser.add_argument("--no-shadows", dest="shadows", action="store_false", default=True,
+                        help="no shadow rays")
+    parser.add_argument("--reflections", type=int, default=2, help="mirror bounces (default 2)")
+    parser.add_argument("--ao", type=int, default=16,
+                        help="ambient-occlusion rays per pixel in the still (default 16; the "
+                             "animation uses none, to stay quick)")
+    parser.add_argument("--detail", type=int, default=1, help="tessellation of the curved objects (default 1)")
+    parser.add_argument("--no-progress", dest="progress", action="store_false", default=True,
+                        help="no progress bar")
+
+
+def _check(args):
+    for name, lo in (("width", 1), ("height", 1), ("frames", 1)):
+        if getattr(args, name) < lo:
+            raise ValueError(f"{name}: expected an integer >= {lo}, got {getattr(args, name)}")
+    if not args.fps > 0:
+        raise ValueError(f"fps: expected a positive number, got {args.fps}")
+
+
+def run_demo(out="vlfgl-demo", width=320, height=240, frames=24, fps=12.0, level=3, resolution=64,
+             backend="gl", shadows=True, reflections=2, ao=16, detail=1, progress=True) -> dict:
+    """Everything `vlfgl demo` does; returns the timings dict it writes to timings.json."""
+    import imageio.v3 as iio
+    from tqdm import tqdm
+
+    from .builtin import demo_camera, demo_lights, demo_scene
+    from .field import VisibilityField
+    from .rendering import depth_image, normal_image, render
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    scene, dyn, animate = demo_scene(detail)
+    t_scene = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    field = VisibilityField(scene, level=level, resolution=resolution, backend=backend)
+    t_build = time.perf_counter() - t0
+    cam = demo_camera(width, height)
+    lights = demo_lights()
+
+    still = render(field, cam, lights=lights, shadows=shadows, reflections=reflections, ao_samples=ao)
+    iio.imwrite(out / "still.png", still.color)
+    iio.imwrite(out / "depth_normal.png", np.concatenate([depth_image(still), normal_image(still)], axis=1))
+
+    per_frame = []
+    images = []
+    for f in tqdm(range(frames), desc="vlfgl demo", unit="frame", disable=not progress):
+        t0 = time.perf_counter()
+        animate(scene, f, frames)
+        field.update()
+        t_update = time.perf_counter() - t0
+        img = render(field, cam, lights=lights, shadows=shadows, reflections=reflections)
+        images.append(img.color)
+        per_frame.append({"frame": f, "update": t_update, **img.timings, "rays": img.rays})
+    iio.imwrite(out / "animation.gif", np.stack(images), duration=1000.0 / fps, loop=0)
+
+    try:
+        stats = {k: v for k, v in field.stats().items() if isinstance(v, (int, float, str, bool, type(None)))}
+    except Exception as exc:  # a report; must not lose the images
+        stats = {"error": repr(exc)}
+
+    def mean(key):
+        vals = [p.get(key, 0.0) for p in per_frame]
+        return float(np.mean(vals)) if vals else 0.0
+
+    summary = {
+        "width": width, "height": height, "frames": frames, "backend": backend, "level": level,
+        "resolution": resolution, "shadows": shadows, "reflections": reflections, "still_ao": ao,
+        "triangles": int(sum(len(m.faces) for m in scene.meshes)),
+        "dynamic_triangles": int(sum(len(scene.mesh(i).faces) for i in dyn)),
+        "scene_seconds": t_scene, "build_seconds": t_build,
+        "still": {**still.timings, "rays": still.rays},
+        "frame_mean": {k: mean(k) for k in ("update", "trace", "shadow", "materials", "shade", "total")},
+        "frames_detail": per_frame,
+        "field": stats,
+    }
+    with open(out / "timings.json", "w") as fh:
+        json.dump(summary, fh, indent=2, default=float)
+    return summary
+
+
+def main(args) -> int:
+    _check(args)
+    s = run_demo(out=args.out, width=args.width, height=args.height, frames=args.frames, fps=args.fps,
+                 level=args.level, resolution=args.resolution, backend=args.backend,
+                 shadows=args.shadows, reflections=args.reflections, ao=args.ao, detail=args.detail,
+                 progress=args.progress)
+    fm = s["frame_mean"]
+    print(f"vlfgl demo ({s['backend']}, {s['triangles']} triangles, {s['dynamic_triangles']} dynamic): "
+          f"field built in {s['build_seconds']:.2f} s; still {s['still']['total']:.2f} s; "
+          f"per frame update {fm['update']:.3f} s + trace {fm['trace']:.3f} s + shadow {fm['shadow']:.3f} s "
+          f"+ shade {fm['shade'] + fm['materials']:.3f} s -> {args.out}/ "
+          "(still.png, depth_normal.png, animation.gif, timings.json)")
+    return 0

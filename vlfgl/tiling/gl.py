@@ -1,0 +1,296 @@
+"""Backend "gl": tile lists by GPU rasterisation (moderngl, headless EGL or OSMesa).
+
+Every direction owns an n x n cell of one atlas framebuffer without attachments (one pixel a
+tile); a draw instanced over directions pulls each triangle's corners from SSBOs, projects them
+in the vertex stage and covers the triangle's tile box with a point sprite (or, when wider than
+the largest point, a covering triangle). The fragment stage keeps the tiles the triangle really
+overlaps and appends (tile, triangle) pairs with atomics. The host reads the pairs back, re-runs
+the pass with a larger buffer if it overflowed, and buckets them into CSR lists.
+
+Buffers are created per pass and released at its end, except the dynamic state (corners of the
+dynamic meshes, uploaded once; poses, rewritten per update; the pair buffer, reused), which lives
+until the field is closed.
+"""
+from __future__ import annotations
+
+import re
+import time
+from importlib import resources
+from pathlib import Path
+
+import moderngl
+import numba as nb
+import numpy as np
+
+from ..frames import GridFrames
+from ..glcontext import get_context
+
+MAX_ATLAS = 16384
+F32_ERROR = 2.0 ** -24
+SLACK_MIN = 1e-3           # tile units: float32 rounding of the projection stays far below this
+DIRECTIONS_PER_DRAW = 128  # draws are split so that long builds can show progress
+
+
+def _glsl_dir() -> Path:
+    try:
+        root = resources.files("vlfgl.glsl")
+        if root.joinpath("tile_append.frag").is_file():
+            return Path(str(root))
+    except (ModuleNotFoundError, TypeError):
+        pass
+    return Path(__file__).resolve().parents[2] / "glsl"     # a source checkout
+
+
+def load_shader(name: str) -> str:
+    """Shader source with `#pragma include "file"` lines replaced by that file."""
+    folder = _glsl_dir()
+    src = (folder / name).read_text()
+    return re.sub(r'#pragma include "([^"]+)"', lambda m: (folder / m.group(1)).read_text(), src)
+
+
+def coverage_strategy(ctx) -> str:
+    return ("point sprites / covering triangles over the tile box + exact triangle-square overlap "
+            "test in the fragment shader (no conservative-raster extension is needed"
+            + ("; GL_NV_conservative_raster present but not required)" if
+               "GL_NV_conservative_raster" in ctx.extensions else ")"))
+
+
+_programs: dict = {}
+
+
+def _programs_for(ctx):
+    key = id(ctx)
+    if key not in _programs:
+        frag = load_shader("tile_append.frag")
+        _programs[key] = {
+            "points": ctx.program(vertex_shader=load_shader("tile_points.vert"), fragment_shader=frag),
+            "triangles": ctx.program(vertex_shader=load_shader("tile_triangles.vert"), fragment_shader=frag),
+        }
+    return _programs[key]
+
+
+@nb.njit(cache=True)
+def _pairs_to_csr(pairs, n_tiles, offsets, ids):
+    """Bucket (key, triangle) pairs by key (counting sort), ids ascending within a tile."""
+    counts = np.zeros(n_tiles, np.int64)
+    for k in range(pairs.shape[0]):
+        counts[pairs[k, 0]] += 1
+    offsets[0] = 0
+    for t in range(n_tiles):
+        offsets[t + 1] = offsets[t] + counts[t]
+        counts[t] = 0
+    for k in range(pairs.shape[0]):
+        key = pairs[k, 0]
+        ids[offsets[key] + counts[key]] = pairs[k, 1]
+        counts[key] += 1
+    # atomics append in any order: sort each tile's ids so results never depend on it
+    for t in range(n_tiles):
+        a = offsets[t]
+        b = offsets[t + 1]
+        for x in range(a + 1, b):
+            v = ids[x]
+            y = x
+            while y > a and ids[y - 1] > v:
+                ids[y] = ids[y - 1]
+                y -= 1
+            ids[y] = v
+
+
+class GLTiler:
+    """Rasterise triangles into the tile grids of all directions."""
+
+    def __init__(self, context: str | None = None, initial_capacity: int | None = None,
+                 max_point_side: int | None = None):
+        self.ctx, self.context_path = get_context(context)
+        self.renderer = self.ctx.info.get("GL_RENDERER")
+        self.programs = _programs_for(self.ctx)
+        self.max_point_side = int(max_point_side or min(255, int(self.ctx.info.get("GL_POINT_SIZE_RANGE", (1, 255))[1])))
+        self.initial_capacity = initial_capacity
+        self.reruns = 0
+        self.last = {}
+        self._dyn = None
+
+    # -- public interface (same as CpuTiler) ---------------------------------------------------
+    def tile(self, tris, frames: GridFrames, what="static", progress=False):
+        rel = np.ascontiguousarray(tris.reshape(-1, 9) - np.tile(frames.centre, 3), np.float32)
+        pose_of = np.zeros(len(tris), np.uint32)
+        poses = np.eye(4, dtype=np.float32)[None]
+        radius = float(np.abs(tris.reshape(-1, 3) - frames.centre).max()) if len(tris) else 0.0
+        diam = _diameters(tris)
+        buffers = self._upload(rel, pose_of)
+        try:
+            return self._tile_pass(buffers, poses, frames, diam, radius, progress, what)
+        finally:
+            for b in buffers.values():
+                b.release()
+
+    def tile_dynamic(self, scene, frames: GridFrames):
+        """Dynamic meshes: corners uploaded once, only poses change between updates."""
+        recs = [(i, m) for i, m in enumerate(scene.meshes) if m.dynamic]
+        layout = tuple((i, id(m.vertices), id(m.faces)) for i, m in recs)
+        if self._dyn is None or self._dyn["layout"] != layout:
+            self.release_dynamic()
+            local = np.concatenate([m.vertices[m.faces].reshape(-1, 9) for _, m in recs])
+            pose_of = np.concatenate([np.full(len(m.faces), k, np.uint32) for k, (_, m) in enumerate(recs)])
+            local_diam = np.concatenate([_diameters(m.vertices[m.faces]) for _, m in recs])
+            local_radius = np.concatenate([np.full(len(m.faces), np.abs(m.vertices).max()) for _, m in recs])
+            self._dyn = {"layout": layout, "buffers": self._upload(local.astype(np.float32), pose_of),
+                         "pose_of": pose_of, "local_diam": local_diam, "local_radius": local_radius}
+        dyn = self._dyn
+        poses64 = np.stack([m.pose for _, m in recs])
+        poses64[:, :3, 3] -= frames.centre
+        gain = np.array([np.linalg.norm(p[:3, :3], 2) for p in poses64])
+        diam = dyn["local_diam"] * gain[dyn["pose_of"]]
+        world = scene.dynamic_triangles()[0]
+        radius = float(max(np.abs(world.reshape(-1, 3) - frames.centre).max(),
+                           (dyn["local_radius"] * gain[dyn["pose_of"]]).max()))
+        # column-major for GLSL's mat4
+        poses32 = np.ascontiguousarray(poses64.transpose(0, 2, 1), np.float32)
+        return self._tile_pass(dyn["buffers"], poses32, frames, diam, radius, False, "dynamic",
+                               keep_pairs=True)
+
+    def release_dynamic(self):
+        if self._dyn is not None:
+            for b in self._dyn["buffers"].values():
+                b.release()
+            self._dyn = None
+
+    def close(self):
+        self.release_dynamic()
+
+    def __del__(self):
+        try:
+            self.close()
+        except Exception:
+            pass
+
+    def stats(self) -> dict:
+        return {"gl_reruns": self.reruns, "gl_last_pass": dict(self.last)}
+
+    # -- internals -----------------------------------------------------------------------------
+    def _upload(self, corners32: np.ndarray, pose_of: np.ndarray) -> dict:
+        ctx = self.ctx
+        return {"corners": ctx.buffer(corners32.tobytes() or b"\0" * 16),
+                "pose_of": ctx.buffer(pose_of.astype(np.uint32).tobytes() or b"\0" * 16)}
+
+    def _frames_block(self, frames: GridFrames, radius: float) -> np.ndarray:
+        L = len(frames.basis)
+        block = np.zeros((L, 4, 4), np.float32)
+        block[:, 0, :3] = frames.basis[:, 0]
+        block[:, 1, :3] = frames.basis[:, 1]
+        block[:, 2, :2] = frames.origin
+        block[:, 2, 2:] = frames.inv_size
+        # float32 error of a projected corner, in tile units: a few roundings of numbers as large
+        # as the scene's radius, scaled by tiles per world unit
+        slack = SLACK_MIN + 64.0 * F32_ERROR * (radius + np.abs(frames.origin)) * frames.inv_size
+        block[:, 3, :2] = slack
+        return block
+
+    def _tile_pass(self, buffers, poses32, frames, diam, radius, progress, what, keep_pairs=False):
+        ctx = self.ctx
+        n = frames.n
+        L = len(frames.basis)
+        T = len(diam)
+        n_tiles = frames.n_tiles
+        if T == 0:
+            return np.zeros(n_tiles + 1, np.int64), np.zeros(0, np.int32)
+        t0 = time.perf_counter()
+        block = self._frames_block(frames, radius)
+        # widest footprint of each triangle over all directions, in tiles
+        side = diam * float(frames.inv_size.max()) + 2.0 * float(block[:, 3, :2].max()) + 2.0
+        small = side <= self.max_point_side
+        sel_points = np.flatnonzero(small).astype(np.uint32)
+        sel_tris = np.flatnonzero(~small).astype(np.uint32)
+
+        cols = max(1, min(L, MAX_ATLAS // n))
+        rows = max(1, min(-(-L // cols), MAX_ATLAS // n))
+        per_draw = min(cols * rows, DIRECTIONS_PER_DRAW if progress else cols * rows)
+        rows_used = -(-min(per_draw, L) // cols)
+        atlas = (cols * n, rows_used * n)
+
+        capacity = int(self.initial_capacity or max(1 << 16, 4 * T * L))
+        frames_buf = ctx.buffer(block.tobytes())
+        poses_buf = ctx.buffer(poses32.tobytes())
+        sel_p = ctx.buffer(sel_points.tobytes() or b"\0" * 16)
+        sel_t = ctx.buffer(sel_tris.tobytes() or b"\0" * 16)
+        counter = ctx.buffer(reserve=4)
+        fbo = ctx.empty_framebuffer(atlas)
+        vaos = {k: ctx.vertex_array(p, []) for k, p in self.programs.items()}
+        pairs_buf = None
+        bar = None
+        try:
+            if progress:
+                from tqdm import tqdm
+
+                bar = tqdm(total=L, desc=f"gl tiling ({what})", unit="dir", leave=False)
+            while True:
+                if pairs_buf is None or pairs_buf.size < capacity * 8:
+                    if pairs_buf is not None:
+                        pairs_buf.release()
+                    pairs_buf = ctx.buffer(reserve=capacity * 8)
+                counter.write(np.zeros(1, np.uint32).tobytes())
+                buffers["corners"].bind_to_storage_buffer(0)
+                frames_buf.bind_to_storage_buffer(1)
+                poses_buf.bind_to_storage_buffer(2)
+                buffers["pose_of"].bind_to_storage_buffer(3)
+                counter.bind_to_storage_buffer(5)
+                pairs_buf.bind_to_storage_buffer(6)
+                fbo.use()
+                ctx.viewport = (0, 0) + atlas
+                ctx.enable_only(moderngl.PROGRAM_POINT_SIZE)   # the vertex stage sizes points
+                for p in self.programs.values():
+                    p["n"].value = n
+                    p["atlas_cols"].value = cols
+                    p["atlas_px"].value = atlas
+                    p["capacity"].value = capacity
+                for base in range(0, L, per_draw):
+                    count = min(per_draw, L - base)
+                    for kind, sel, nsel, mode, verts in (
+                            ("points", sel_p, len(sel_points), moderngl.POINTS, 1),
+                            ("triangles", sel_t, len(sel_tris), moderngl.TRIANGLES, 3)):
+                        if nsel == 0:
+                            continue
+                        self.programs[kind]["dir_base"].value = base
+                        sel.bind_to_storage_buffer(4)
+                        vaos[kind].render(mode, vertices=verts * nsel, instances=count)
+                    if bar is not None:
+                        ctx.finish()
+                        bar.update(count)
+                ctx.memory_barrier()
+                appended = int(np.frombuffer(counter.read(), np.uint32)[0])
+                if appended <= capacity:
+                    break
+                # overflow: the counter kept counting past the end; re-run with room for all
+                self.reruns += 1
+                capacity = int(appended * 1.05) + 1024
+                if bar is not None:
+                    bar.reset()
+            t1 = time.perf_counter()
+            raw = np.frombuffer(pairs_buf.read(size=appended * 8), np.uint32).reshape(-1, 2)
+            offsets = np.empty(n_tiles + 1, np.int64)
+            ids = np.empty(appended, np.int32)
+            _pairs_to_csr(raw, n_tiles, offsets, ids)
+            t2 = time.perf_counter()
+        finally:
+            if bar is not None:
+                bar.close()
+            for v in vaos.values():
+                v.release()
+            for b in (frames_buf, poses_buf, sel_p, sel_t, counter, pairs_buf):
+                if b is not None:
+                    b.release()
+            fbo.release()
+        self.last = {"what": what, "triangles": T, "directions": L, "entries": appended,
+                     "point_triangles": int(len(sel_points)), "covering_triangles": int(len(sel_tris)),
+                     "raster_seconds": t1 - t0, "csr_seconds": t2 - t1,
+                     "tri_dirs_per_second": T * L / (t1 - t0) if t1 > t0 else None,
+                     "capacity": capacity}
+        return offsets, ids
+
+
+def _diameters(tris: np.ndarray) -> np.ndarray:
+    """Longest edge of each triangle (an upper bound on its projected extent)."""
+    if len(tris) == 0:
+        return np.zeros(0)
+    e = np.stack([tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 1], tris[:, 0] - tris[:, 2]], 1)
+    return np.linalg.norm(e, axis=2).max(axis=1)
