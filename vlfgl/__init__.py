@@ -8,7 +8,14 @@ from .directions import DirectionSet
 from .scene import Scene
 from .hits import RayHits
 
-__all__ = ["DirectionSet", "Scene", "RayHits", "VisibilityField", "Camera", "render"]
+# name -> module, imported on first use
+_RENDERING = {
+    "Camera": ".camera", "frame_bounds": ".camera",
+    "render": ".rendering", "RenderResult": ".rendering", "PointLight": ".rendering",
+    "DirectionalLight": ".rendering", "AmbientLight": ".rendering",
+    "Material": ".materials", "set_material": ".materials",
+}
+__all__ = ["DirectionSet", "Scene", "RayHits", "VisibilityField", *_RENDERING]
 __version__ = "0.1.0"
 
 
@@ -18,9 +25,8 @@ def __getattr__(name):
         from .field import VisibilityField
 
         return VisibilityField
-    if name in ("Camera", "render", "RenderResult"):
-        from . import camera, rendering
+    if name in _RENDERING:
+        import importlib
 
-        return {"Camera": camera.Camera, "render": rendering.render,
-                "RenderResult": rendering.RenderResult}[name]
+        return getattr(importlib.import_module(_RENDERING[name], __name__), name)
     raise AttributeError(f"module 'vlfgl' has no attribute {name!r}")

@@ -107,7 +107,7 @@ def as_rays(origins, directions, t_min, t_max):
     return o, d, lo, hi
 
 
-def as_positive_int(name: str, value, lo: int, hi: int) -> int:
+def as_int_in_range(name: str, value, lo: int, hi: int) -> int:
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
         raise ValueError(f"{name}: expected an integer in [{lo}, {hi}], got {value!r}")
     if not lo <= int(value) <= hi:

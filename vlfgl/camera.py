@@ -15,15 +15,9 @@ import math
 
 import numpy as np
 
-from ._validate import as_float_rows, as_pose
+from ._linalg import transform_rows
 
-
-def _positive_int(name: str, value) -> int:
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
-        raise ValueError(f"{name}: expected a positive integer, got {value!r}")
-    if int(value) <= 0:
-        raise ValueError(f"{name}: expected a positive integer, got {value}")
-    return int(value)
+from ._validate import as_float_rows, as_int_in_range, as_pose
 
 
 def _vec3(name: str, value) -> np.ndarray:
@@ -60,8 +54,8 @@ class Camera:
 
     def __init__(self, yfov, width, height, pose=None, znear: float = 0.05, zfar=None):
         self.yfov = _yfov(yfov)
-        self.width = _positive_int("width", width)
-        self.height = _positive_int("height", height)
+        self.width = as_int_in_range("width", width, 1, 1 << 16)
+        self.height = as_int_in_range("height", height, 1, 1 << 16)
         self.pose = pose
         try:
             zn = float(znear)
@@ -134,7 +128,7 @@ class Camera:
         """(origins (H*W, 3), directions (H*W, 3)) in world space through the pixel centres,
         row-major from the top row.  Directions are unit length unless ``normalize=False``, in
         which case the ray parameter of a hit equals its depth along -Z."""
-        d = self.camera_directions() @ self._pose[:3, :3].T
+        d = transform_rows(self.camera_directions(), self._pose[:3, :3])
         if normalize:
             d /= np.linalg.norm(d, axis=1, keepdims=True)
         o = np.broadcast_to(self._pose[:3, 3], d.shape).copy()
@@ -147,7 +141,7 @@ class Camera:
         ``depth_rate`` is the -Z component of ``d`` in camera coordinates.
         """
         d = as_float_rows("directions", directions)
-        rate = -(d @ self._inv[:3, :3].T)[:, 2]
+        rate = -(d @ self._inv[2, :3])
         with np.errstate(divide="ignore"):
             t_min = np.where(rate > 0, self.znear / np.where(rate > 0, rate, 1.0), 0.0)
             if self.zfar is None:
@@ -165,7 +159,7 @@ class Camera:
         """(N, 2) pixel coordinates (column, row; fractional, 0 at the image's top-left corner)
         of world points; points behind the camera give NaN."""
         p = as_float_rows("points", points)
-        c = p @ self._inv[:3, :3].T + self._inv[:3, 3]
+        c = transform_rows(p, self._inv[:3, :3]) + self._inv[:3, 3]
         z = -c[:, 2]
         with np.errstate(divide="ignore", invalid="ignore"):
             ty = math.tan(self.yfov / 2.0)
@@ -242,8 +236,8 @@ class Camera:
             width = int(round(height * ar)) if ar else int(round(height * 4 / 3))
         elif height is None:
             height = int(round(width / ar)) if ar else int(round(width * 3 / 4))
-        width = _positive_int("width", width)
-        height = _positive_int("height", height)
+        width = as_int_in_range("width", width, 1, 1 << 16)
+        height = as_int_in_range("height", height, 1, 1 << 16)
         if ar and abs(ar - width / height) > 0.01 * ar:
             raise ValueError(f"width: {width}x{height} disagrees with the camera's aspectRatio {ar} "
                              "(vlfgl cameras have square pixels)")
@@ -291,8 +285,8 @@ def frame_bounds(bounds, yfov=math.radians(50.0), width=640, height=480,
     if not margin >= 1.0:
         raise ValueError(f"margin: expected >= 1, got {margin}")
     yfov = _yfov(yfov)
-    width = _positive_int("width", width)
-    height = _positive_int("height", height)
+    width = as_int_in_range("width", width, 1, 1 << 16)
+    height = as_int_in_range("height", height, 1, 1 << 16)
     up = _vec3("up", up)
     back = direction / n
     if np.linalg.norm(np.cross(up, back)) < 1e-9 * np.linalg.norm(up):

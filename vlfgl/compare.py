@@ -6,11 +6,12 @@ Metrics (all over the image of ``cam``):
 - ``depth_agreement``: the fraction of compared pixels whose depths agree.  Compared pixels are
   interior ones: hit by both renderers together with their whole 3x3 neighbourhood, and with no
   depth jump there.  With ``s`` the largest depth difference between the pixel and a 3x3
-  neighbour (in either image: the change of depth across one pixel, i.e. the pixel's world
-  footprint ``z * 2 tan(yfov/2) / H`` times the surface's depth slope), a pixel is a jump and
-  skipped when ``s > 0.05 z``; otherwise its depths agree when
-  ``|z_vlfgl - z_pyrender| <= 0.002 z_pyrender + s``.  The 0.2% covers the 24-bit depth buffer
-  and its interpolation; ``s`` covers a sub-pixel difference in where the two sampled.
+  neighbour (in either image): the change of depth across one pixel, i.e. the pixel's world
+  footprint ``z * 2 tan(yfov/2) / H`` times the surface's depth slope.  A pixel is a jump, and
+  skipped, when ``s > 0.05 z``; otherwise its depths agree when
+  ``|z_vlfgl - z_pyrender| <= 0.002 z_pyrender + 0.5 s``.  The 0.2% covers the 24-bit depth
+  buffer and its interpolation; ``0.5 s`` covers the two renderers sampling up to half a pixel
+  apart (pyrender's multisampled depth comes from an off-centre sample when ``msaa=True``).
 - ``psnr``: colour PSNR in dB over the whole image (``psnr_hit`` over the pixels both hit).
   Shading models differ (Blinn-Phong against pyrender's PBR), so PSNR is a report, not a test.
 
@@ -29,6 +30,7 @@ import numpy as np
 
 JUMP_REL = 0.05
 DEPTH_REL_TOL = 0.002
+FOOTPRINT_FRACTION = 0.5
 
 
 def _neighbourhood_max(a, fill):
@@ -70,7 +72,7 @@ def depth_metrics(depth, ref_depth) -> dict:
     jump = s > JUMP_REL * ref
     compared = interior & ~jump
     dz = np.abs(depth - ref)
-    agree = compared & (dz <= DEPTH_REL_TOL * ref + s)
+    agree = compared & (dz <= DEPTH_REL_TOL * ref + FOOTPRINT_FRACTION * s)
     rel = dz[both] / ref[both] if inter else np.zeros(0)
     n_cmp = int(compared.sum())
     return {

@@ -27,8 +27,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--no-shadows", dest="shadows", action="store_false", default=True,
                         help="no shadow rays")
     parser.add_argument("--reflections", type=int, default=2, help="mirror bounces (default 2)")
-    parser.add_argument("--ao", type=int, default=16,
-                        help="ambient-occlusion rays per pixel in the still (default 16; the "
+    parser.add_argument("--ao", type=int, default=8,
+                        help="ambient-occlusion rays per pixel in the still (default 8; the "
                              "animation uses none, to stay quick)")
     parser.add_argument("--detail", type=int, default=1, help="tessellation of the curved objects (default 1)")
     parser.add_argument("--no-progress", dest="progress", action="store_false", default=True,
@@ -44,7 +44,7 @@ def _check(args):
 
 
 def run_demo(out="vlfgl-demo", width=320, height=240, frames=24, fps=12.0, level=3, resolution=64,
-             backend="gl", shadows=True, reflections=2, ao=16, detail=1, progress=True) -> dict:
+             backend="gl", shadows=True, reflections=2, ao=8, detail=1, progress=True) -> dict:
     """Everything `vlfgl demo` does; returns the timings dict it writes to timings.json."""
     import imageio.v3 as iio
     from tqdm import tqdm

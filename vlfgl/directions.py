@@ -12,7 +12,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from ._validate import as_float_rows, as_positive_int
+from ._validate import as_float_rows, as_int_in_range
 
 MAX_LEVEL = 6
 
@@ -72,7 +72,7 @@ class DirectionSet:
     """L unit directions on a hemisphere from a subdivided tetrahedron, with O(1) nearest()."""
 
     def __init__(self, level: int = 3):
-        self.level = as_positive_int("level", level, 0, MAX_LEVEL)
+        self.level = as_int_in_range("level", level, 0, MAX_LEVEL)
         pts = _fold(_tetrahedron_points(self.level))
         keys = np.round(pts * 1e9).astype(np.int64)
         _, first = np.unique(keys, axis=0, return_index=True)

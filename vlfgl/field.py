@@ -18,7 +18,7 @@ import time
 
 import numpy as np
 
-from ._validate import as_positive_int, as_rays
+from ._validate import as_int_in_range, as_rays
 from .directions import DirectionSet
 from .frames import GridFrames, direction_bases
 from .hits import RayHits
@@ -42,7 +42,7 @@ class VisibilityField:
         if backend not in BACKENDS:
             raise ValueError(f"backend: expected one of {BACKENDS}, got {backend!r}")
         self.scene = scene
-        self.resolution = as_positive_int("resolution", resolution, 1, MAX_RESOLUTION)
+        self.resolution = as_int_in_range("resolution", resolution, 1, MAX_RESOLUTION)
         if directions is None:
             directions = DirectionSet(level)
         elif not isinstance(directions, DirectionSet):

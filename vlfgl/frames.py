@@ -12,6 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._linalg import transform_rows
+
 
 def direction_bases(vectors: np.ndarray) -> np.ndarray:
     """(L, 3, 3) orthonormal rows (e1, e2, v) for every direction v."""
@@ -64,7 +66,7 @@ class GridFrames:
 
     def project(self, l: int, points: np.ndarray) -> np.ndarray:
         """(P, 3) tile coordinates x, y and depth s of world points in direction l (for tests)."""
-        q = (points - self.centre) @ self.basis[l].T
+        q = transform_rows(points - self.centre, self.basis[l])
         q[:, 0] = (q[:, 0] - self.origin[l, 0]) * self.inv_size[l, 0]
         q[:, 1] = (q[:, 1] - self.origin[l, 1]) * self.inv_size[l, 1]
         return q

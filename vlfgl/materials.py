@@ -24,6 +24,7 @@ DEFAULT_SHININESS = 32.0
 # Faces whose three vertex normals all lie within this angle of the face normal are shaded
 # smoothly; others (box corners, cylinder rims: vertices shared across a hard edge) flat.
 SMOOTH_CREASE_DEG = 40.0
+FILTERS = ("trilinear", "bilinear", "nearest")
 
 
 @dataclass(frozen=True)
@@ -34,7 +35,8 @@ class Material:
     specular: Blinn-Phong specular weight in [0, 1].  shininess: Blinn-Phong exponent (> 0).
     reflectivity: mirror weight in [0, 1] (used when rendering with reflections > 0).
     smooth: interpolate vertex normals (True/False), or None for the crease-angle rule.
-    filter: texture filtering, "bilinear" or "nearest".
+    filter: texture filtering: "trilinear" (mipmapped, the default, as OpenGL's
+    LINEAR_MIPMAP_LINEAR), "bilinear" or "nearest" (both from the full-size texture only).
     """
 
     color: tuple | None = None
@@ -59,8 +61,8 @@ class Material:
             if not (v > 0 and math.isfinite(v)):
                 raise ValueError(f"shininess: expected a positive number, got {self.shininess!r}")
             object.__setattr__(self, "shininess", v)
-        if self.filter is not None and self.filter not in ("bilinear", "nearest"):
-            raise ValueError(f"filter: expected 'bilinear' or 'nearest', got {self.filter!r}")
+        if self.filter is not None and self.filter not in FILTERS:
+            raise ValueError(f"filter: expected one of {FILTERS}, got {self.filter!r}")
 
     def merged(self, other: "Material | None") -> "Material":
         """This material with the fields ``other`` sets replacing ours."""
@@ -93,9 +95,18 @@ def linear_to_srgb(c):
     return np.where(c <= 0.0031308, c * 12.92, 1.055 * np.power(c, 1.0 / 2.4) - 0.055).astype(np.float32)
 
 
+_SRGB8_TO_LINEAR = srgb_to_linear(np.arange(256) / 255.0)
+_LUT_SIZE = 1 << 16
+_SRGB8_LUT = np.round(linear_to_srgb(np.arange(_LUT_SIZE, dtype=np.float64) / (_LUT_SIZE - 1)) * 255.0).astype(np.uint8)
+
+
 def encode_srgb8(linear) -> np.ndarray:
-    """Linear RGB floats to sRGB-encoded uint8 (what a PNG viewer expects)."""
-    return np.round(linear_to_srgb(linear) * 255.0).astype(np.uint8)
+    """Linear RGB floats (clipped to [0, 1]) to sRGB-encoded uint8, what a PNG viewer expects.
+
+    Through a 65536-entry table: exact to the uint8 step (the table's linear spacing is far
+    finer than one sRGB step even at the dark end) and several times faster than the power."""
+    x = np.clip(np.nan_to_num(np.asarray(linear, dtype=np.float32), nan=0.0), 0.0, 1.0)
+    return _SRGB8_LUT[np.rint(x * (_LUT_SIZE - 1)).astype(np.int64)]
 
 
 # -- textures -------------------------------------------------------------------------------------
@@ -109,6 +120,8 @@ def texture_to_linear(image) -> np.ndarray:
     if arr.ndim != 3 or arr.shape[2] < 3 or arr.shape[0] == 0 or arr.shape[1] == 0:
         raise ValueError(f"image: expected (h, w, 3) pixels, got shape {arr.shape}")
     arr = arr[:, :, :3]
+    if arr.dtype == np.uint8:
+        return _SRGB8_TO_LINEAR[arr]            # a table lookup: 2048^2 textures are common
     if np.issubdtype(arr.dtype, np.integer):
         arr = arr.astype(np.float32) / 255.0
     return srgb_to_linear(arr)
@@ -135,7 +148,8 @@ def sample_texture(texture, uv, filter: str = "bilinear") -> np.ndarray:
         row = np.floor((1.0 - uv[:, 1]) * h).astype(np.int64) % h
         return tex[row, col]
     if filter != "bilinear":
-        raise ValueError(f"filter: expected 'bilinear' or 'nearest', got {filter!r}")
+        raise ValueError(f"filter: expected 'bilinear' or 'nearest' (use sample_mipmapped for "
+                         f"'trilinear'), got {filter!r}")
     x = uv[:, 0] * w - 0.5
     y = (1.0 - uv[:, 1]) * h - 0.5
     x0 = np.floor(x)
@@ -149,6 +163,53 @@ def sample_texture(texture, uv, filter: str = "bilinear") -> np.ndarray:
     top = tex[r0, c0] * (1 - fx) + tex[r0, c1] * fx
     bot = tex[r1, c0] * (1 - fx) + tex[r1, c1] * fx
     return top * (1 - fy) + bot * fy
+
+
+def mip_pyramid(texture) -> list:
+    """[texture, texture halved, ...] down to 1x1, each level the 2x2 box average of the one
+    before (an odd row or column is folded into its neighbour's average by edge padding)."""
+    levels = [np.asarray(texture, dtype=np.float32)]
+    while max(levels[-1].shape[:2]) > 1:
+        t = levels[-1]
+        h, w = t.shape[:2]
+        if h % 2 and h > 1:
+            t = np.concatenate([t, t[-1:]], axis=0)
+        if w % 2 and w > 1:
+            t = np.concatenate([t, t[:, -1:]], axis=1)
+        h2, w2 = max(1, t.shape[0] // 2), max(1, t.shape[1] // 2)
+        fy, fx = t.shape[0] // h2, t.shape[1] // w2
+        levels.append(t.reshape(h2, fy, w2, fx, -1).mean(axis=(1, 3)).astype(np.float32))
+    return levels
+
+
+def sample_mipmapped(mips, uv, lod) -> np.ndarray:
+    """Trilinear sampling: bilinear in the two mip levels around ``lod`` (N,) (0 = full size,
+    each +1 halves the resolution), blended linearly, as OpenGL's LINEAR_MIPMAP_LINEAR."""
+    uv = np.asarray(uv, dtype=np.float64)
+    lod = np.clip(np.nan_to_num(np.asarray(lod, dtype=np.float64), nan=0.0), 0.0, len(mips) - 1)
+    lo = np.floor(lod).astype(np.int64)
+    frac = (lod - lo).astype(np.float32)[:, None]
+    out = np.empty((len(uv), mips[0].shape[2]), np.float32)
+    for level in np.unique(lo):
+        rows = np.flatnonzero(lo == level)
+        a = sample_texture(mips[level], uv[rows], "bilinear")
+        if level + 1 < len(mips):
+            b = sample_texture(mips[level + 1], uv[rows], "bilinear")
+            a = a * (1 - frac[rows]) + b * frac[rows]
+        out[rows] = a
+    return out
+
+
+def texel_density(vertices, faces, uv, shape) -> np.ndarray:
+    """(F,) texels per unit length on each face: sqrt(texel area / surface area)."""
+    tri = vertices[faces]
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    t = uv[faces] * np.array([shape[1], shape[0]], float)
+    e1, e2 = t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]
+    uv_area = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        d = np.sqrt(np.where(area > 0, uv_area / area, 0.0))
+    return np.nan_to_num(d, nan=0.0, posinf=0.0)
 
 
 # -- per-mesh surface data ------------------------------------------------------------------------
@@ -168,7 +229,9 @@ class MeshSurface:
     specular: float = DEFAULT_SPECULAR
     shininess: float = DEFAULT_SHININESS
     reflectivity: float = 0.0
-    filter: str = "bilinear"
+    filter: str = "trilinear"
+    mips: list | None = None                 # [texture, half size, ...] down to 1x1 (box filtered)
+    texel_density: np.ndarray | None = None  # (F,) texels per local length unit, per face
 
 
 def _color_rows(colors) -> np.ndarray:
@@ -179,12 +242,16 @@ def _color_rows(colors) -> np.ndarray:
 
 
 def _material_from_source(source):
-    """Base colour, specular, shininess from a trimesh material (SimpleMaterial or PBRMaterial)."""
+    """Base colour, texture, specular, shininess from a trimesh material (PBR or Simple).
+
+    The highlight follows the material's roughness as pyrender reads it: a PBRMaterial's
+    roughnessFactor (glTF's default 1 when absent); for a SimpleMaterial (OBJ/MTL) pyrender's
+    roughness = (2 / (Ns + 2)) ** 0.25 from the glossiness Ns.
+    """
     base = np.ones(3)
     image = None
-    specular, shininess = DEFAULT_SPECULAR, DEFAULT_SHININESS
     if source is None:
-        return base, image, specular, shininess
+        return base, image, DEFAULT_SPECULAR, DEFAULT_SHININESS
     factor = getattr(source, "baseColorFactor", None)
     if factor is None:
         factor = getattr(source, "diffuse", None)
@@ -194,13 +261,21 @@ def _material_from_source(source):
     image = getattr(source, "baseColorTexture", None)
     if image is None:
         image = getattr(source, "image", None)
-    rough = getattr(source, "roughnessFactor", None)
-    if rough is not None:
-        # A rough PBR surface has a weak, wide highlight; map roughness to Blinn-Phong.
-        r = float(np.clip(rough, 0.05, 1.0))
-        shininess = max(2.0, 2.0 / (r ** 4) - 2.0)
-        specular = 0.04 + 0.2 * (1.0 - r)
+    if hasattr(source, "roughnessFactor"):
+        rough = 1.0 if source.roughnessFactor is None else float(source.roughnessFactor)
+    else:
+        ns = getattr(source, "glossiness", None)
+        ns = 1.0 if ns is None else float(np.ravel(ns)[0])
+        rough = (2.0 / (max(ns, 0.0) + 2.0)) ** 0.25
+    specular, shininess = roughness_to_phong(rough)
     return base, image, specular, shininess
+
+
+def roughness_to_phong(roughness: float):
+    """(specular weight, Blinn-Phong exponent) looking about like a PBR roughness: rough
+    surfaces get a weak, wide highlight, smooth ones a strong, tight one."""
+    r = float(np.clip(roughness, 0.05, 1.0))
+    return 0.04 + 0.3 * (1.0 - r), max(2.0, 2.0 / r ** 4 - 2.0)
 
 
 def build_surface(record) -> MeshSurface:
@@ -227,6 +302,8 @@ def build_surface(record) -> MeshSurface:
             surf.kind = "texture"
             surf.uv = np.ascontiguousarray(np.asarray(uv, dtype=np.float64)[:, :2])
             surf.texture = texture_to_linear(image)
+            surf.mips = mip_pyramid(surf.texture)
+            surf.texel_density = texel_density(record.vertices, faces, surf.uv, surf.texture.shape)
     if same_topology:
         try:
             vn = np.asarray(src.vertex_normals, dtype=np.float64)
@@ -287,7 +364,15 @@ def mesh_surface(scene, mesh_id) -> MeshSurface:
     key = int(mesh_id)
     entry = table.get(key)
     if entry is None or entry[0] is not rec.source or entry[1] is not rec.faces:
-        entry = (rec.source, rec.faces, build_surface(rec))
+        surf = None
+        if rec.source is not None:
+            # glTF scenes instance one geometry at several nodes (a truck's wheels): meshes of
+            # one source share its surface (textures and mipmaps decoded once).
+            for other in table.values():
+                if other[0] is rec.source and np.array_equal(other[1], rec.faces):
+                    surf = other[2]
+                    break
+        entry = (rec.source, rec.faces, surf if surf is not None else build_surface(rec))
         table[key] = entry
     return entry[2]
 
@@ -316,8 +401,16 @@ class SurfaceSample:
     normal: np.ndarray        # (N, 3) float64 unit shading normal, world space
 
 
-def surface_at(scene, mesh_id, prim_id, uv, geometric_normal, overrides=None) -> SurfaceSample:
-    """Shading inputs at N hits (all hits, mesh_id >= 0).  One vectorised pass per mesh."""
+def surface_at(scene, mesh_id, prim_id, uv, geometric_normal, overrides=None, footprint=None,
+               cos_view=None) -> SurfaceSample:
+    """Shading inputs at N hits (all hits, mesh_id >= 0).  One vectorised pass per mesh.
+
+    geometric_normal: (N, 3) unit world normals, already turned towards the viewer.
+    footprint: (N,) world width of the ray's pixel at the hit (distance travelled times the
+    pixel's angle), and cos_view (N,) |cos| of the viewing angle there: with both, textures are
+    mip-mapped (the level where one texel covers the pixel's footprint stretched by 1/cos, as
+    OpenGL picks it); without, the full-size texture is filtered.
+    """
     mesh_id = np.asarray(mesh_id)
     prim_id = np.asarray(prim_id)
     uv = np.asarray(uv, dtype=np.float64)
@@ -350,7 +443,19 @@ def surface_at(scene, mesh_id, prim_id, uv, geometric_normal, overrides=None) ->
         elif surf.kind == "texture":
             tuv = surf.uv
             t = tuv[corners[:, 0]] * w0 + tuv[corners[:, 1]] * w1 + tuv[corners[:, 2]] * w2
-            a = sample_texture(surf.texture, t, mat.filter or surf.filter) * surf.base.astype(np.float32)
+            filt = mat.filter or surf.filter
+            if filt == "trilinear" and footprint is not None:
+                pose = scene.mesh(int(mid)).pose
+                # Texels per world unit: the local density over the pose's (mean) scale.
+                scale = abs(np.linalg.det(pose[:3, :3])) ** (1.0 / 3.0) or 1.0
+                cosv = np.maximum(np.asarray(cos_view)[rows], 0.05) if cos_view is not None else 1.0
+                texels = np.asarray(footprint)[rows] / cosv * surf.texel_density[f] / scale
+                with np.errstate(divide="ignore"):
+                    lod = np.log2(np.maximum(texels, 1e-12))
+                a = sample_mipmapped(surf.mips, t, lod)
+            else:
+                a = sample_texture(surf.texture, t, "nearest" if filt == "nearest" else "bilinear")
+            a = a * surf.base.astype(np.float32)
         else:
             a = np.broadcast_to(surf.base.astype(np.float32), (len(rows), 3))
         albedo[rows] = a
@@ -365,7 +470,7 @@ def surface_at(scene, mesh_id, prim_id, uv, geometric_normal, overrides=None) ->
             ln = (vn[c[:, 0]] * w0[smooth] + vn[c[:, 1]] * w1[smooth] + vn[c[:, 2]] * w2[smooth])
             pose = scene.mesh(int(mid)).pose
             # Normals transform by the inverse transpose (poses may scale).
-            wn = ln @ np.linalg.inv(pose[:3, :3])
+            wn = np.einsum("ij,jk->ik", ln, np.linalg.inv(pose[:3, :3]))
             length = np.linalg.norm(wn, axis=1, keepdims=True)
             ok = length[:, 0] > 1e-12
             wn = wn / np.where(ok[:, None], length, 1.0)

@@ -13,7 +13,9 @@ renderers sample the same thing:
   pixel centre where vlfgl's primary rays go, so silhouettes would shift by a fraction of a pixel;
 - each mesh is split into the faces vlfgl shades with interpolated vertex normals and those it
   shades flat (the crease-angle rule of vlfgl.materials), so shading matches too;
-- meshes without visuals, and meshes with a colour override, get vlfgl's colour.
+- meshes without visuals, and meshes with a colour override, get vlfgl's colour;
+- the caller's EGL context (vlfgl's GL backend) survives pyrender's (see
+  ``_keep_callers_egl_context``).
 """
 from __future__ import annotations
 
@@ -51,6 +53,26 @@ def _single_sample(pyrender, enabled: bool):
         yield
     finally:
         prr.glRenderbufferStorageMultisample = original
+
+
+@contextlib.contextmanager
+def _keep_callers_egl_context():
+    """Keep other EGL contexts of this process alive across a pyrender render.
+
+    pyrender's delete calls eglTerminate on the device display, which is the very display (EGL
+    hands out one handle per device) that vlfgl's GL tiler uses: terminating it destroys that
+    context too. So while pyrender runs, eglTerminate does nothing (the display stays
+    initialised). The tiler makes its own context current before each pass, so nothing needs
+    restoring afterwards.
+    """
+    from OpenGL import EGL
+
+    original = EGL.eglTerminate
+    EGL.eglTerminate = lambda display: True
+    try:
+        yield
+    finally:
+        EGL.eglTerminate = original
 
 
 def _pose_looking_along(direction):
@@ -93,16 +115,23 @@ def _pyrender_mesh(pyrender, scene, mid, overrides):
             roughnessFactor=_roughness(shininess), doubleSided=True)
     if surf.kind == "face":
         # pyrender cannot interpolate normals on a face-coloured mesh.
-        return pyrender.Mesh.from_trimesh(tm, material=material, smooth=False)
-    smooth = surf.smooth_faces if mat.smooth is None else np.full(len(rec.faces), bool(mat.smooth))
-    if smooth.all() or not smooth.any():
-        return pyrender.Mesh.from_trimesh(tm, material=material, smooth=bool(smooth.all()))
-    parts = []
-    for flag in (True, False):
-        sub = tm.submesh([np.flatnonzero(smooth == flag)], append=True)
-        part = pyrender.Mesh.from_trimesh(sub, material=material, smooth=flag)
-        parts.extend(part.primitives)
-    return pyrender.Mesh(primitives=parts)
+        mesh = pyrender.Mesh.from_trimesh(tm, material=material, smooth=False)
+    else:
+        smooth = surf.smooth_faces if mat.smooth is None else np.full(len(rec.faces), bool(mat.smooth))
+        if smooth.all() or not smooth.any():
+            mesh = pyrender.Mesh.from_trimesh(tm, material=material, smooth=bool(smooth.all()))
+        else:
+            parts = []
+            for flag in (True, False):
+                sub = tm.submesh([np.flatnonzero(smooth == flag)], append=True)
+                parts.extend(pyrender.Mesh.from_trimesh(sub, material=material, smooth=flag).primitives)
+            mesh = pyrender.Mesh(primitives=parts)
+    if material is None and isinstance(getattr(tm.visual, "material", None), trimesh.visual.material.SimpleMaterial):
+        # OBJ/MTL materials have no metalness, but pyrender's converter leaves its default
+        # metallicFactor of 1, which turns them into dark metal; vlfgl shades them as dielectrics.
+        for prim in mesh.primitives:
+            prim.material.metallicFactor = 0.0
+    return mesh
 
 
 def build_pyrender_scene(scene, cam: Camera, lights=None, background=(0.0, 0.0, 0.0), materials=None):
@@ -149,7 +178,7 @@ def render_reference(scene, cam: Camera, lights=None, width=None, height=None, *
     pyrender = _pyrender()
     pr = build_pyrender_scene(scene, cam, lights, background, materials)
     flags = pyrender.RenderFlags.SKIP_CULL_FACES
-    with _single_sample(pyrender, not msaa):
+    with _single_sample(pyrender, not msaa), _keep_callers_egl_context():
         renderer = pyrender.OffscreenRenderer(cam.width, cam.height)
         try:
             color, depth = renderer.render(pr, flags=flags)

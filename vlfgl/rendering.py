@@ -131,8 +131,11 @@ class RenderResult:
 
 
 class _Clock:
+    STAGES = ("rays", "trace", "materials", "shadow", "ao", "shade", "encode")
+
     def __init__(self):
-        self.t = {}
+        # Every stage is listed, 0.0 when it did not run, so reports have the same keys.
+        self.t = dict.fromkeys(self.STAGES, 0.0)
 
     def add(self, key, seconds):
         self.t[key] = self.t.get(key, 0.0) + seconds
@@ -201,6 +204,7 @@ class _Tracer:
         self.clock = clock
         self.rng = rng
         self.rays = {"primary": 0, "shadow": 0, "ao": 0, "reflection": 0}
+        self.pixel_angle = 0.0
 
     def trace(self, origins, dirs, t_min, t_max, kind):
         self.rays[kind] += len(origins)
@@ -210,8 +214,11 @@ class _Tracer:
         self.rays[kind] += len(origins)
         return _timed(self.clock, kind, self.field.occluded, origins, dirs, t_max=t_max)
 
-    def shade(self, origins, dirs, hits, depth_left, primary=False):
-        """Linear colour (N, 3) for rays (unit dirs) and their hits; recursion for mirrors."""
+    def shade(self, origins, dirs, hits, depth_left, primary=False, travelled=None):
+        """Linear colour (N, 3) for rays (unit dirs) and their hits; recursion for mirrors.
+
+        travelled: (N,) distance each ray's path covered before its origin (0 for camera
+        rays); with the pixel angle it sizes the ray's footprint for texture filtering."""
         n = len(origins)
         out = np.empty((n, 3), np.float64)
         hit = np.isfinite(hits.t)
@@ -224,8 +231,10 @@ class _Tracer:
         t0 = time.perf_counter()
         ng = hits.normal[idx].astype(np.float64)
         ng *= np.where(_dot(ng, d) > 0, -1.0, 1.0)[:, None]  # double-sided: face the viewer
+        dist = hits.t[idx] + (0.0 if travelled is None else travelled[idx])
         surf = surface_at(self.scene, hits.mesh_id[idx], hits.prim_id[idx], hits.uv[idx], ng,
-                          self.materials)
+                          self.materials, footprint=dist * self.pixel_angle,
+                          cos_view=np.abs(_dot(ng, d)))
         self.clock.add("materials", time.perf_counter() - t0)
         nrm = surf.normal
         albedo = surf.albedo.astype(np.float64)
@@ -241,7 +250,9 @@ class _Tracer:
             ao = np.ones(len(idx))
             if primary and self.ao_samples > 0:
                 ao = self.ambient_occlusion(origin_off, ng)
+            t0 = time.perf_counter()
             color += albedo * ambient * ao[:, None]
+            self.clock.add("shade", time.perf_counter() - t0)
 
         for light in self.lights:
             if isinstance(light, AmbientLight):
@@ -249,10 +260,10 @@ class _Tracer:
             t0 = time.perf_counter()
             if isinstance(light, PointLight):
                 to_l = light.position - p
-                dist = np.linalg.norm(to_l, axis=1)
-                L = to_l / np.maximum(dist, 1e-300)[:, None]
-                irr = light.intensity / np.maximum(dist, 1e-300) ** 2
-                t_max = np.maximum(dist - 2.0 * self.eps, 0.0)
+                d_light = np.linalg.norm(to_l, axis=1)
+                L = to_l / np.maximum(d_light, 1e-300)[:, None]
+                irr = light.intensity / np.maximum(d_light, 1e-300) ** 2
+                t_max = np.maximum(d_light - 2.0 * self.eps, 0.0)
             else:
                 L = np.broadcast_to(-light.direction, p.shape)
                 irr = np.full(len(idx), light.intensity)
@@ -290,20 +301,27 @@ class _Tracer:
             rd = _normalize(rd)
             ro = origin_off[ri]
             rh = self.trace(ro, rd, 0.0, np.inf, "reflection")
-            rc, _ = self.shade(ro, rd, rh, depth_left - 1)
+            rc, _ = self.shade(ro, rd, rh, depth_left - 1, travelled=dist[ri])
             k = refl[ri, None]
             color[ri] = (1.0 - k) * color[ri] + k * rc
         out[idx] = color
         return out, nrm
 
-    def ambient_occlusion(self, origins, normals):
+    def ambient_occlusion(self, origins, normals, max_rays=1 << 20):
+        """Unoccluded fraction (N,) of ``ao_samples`` cosine-weighted rays per point, traced in
+        batches of at most ``max_rays`` rays to bound memory at large sizes."""
         k = self.ao_samples
-        t0 = time.perf_counter()
-        dirs = cosine_hemisphere(normals, k, self.rng)
-        o = np.repeat(origins, k, axis=0)
-        self.clock.add("ao", time.perf_counter() - t0)
-        occ = self.occluded(o, dirs, self.ao_distance, "ao")
-        return 1.0 - occ.reshape(-1, k).mean(axis=1)
+        out = np.empty(len(origins))
+        step = max(1, max_rays // k)
+        for s in range(0, len(origins), step):
+            e = min(s + step, len(origins))
+            t0 = time.perf_counter()
+            dirs = cosine_hemisphere(normals[s:e], k, self.rng)
+            o = np.repeat(origins[s:e], k, axis=0)
+            self.clock.add("ao", time.perf_counter() - t0)
+            occ = self.occluded(o, dirs, self.ao_distance, "ao")
+            out[s:e] = 1.0 - occ.reshape(-1, k).mean(axis=1)
+        return out
 
 
 def render(field, cam: Camera, lights=None, shadows: bool = True, reflections: int = 0,
@@ -358,6 +376,7 @@ def render(field, cam: Camera, lights=None, shadows: bool = True, reflections: i
     tracer = _Tracer(field, lights, bool(shadows), int(ao_samples), ao_dist, eps,
                      srgb_to_linear(bg_disp).astype(np.float64), materials, clock,
                      np.random.default_rng(seed))
+    tracer.pixel_angle = 2.0 * math.tan(cam.yfov / 2.0) / cam.height
     hits = tracer.trace(origins, dirs, t_min, t_max, "primary")
     linear, nrm = tracer.shade(origins, dirs, hits, int(reflections), primary=True)
 

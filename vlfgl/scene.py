@@ -10,6 +10,7 @@ from dataclasses import dataclass, field as dc_field
 
 import numpy as np
 
+from ._linalg import transform_rows
 from ._validate import as_faces, as_float_rows, as_pose
 
 
@@ -29,7 +30,7 @@ class MeshRecord:
         """(F, 3, 3) float64 corners of every face at the current pose."""
         if self.world_cache is not None and self.world_cache[0] is self.pose:
             return self.world_cache[1]
-        v = self.vertices @ self.pose[:3, :3].T + self.pose[:3, 3]
+        v = transform_rows(self.vertices, self.pose[:3, :3]) + self.pose[:3, 3]
         tris = np.ascontiguousarray(v[self.faces])
         self.world_cache = (self.pose, tris)
         return tris

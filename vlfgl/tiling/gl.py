@@ -13,6 +13,7 @@ until the field is closed.
 """
 from __future__ import annotations
 
+import functools
 import re
 import time
 from importlib import resources
@@ -96,6 +97,16 @@ def _pairs_to_csr(pairs, n_tiles, offsets, ids):
             ids[y] = v
 
 
+def _with_context_current(method):
+    """Run a GL method with this tiler's context current: another GL user in the process
+    (pyrender, a window) may have made its own current, or torn its display down, since."""
+    @functools.wraps(method)
+    def wrapper(self, *args, **kwargs):
+        with self.ctx:
+            return method(self, *args, **kwargs)
+    return wrapper
+
+
 class GLTiler:
     """Rasterise triangles into the tile grids of all directions."""
 
@@ -111,6 +122,7 @@ class GLTiler:
         self._dyn = None
 
     # -- public interface (same as CpuTiler) ---------------------------------------------------
+    @_with_context_current
     def tile(self, tris, frames: GridFrames, what="static", progress=False):
         rel = np.ascontiguousarray(tris.reshape(-1, 9) - np.tile(frames.centre, 3), np.float32)
         pose_of = np.zeros(len(tris), np.uint32)
@@ -124,6 +136,7 @@ class GLTiler:
             for b in buffers.values():
                 b.release()
 
+    @_with_context_current
     def tile_dynamic(self, scene, frames: GridFrames):
         """Dynamic meshes: corners uploaded once, only poses change between updates."""
         recs = [(i, m) for i, m in enumerate(scene.meshes) if m.dynamic]
@@ -151,8 +164,9 @@ class GLTiler:
 
     def release_dynamic(self):
         if self._dyn is not None:
-            for b in self._dyn["buffers"].values():
-                b.release()
+            with self.ctx:
+                for b in self._dyn["buffers"].values():
+                    b.release()
             self._dyn = None
 
     def close(self):

@@ -1,0 +1,89 @@
+"""`vlfgl render`, `vlfgl demo` and `vlfgl compare` run headless and write real pictures."""
+import json
+import os
+from pathlib import Path
+
+import imageio.v3 as iio
+import numpy as np
+import pytest
+
+from vlfgl.cli import main
+
+# Small and quick everywhere: exactness does not depend on the field's size.
+FIELD = ["--backend", "cpu", "--level", "2", "--resolution", "32"]
+
+
+def _scenes_dir() -> Path:
+    return Path(os.environ.get("VLFGL_SCENES") or Path(__file__).resolve().parents[1].parent / "shared" / "scenes")
+
+
+def _assert_picture(path, shape=None, needs_background=False):
+    img = iio.imread(path)
+    if shape is not None:
+        assert img.shape[:2] == shape
+    assert img.ndim == 3 and img.dtype == np.uint8
+    lit = img.reshape(-1, img.shape[-1])[:, :3].astype(int).sum(axis=1) > 30
+    assert lit.mean() > 0.05, f"{path}: nearly blank"
+    assert img.std() > 10, f"{path}: flat"
+    if needs_background:
+        assert (~lit).mean() > 0.05, f"{path}: the object fills the frame, framing is off"
+    return img
+
+
+@pytest.mark.parametrize("name", ["Duck.glb", "fuze.obj", "teapot.stl", "bunny.ply", "CesiumMilkTruck.glb"])
+def test_render_files(name, tmp_path):
+    path = _scenes_dir() / name
+    if not path.is_file():
+        pytest.skip(f"{path} is absent (the shared test scenes are not checked out)")
+    out = tmp_path / "img.png"
+    assert main(["render", str(path), "--out", str(out), "--width", "64", "--height", "48", *FIELD]) == 0
+    _assert_picture(out, (48, 64), needs_background=True)
+
+
+def test_render_builtin_with_options(tmp_path, capsys):
+    out = tmp_path / "sub" / "room.png"
+    depth = tmp_path / "depth.png"
+    rc = main(["render", "builtin", "--out", str(out), "--width", "80", "--height", "60",
+               "--reflections", "1", "--ao", "4", "--depth-out", str(depth), *FIELD])
+    assert rc == 0
+    img = _assert_picture(out, (60, 80))
+    _assert_picture(depth, (60, 80))
+    assert "triangles" in capsys.readouterr().out
+    # --eye/--target move the camera: a different picture.
+    out2 = tmp_path / "room2.png"
+    assert main(["render", "builtin", "--out", str(out2), "--width", "80", "--height", "60",
+                 "--eye", "3", "2", "3", "--target", "-2", "1", "-3", "--no-shadows", *FIELD]) == 0
+    assert not np.array_equal(iio.imread(out2), img)
+
+
+def test_render_rejects_a_missing_file(tmp_path):
+    with pytest.raises(ValueError, match="scene"):
+        main(["render", str(tmp_path / "nope.glb"), "--out", str(tmp_path / "x.png"), *FIELD])
+
+
+def test_demo_writes_still_animation_and_timings(tmp_path, capsys):
+    out = tmp_path / "demo"
+    rc = main(["demo", "--out", str(out), "--width", "64", "--height", "48", "--frames", "3",
+               "--ao", "4", "--no-progress", *FIELD])
+    assert rc == 0
+    _assert_picture(out / "still.png", (48, 64))
+    _assert_picture(out / "depth_normal.png", (48, 128))
+    frames = iio.imread(out / "animation.gif", index=None)
+    assert frames.shape[0] == 3 and frames.shape[1:3] == (48, 64)
+    # The dynamic objects move: consecutive frames differ.
+    assert not np.array_equal(frames[0], frames[1]) and not np.array_equal(frames[1], frames[2])
+    t = json.loads((out / "timings.json").read_text())
+    assert t["frames"] == 3 and len(t["frames_detail"]) == 3 and t["build_seconds"] > 0
+    assert {"update", "trace", "shadow", "shade"} <= set(t["frame_mean"])
+    assert t["field"].get("backend") == "cpu"
+    assert "vlfgl demo" in capsys.readouterr().out
+
+
+def test_compare_cli_builtin(tmp_path, capsys):
+    out = tmp_path / "cmp"
+    assert main(["compare", "builtin", "--out", str(out), "--width", "64", "--height", "48", *FIELD]) == 0
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["mask_iou"] == 1.0 and m["depth_agreement"] >= 0.99
+    sbs = iio.imread(out / "side_by_side.png")
+    assert sbs.shape[:2] == (48, 192)
+    assert "mask IoU" in capsys.readouterr().out

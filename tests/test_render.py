@@ -1,0 +1,343 @@
+"""The renderer on small procedural scenes whose right answer is known: depth, shading units,
+shadows, mirrors, ambient occlusion, face/vertex colours, textures (tiny known ones and the
+real files' texels), dynamic updates, bad input."""
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+from PIL import Image
+
+from vlfgl import Scene, VisibilityField
+from vlfgl.camera import Camera
+from vlfgl.materials import (Material, encode_srgb8, mesh_surface, mip_pyramid, sample_texture,
+                             set_material)
+from vlfgl.rendering import AmbientLight, DirectionalLight, PointLight, render
+
+
+def _scenes_dir() -> Path:
+    return Path(os.environ.get("VLFGL_SCENES") or Path(__file__).resolve().parents[1].parent / "shared" / "scenes")
+
+
+def _field(scene):
+    # Small direction set and tile grid: exact either way, and quick to build in tests.
+    return VisibilityField(scene, level=2, resolution=32, backend="cpu")
+
+
+def _quad(corners):
+    return trimesh.Trimesh(np.asarray(corners, float), [[0, 1, 2], [0, 2, 3]], process=False)
+
+
+def _floor(half=2.0, y=0.0):
+    return _quad([[-half, y, half], [half, y, half], [half, y, -half], [-half, y, -half]])
+
+
+def _px(img, cam, point):
+    col, row = cam.project(np.asarray([point], float))[0]
+    return img[int(row), int(col)].astype(int)
+
+
+def test_depth_of_a_plane_and_misses():
+    scene = Scene()
+    scene.add(_quad([[-1, -1, -3], [1, -1, -3], [1, 1, -3], [-1, 1, -3]]))
+    cam = Camera(math.radians(90), 40, 30, np.eye(4))
+    img = render(_field(scene), cam, lights=[AmbientLight(intensity=1.0)])
+    assert img.color.shape == (30, 40, 3) and img.color.dtype == np.uint8
+    assert img.depth.shape == (30, 40) and img.depth.dtype == np.float32
+    # The quad spans |x|, |y| <= 1 at depth 3, i.e. tan = 1/3 of the half-field (tan 45 deg = 1).
+    o, d = cam.generate_rays()
+    hit = (np.abs(d[:, 0] / -d[:, 2]) < 1 / 3) & (np.abs(d[:, 1] / -d[:, 2]) < 1 / 3)
+    assert np.array_equal(img.mask.ravel(), hit)
+    assert np.allclose(img.depth.ravel()[hit], 3.0, rtol=1e-6)
+    assert np.all(img.depth.ravel()[~hit] == 0)
+    assert np.all(img.color.reshape(-1, 3)[~hit] == 0)          # default black background
+    assert {"trace", "shade", "total"} <= set(img.timings)
+
+
+def test_lambert_units_match_pyrender_convention():
+    # A white-ish plane facing a directional light of irradiance pi: radiance = albedo exactly.
+    scene = Scene()
+    mid = scene.add(_quad([[-5, -5, -2], [5, -5, -2], [5, 5, -2], [-5, 5, -2]]))
+    cam = Camera(math.radians(40), 8, 6, np.eye(4))
+    mats = {mid: Material(color=(0.5, 0.25, 0.1), specular=0.0)}
+    img = render(_field(scene), cam, lights=[DirectionalLight((0, 0, -1), intensity=math.pi)],
+                 materials=mats)
+    want = encode_srgb8(np.array([0.5, 0.25, 0.1]))
+    assert np.all(np.abs(img.color.reshape(-1, 3).astype(int) - want) <= 1)
+    # Tilting the light by 60 degrees halves the irradiance.
+    tilt = (0, -math.sin(math.radians(60)), -math.cos(math.radians(60)))
+    img2 = render(_field(scene), cam, lights=[DirectionalLight(tilt, intensity=math.pi)], materials=mats)
+    want2 = encode_srgb8(np.array([0.25, 0.125, 0.05]))
+    assert np.all(np.abs(img2.color.reshape(-1, 3).astype(int) - want2) <= 1)
+
+
+def _shadow_scene():
+    scene = Scene()
+    scene.add(_floor())
+    box = trimesh.creation.box((0.5, 0.5, 0.5))
+    box.apply_translation((0, 0.75, 0))
+    scene.add(box)
+    cam = Camera.look_at((0, 5, 4), (0, 0, 0), (0, 1, 0), math.radians(50), 96, 72)
+    return scene, cam
+
+
+def test_shadowed_point_is_darker_than_a_lit_one():
+    scene, cam = _shadow_scene()
+    field = _field(scene)
+    lights = [PointLight((0, 3, 0), intensity=30.0)]
+    on = render(field, cam, lights=lights, shadows=True).color
+    off = render(field, cam, lights=lights, shadows=False).color
+    under, beside = (0.0, 0.0, 0.0), (1.2, 0.0, 0.0)
+    assert _px(on, cam, beside).sum() > 150
+    assert _px(on, cam, under).sum() == 0            # no ambient: a shadow is black
+    # Without shadow rays the point under the box is the brighter one (nearer the light), so
+    # the darkness above comes from the shadow ray alone.
+    assert _px(off, cam, under).sum() > _px(off, cam, beside).sum()
+    assert np.array_equal(_px(on, cam, beside), _px(off, cam, beside))
+
+
+def test_mirror_shows_what_is_in_front_of_it():
+    scene = Scene()
+    mirror = scene.add(_quad([[-2, -2, -2], [2, -2, -2], [2, 2, -2], [-2, 2, -2]]))
+    ball = trimesh.creation.icosphere(subdivisions=2, radius=0.6)
+    ball.apply_translation((0, 0, 3.0))              # behind the camera: never seen directly
+    red = scene.add(ball)
+    set_material(scene, mirror, color=(0.3, 0.3, 0.3), reflectivity=1.0, specular=0.0)
+    set_material(scene, red, color=(0.9, 0.05, 0.05))
+    cam = Camera(math.radians(40), 48, 36, Camera.look_at((0, 0, 1.5), (0, 0, -2)).pose)
+    field = _field(scene)
+    lights = [AmbientLight(intensity=1.0)]
+    direct = render(field, cam, lights=lights, reflections=0).color
+    mirrored = render(field, cam, lights=lights, reflections=1).color
+    c = direct[18, 24].astype(int)
+    assert abs(c[0] - c[1]) <= 1 and abs(c[1] - c[2]) <= 1           # plain grey mirror
+    assert not np.any((direct[..., 0].astype(int) - direct[..., 1]) > 50)
+    m = mirrored[18, 24].astype(int)
+    assert m[0] > 200 and m[1] < 80 and m[2] < 80                    # the red ball
+    # The ball covers the middle of the mirror only; the mirror's edge reflects empty space.
+    assert mirrored[1, 1].sum() == 0
+
+
+def test_ambient_occlusion_darkens_a_crease():
+    scene = Scene()
+    scene.add(_quad([[0, 0, 2], [4, 0, 2], [4, 0, -2], [0, 0, -2]]))       # floor, x >= 0
+    scene.add(_quad([[0, 0, 2], [0, 0, -2], [0, 4, -2], [0, 4, 2]]))       # wall at x = 0
+    cam = Camera.look_at((3.5, 2.5, 0.3), (0.8, 0.0, 0.0), (0, 1, 0), math.radians(60), 80, 60)
+    field = _field(scene)
+    lights = [AmbientLight(intensity=1.0)]
+    flat = render(field, cam, lights=lights).color
+    ao = render(field, cam, lights=lights, ao_samples=64, ao_distance=1.0).color
+    near, far = (0.06, 0.0, 0.0), (2.5, 0.0, 0.0)
+    assert abs(_px(flat, cam, near).sum() - _px(flat, cam, far).sum()) <= 3
+    assert _px(ao, cam, far).sum() >= _px(flat, cam, far).sum() - 3      # open floor: unoccluded
+    assert _px(ao, cam, near).sum() < 0.8 * _px(ao, cam, far).sum()
+    again = render(field, cam, lights=lights, ao_samples=64, ao_distance=1.0).color
+    assert np.array_equal(ao, again)                                     # seeded: reproducible
+
+
+TEXELS = np.array([[[200, 30, 40], [20, 180, 60]],
+                   [[30, 50, 210], [240, 240, 230]]], np.uint8)
+
+
+def test_sample_texture_convention():
+    tex = TEXELS.astype(np.float32)
+    uv = np.array([[0.25, 0.75], [0.75, 0.75], [0.25, 0.25], [0.75, 0.25],
+                   [1.25, 0.75], [-0.75, -0.25]])                     # the last two wrap
+    want = [TEXELS[0, 0], TEXELS[0, 1], TEXELS[1, 0], TEXELS[1, 1], TEXELS[0, 0], TEXELS[0, 0]]
+    for f in ("nearest", "bilinear"):
+        assert np.allclose(sample_texture(tex, uv, f), want), f
+    # Bilinear halfway between the two top texel centres blends them equally.
+    assert np.allclose(sample_texture(tex, [[0.5, 0.75]], "bilinear")[0], (tex[0, 0] + tex[0, 1]) / 2)
+    # And with repeat, halfway across the u = 0 seam blends the left and right columns.
+    assert np.allclose(sample_texture(tex, [[0.0, 0.75]], "bilinear")[0], (tex[0, 0] + tex[0, 1]) / 2)
+
+
+@pytest.mark.parametrize("filt", ["nearest", "bilinear", "trilinear"])
+def test_textured_quad_shows_the_right_texels(filt):
+    scene = Scene()
+    quad = _quad([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]])
+    # trimesh's default SimpleMaterial diffuse is 40% grey, which multiplies the texture (in
+    # pyrender too): ask for white.
+    material = trimesh.visual.material.SimpleMaterial(image=Image.fromarray(TEXELS), diffuse=(255, 255, 255, 255))
+    quad.visual = trimesh.visual.TextureVisuals(uv=[[0, 0], [1, 0], [1, 1], [0, 1]], material=material)
+    mid = scene.add(quad)
+    # Pixels 0.04 wide at the quad: the quadrant centres (+-0.5) fall on pixel centres.
+    cam = Camera.look_at((0, 0, 2.2), (0, 0, 0), (0, 1, 0), 2 * math.atan(32 * 0.04 / 2.2), 64, 64)
+    img = render(_field(scene), cam, lights=[AmbientLight(intensity=1.0)],
+                 materials={mid: Material(filter=filt, specular=0.0)}).color
+    # Quadrant centres are texel centres, so every filter gives the texel's own colour
+    # (the texture is magnified: trilinear stays on the full-size level).
+    tol = 2
+    for point, texel in [((-0.5, 0.5, 0), TEXELS[0, 0]), ((0.5, 0.5, 0), TEXELS[0, 1]),
+                         ((-0.5, -0.5, 0), TEXELS[1, 0]), ((0.5, -0.5, 0), TEXELS[1, 1])]:
+        assert np.all(np.abs(_px(img, cam, point) - texel) <= tol), (point, filt)
+    if filt == "nearest":
+        # Nearest: every pixel well inside a quadrant is exactly its texel.
+        for (u0, v0), texel in [((-1, 1), TEXELS[0, 0]), ((1, -1), TEXELS[1, 1])]:
+            for fx in (0.1, 0.5, 0.9):
+                for fy in (0.1, 0.5, 0.9):
+                    p = (u0 * fx, v0 * fy, 0)
+                    assert np.all(np.abs(_px(img, cam, p) - texel) <= 1), p
+
+
+def test_mip_pyramid_halves_and_keeps_the_mean():
+    tex = np.random.default_rng(1).random((12, 20, 3)).astype(np.float32)
+    levels = mip_pyramid(tex)
+    assert [lv.shape[:2] for lv in levels] == [(12, 20), (6, 10), (3, 5), (2, 3), (1, 2), (1, 1)]
+    assert np.allclose(levels[1].mean(axis=(0, 1)), tex.mean(axis=(0, 1)), atol=1e-6)
+
+
+def test_minified_texture_is_filtered_not_aliased():
+    # A 64x64 checkerboard of single-texel squares on a quad covering about 16x16 pixels:
+    # several texels per pixel.  Mipmapped sampling sees the average grey everywhere; picking
+    # the nearest texel sees black or white at random.
+    checker = (np.indices((64, 64)).sum(axis=0) % 2 * 255).astype(np.uint8)
+    image = Image.fromarray(np.repeat(checker[:, :, None], 3, axis=2))
+    scene = Scene()
+    quad = _quad([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]])
+    material = trimesh.visual.material.SimpleMaterial(image=image, diffuse=(255, 255, 255, 255))
+    quad.visual = trimesh.visual.TextureVisuals(uv=[[0, 0], [1, 0], [1, 1], [0, 1]], material=material)
+    mid = scene.add(quad)
+    field = _field(scene)
+    cam = Camera.look_at((0, 0, 7.0), (0, 0, 0), (0, 1, 0), math.radians(60), 48, 48)
+    px = []
+    for filt in ("trilinear", "nearest"):
+        img = render(field, cam, lights=[AmbientLight(intensity=1.0)],
+                     materials={mid: Material(filter=filt, specular=0.0)})
+        inner = img.color[20:28, 20:28, 0].astype(int)        # well inside the quad
+        px.append(inner)
+    grey = int(encode_srgb8(np.array([0.5]))[0])
+    assert np.all(np.abs(px[0] - grey) <= 12)
+    assert px[1].std() > 40
+
+
+@pytest.mark.parametrize("name", ["fuze.obj", "Duck.glb", "CesiumMilkTruck.glb"])
+def test_real_textures_sampled_as_trimesh_reads_them(name):
+    path = _scenes_dir() / name
+    if not path.is_file():
+        pytest.skip(f"{path} is absent (the shared test scenes are not checked out)")
+    scene = Scene.from_trimesh(trimesh.load(path, force="scene"))
+    checked = 0
+    for mid, rec in enumerate(scene.meshes):
+        surf = mesh_surface(scene, mid)
+        if surf.kind != "texture":
+            continue
+        mat = rec.source.visual.material
+        image = getattr(mat, "baseColorTexture", None) or getattr(mat, "image", None)
+        uv = surf.uv
+        theirs = trimesh.visual.color.uv_to_color(uv, image)[:, :3].astype(int)
+        ours = encode_srgb8(sample_texture(surf.texture, uv, "nearest")).astype(int)
+        flipped = encode_srgb8(sample_texture(surf.texture, np.c_[uv[:, 0], 1 - uv[:, 1]], "nearest")).astype(int)
+        # trimesh rounds to the nearest of (w - 1) steps rather than flooring into w texels, so
+        # some vertices land one texel over (detailed textures differ a lot there): most
+        # vertices must agree closely, and far better than with v the other way up.
+        close = (np.abs(ours - theirs).max(axis=1) <= 8).mean()
+        assert close >= 0.8, (name, mid, close)
+        err, err_flipped = np.abs(ours - theirs).mean(), np.abs(flipped - theirs).mean()
+        assert err_flipped > 5 * err + 5, (name, mid, err, err_flipped)
+        checked += 1
+    assert checked > 0
+
+
+def test_face_and_vertex_colours():
+    scene = Scene()
+    tri = trimesh.Trimesh([[-1, -1, -2], [1, -1, -2], [0, 1, -2]], [[0, 1, 2]], process=False)
+    tri.visual = trimesh.visual.ColorVisuals(tri, vertex_colors=[[255, 0, 0, 255], [0, 255, 0, 255], [0, 0, 255, 255]])
+    scene.add(tri)
+    cam = Camera(math.radians(90), 60, 60, np.eye(4))
+    lights = [AmbientLight(intensity=1.0)]
+    img = render(_field(scene), cam, lights=lights, materials={0: Material(specular=0.0)})
+    centroid = (0.0, -1.0 / 3.0, -2.0)
+    want = encode_srgb8(np.full(3, 1.0 / 3.0))                  # linear mean of the corners
+    assert np.all(np.abs(_px(img.color, cam, centroid) - want) <= 6)
+    near_red = (-0.8, -0.9, -2.0)
+    c = _px(img.color, cam, near_red)
+    assert c[0] > 200 and c[1] < 120 and c[2] < 120
+
+    scene2 = Scene()
+    quad = _quad([[-1, -1, -2], [1, -1, -2], [1, 1, -2], [-1, 1, -2]])
+    quad.visual = trimesh.visual.ColorVisuals(quad, face_colors=[[255, 128, 0, 255], [0, 64, 255, 255]])
+    scene2.add(quad)
+    img2 = render(_field(scene2), cam, lights=lights, materials={0: Material(specular=0.0)}).color
+    # Face 0 = (0, 1, 2): the lower-right half; face 1 the upper-left.
+    assert np.all(np.abs(_px(img2, cam, (0.6, -0.6, -2)) - encode_srgb8(np.array([1.0, 128 / 255, 0.0]))) <= 1)
+    assert np.all(np.abs(_px(img2, cam, (-0.6, 0.6, -2)) - encode_srgb8(np.array([0.0, 64 / 255, 1.0]))) <= 1)
+
+
+def test_dynamic_mesh_moves_in_the_image_after_update():
+    scene = Scene()
+    scene.add(_floor(half=3.0, y=-1.0))
+    ball = scene.add(trimesh.creation.icosphere(subdivisions=2, radius=0.4), dynamic=True)
+    field = _field(scene)
+    cam = Camera.look_at((0, 1.5, 4), (0, -0.5, 0), (0, 1, 0), math.radians(50), 64, 48)
+    before = render(field, cam)
+    assert before.mesh_id[tuple(np.floor(cam.project([[0, 0, 0]])[0][::-1]).astype(int))] == ball
+    pose = np.eye(4)
+    pose[:3, 3] = (1.5, 0, 0)
+    scene.set_pose(ball, pose)
+    field.update()
+    after = render(field, cam)
+    assert after.mesh_id[tuple(np.floor(cam.project([[0, 0, 0]])[0][::-1]).astype(int))] != ball
+    assert after.mesh_id[tuple(np.floor(cam.project([[1.5, 0, 0]])[0][::-1]).astype(int))] == ball
+
+
+def test_bad_input_names_the_argument():
+    scene, cam = _shadow_scene()
+    field = _field(scene)
+    with pytest.raises(ValueError, match="cam"):
+        render(field, "camera")
+    with pytest.raises(ValueError, match="field"):
+        render(object(), cam)
+    with pytest.raises(ValueError, match="reflections"):
+        render(field, cam, reflections=-1)
+    with pytest.raises(ValueError, match="ao_samples"):
+        render(field, cam, ao_samples=1.5)
+    with pytest.raises(ValueError, match="lights"):
+        render(field, cam, lights=["sun"])
+    with pytest.raises(ValueError, match="background"):
+        render(field, cam, background=(2.0, 0, 0))
+    with pytest.raises(ValueError, match="direction"):
+        DirectionalLight((0, 0, 0))
+    with pytest.raises(ValueError, match="intensity"):
+        PointLight((0, 0, 0), intensity=-1)
+    with pytest.raises(ValueError, match="reflectivity"):
+        Material(reflectivity=1.5)
+    with pytest.raises(ValueError, match="mesh_id"):
+        set_material(scene, 99, reflectivity=0.5)
+
+
+class _BruteForceField:
+    """Every ray against every triangle: what any visibility field must answer."""
+
+    def __init__(self, scene):
+        self.scene = scene
+
+    def cast_rays(self, origins, directions, t_min=0.0, t_max=np.inf):
+        from vlfgl.bruteforce import cast_rays_bruteforce
+
+        return cast_rays_bruteforce(self.scene, origins, directions, t_min, t_max)
+
+    def occluded(self, origins, directions, t_max=np.inf, t_min=0.0):
+        return np.isfinite(self.cast_rays(origins, directions, t_min, t_max).t)
+
+
+def test_images_equal_brute_force_on_both_backends(backend):
+    # The whole pipeline (primary, shadow, mirror and AO rays) through the field gives the
+    # image that brute force gives, after the dynamic part has moved too.
+    from vlfgl.builtin import demo_camera, demo_lights, demo_scene
+
+    scene, _, animate = demo_scene(detail=0)
+    field = VisibilityField(scene, level=2, resolution=32, backend=backend)
+    animate(scene, 5, 24)
+    field.update()
+    cam = demo_camera(48, 36)
+    kw = dict(lights=demo_lights(), shadows=True, reflections=1, ao_samples=4)
+    ours = render(field, cam, **kw)
+    ref = render(_BruteForceField(scene), cam, **kw)
+    assert np.array_equal(ours.mask, ref.mask)
+    assert np.allclose(ours.depth, ref.depth, rtol=1e-6, atol=0)
+    # Exact ties (a ray through a shared edge) may name either triangle: allow a few pixels.
+    assert (ours.mesh_id != ref.mesh_id).mean() <= 0.01
+    assert (np.abs(ours.color.astype(int) - ref.color).max(axis=2) > 2).mean() <= 0.01
