@@ -25,6 +25,24 @@ def direction_bases(vectors: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(np.stack([e1, e2, v], axis=1))
 
 
+def _extreme_points(points: np.ndarray) -> np.ndarray:
+    """The points that can be extreme along some axis: the convex hull's vertices.
+
+    Every direction's cuboid is the extent of the points along its three axes, which only hull
+    vertices can attain; projecting those alone makes fitting cheap enough to redo at every
+    dynamic update. Flat or tiny sets (no 3D hull) are used whole.
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    if len(pts) <= 64:
+        return pts
+    from scipy.spatial import ConvexHull, QhullError
+
+    try:
+        return pts[ConvexHull(pts).vertices]
+    except (QhullError, ValueError):
+        return pts
+
+
 @dataclass
 class GridFrames:
     """The n x n tile grids of all L directions over one set of triangles."""
@@ -49,7 +67,7 @@ class GridFrames:
         if len(points) == 0:
             origin = np.zeros((L, 2))
             return cls(basis, centre, origin, np.ones((L, 2)), np.zeros((L, 2)), n)
-        rel = points - centre
+        rel = _extreme_points(points) - centre
         proj = np.einsum("lij,pj->lpi", basis, rel)              # (L, P, 3)
         lo = proj.min(axis=1)
         hi = proj.max(axis=1)
