@@ -22,7 +22,7 @@ from ._validate import as_int_in_range, as_rays
 from .directions import DirectionSet
 from .frames import GridFrames, direction_bases
 from .hits import RayHits
-from .lists import order_static_lists
+from .lists import TILE_START_MASK, order_static_lists
 from .scene import Scene
 from .tiling import BACKENDS
 
@@ -76,7 +76,7 @@ class VisibilityField:
         t1 = time.perf_counter()
         offsets, ids = self._tiler.tile(tris, frames, what="static", progress=self.progress)
         t2 = time.perf_counter()
-        self._s_offsets, self._s_ids, self._s_qnear, self._s_qmaxfar = order_static_lists(tris, frames, offsets, ids)
+        self._s_tiles, self._s_ids, self._s_qnear, self._s_qmaxfar = order_static_lists(tris, frames, offsets, ids)
         self._static_frames = frames
         self._static_version = scene.static_version
         self._timing["static_tile_seconds"] = t2 - t1
@@ -134,7 +134,7 @@ class VisibilityField:
             trace(o[a:b], d[a:b], lo[a:b], hi[a:b], any_hit,
                   ds._grid, ds._cell_offsets, ds._cell_items, ds.vectors, self._basis, self._centre,
                   self.resolution,
-                  sf.origin, sf.inv_size, sf.depth, self._s_offsets, self._s_ids, self._s_qnear,
+                  sf.origin, sf.inv_size, sf.depth, self._s_tiles, self._s_ids, self._s_qnear,
                   self._s_qmaxfar, self._s_tris,
                   df.origin, df.inv_size, df.depth, self._dyn_offsets, self._dyn_counts, self._dyn_ids,
                   self._dyn_stamps, self.generation, self._d_tris,
@@ -165,9 +165,14 @@ class VisibilityField:
                 self._warned_version = (self.scene.static_version, self.scene.dynamic_version)
                 log.info("vlfgl: scene changed since the last update(); queries use the field's poses")
 
+    @property
+    def _s_offsets(self) -> np.ndarray:
+        """CSR offsets of the static lists (the start field of the packed tile words)."""
+        return (self._s_tiles & TILE_START_MASK).astype(np.int64)
+
     # -- reporting ----------------------------------------------------------------------------
     def stats(self) -> dict:
-        static_bytes = (self._s_offsets.nbytes + self._s_ids.nbytes + self._s_qnear.nbytes
+        static_bytes = (self._s_tiles.nbytes + self._s_ids.nbytes + self._s_qnear.nbytes
                         + self._s_qmaxfar.nbytes)
         dyn_bytes = (self._dyn_stamps.nbytes + self._dyn_offsets.nbytes + self._dyn_counts.nbytes
                      + self._dyn_ids.nbytes)

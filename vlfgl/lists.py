@@ -165,8 +165,38 @@ def _count_kept(offsets, near, far, counts):
         counts[tile] = c
 
 
+@nb.njit(parallel=True, cache=True)
+def _pack_tiles(offsets, qnear, qmaxfar, tiles):
+    for t in nb.prange(offsets.shape[0] - 1):
+        a = offsets[t]
+        b = offsets[t + 1]
+        rec = np.uint64(a)
+        if b > a:
+            rec |= np.uint64(qnear[a]) << np.uint64(32)
+            rec |= np.uint64(qmaxfar[b - 1]) << np.uint64(48)
+        tiles[t] = rec
+    tiles[offsets.shape[0] - 1] = np.uint64(offsets[offsets.shape[0] - 1])
+
+
+def pack_tiles(offsets, qnear, qmaxfar) -> np.ndarray:
+    """One uint64 per tile: start (32 bits) | nearest near (16) | farthest far (16).
+
+    A ray can reject a tile from this one word (its depth window misses the tile's whole depth
+    range) without touching the entries; the next tile's word gives the end.
+    """
+    if offsets[-1] >= 2 ** 32:
+        raise MemoryError(f"{offsets[-1]} static entries exceed the 2^32 a field can index; "
+                          "lower level or resolution")
+    tiles = np.empty(len(offsets), np.uint64)
+    _pack_tiles(offsets, qnear, qmaxfar, tiles)
+    return tiles
+
+
+TILE_START_MASK = np.uint64(0xFFFFFFFF)
+
+
 def order_static_lists(tris: np.ndarray, frames: GridFrames, offsets: np.ndarray, ids: np.ndarray):
-    """Raw CSR lists -> (offsets, ids int32, qnear uint16, qmaxfar uint16), ordered per tile."""
+    """Raw CSR lists -> (tiles uint64, ids int32, qnear uint16, qmaxfar uint16), ordered per tile."""
     E = len(ids)
     near = np.empty(E)
     far = np.empty(E)
@@ -183,4 +213,4 @@ def order_static_lists(tris: np.ndarray, frames: GridFrames, offsets: np.ndarray
     out_maxfar = np.empty(K, np.uint16)
     if E:
         _order(offsets, ids, near, far, frames.depth, frames.n, new_offsets, out_ids, out_near, out_maxfar)
-    return new_offsets, out_ids, out_near, out_maxfar
+    return pack_tiles(new_offsets, out_near, out_maxfar), out_ids, out_near, out_maxfar

@@ -18,6 +18,9 @@ from .geometry import intersect_sheared, ray_shear, unit_normal
 from .lists import Q_MAX
 
 WALK_EPS = 1e-9   # tile units; << CPU_EPS, the widening every stored list already has
+START_MASK = np.uint64(0xFFFFFFFF)   # packed static tile word: start | near << 32 | far << 48
+SHIFT_NEAR = np.uint64(32)
+SHIFT_FAR = np.uint64(48)
 
 
 @nb.njit(cache=True, inline="always")
@@ -35,14 +38,16 @@ def _slab(p0, dp, lo, hi, ta, tb):
 
 
 @nb.njit(cache=True)
-def _walk(o, d, kx, ky, kz, sx, sy, sz, l, basis, centre, origin, inv_size, depth, n,
-          offsets, counts, ids, qnear, qmaxfar, stamps, generation, tris, tri_base,
+def _walk(o, d, shear, l, basis, centre, origin, inv_size, depth, n,
+          tiles, offsets, counts, ids, qnear, qmaxfar, stamps, generation, tris, tri_base,
           t_lo, best_t, best_i, best_u, best_v, any_hit):
     """Search one grid (static: ordered; dynamic: stamps/linear) for hits closer than best_t.
 
     Returns the updated (best_t, best_i, best_u, best_v, found). With any_hit, returns at the
     first hit in [t_lo, best_t].
     """
+    # (more than 30 arguments would make CPython pass them as *args, which numba cannot inline)
+    kx, ky, kz, sx, sy, sz = shear
     ordered = stamps.shape[0] == 0
     found = False
     rx = o[0] - centre[0]
@@ -102,11 +107,21 @@ def _walk(o, d, kx, ky, kz, sx, sy, sz, l, basis, centre, origin, inv_size, dept
                 continue
             tile = (l * n + j) * n + i
             if ordered:
-                a = offsets[tile]
-                b = offsets[tile + 1]
+                rec = tiles[tile]
+                a = np.int64(rec & START_MASK)
+                b = np.int64(tiles[tile + 1] & START_MASK)
                 if a == b:
                     continue
+                tile_near = np.float64(np.uint16(rec >> SHIFT_NEAR))
+                tile_far = np.float64(np.uint16(rec >> SHIFT_FAR))
                 q_enter = (s0 + c0 * dsd - s_ref) * qscale
+                q_exit = (s0 + c1 * dsd - s_ref) * qscale
+                # the tile's whole depth range misses the ray's depth window: one word read
+                if dsd > 0.0:
+                    if tile_near > q_exit or tile_far < q_enter:
+                        continue
+                elif tile_near > q_enter or tile_far < q_exit:
+                    continue
                 if dsd > 0.0:
                     # skip entries wholly before the entry depth: running max far < q_enter
                     lo = a
@@ -161,18 +176,19 @@ def _walk(o, d, kx, ky, kz, sx, sy, sz, l, basis, centre, origin, inv_size, dept
 @nb.njit(parallel=True, cache=True)
 def trace(origins, dirs, t_min, t_max, any_hit,
           grid, cell_offsets, cell_items, vectors, basis, centre, n,
-          s_origin, s_inv, s_depth, s_offsets, s_ids, s_qnear, s_qmaxfar, s_tris,
+          s_origin, s_inv, s_depth, s_tiles, s_ids, s_qnear, s_qmaxfar, s_tris,
           d_origin, d_inv, d_depth, d_offsets, d_counts, d_ids, d_stamps, generation, d_tris,
           out_t, out_tri, out_uv, out_normal, out_occluded):
     """Closest hit (any_hit=False) or occlusion (any_hit=True) for every ray."""
     no_i64 = np.empty(0, np.int64)
     no_u16 = np.empty(0, np.uint16)
+    no_u64 = np.empty(0, np.uint64)
     n_static = s_tris.shape[0]
     for r in nb.prange(origins.shape[0]):
         o = origins[r]
         d = dirs[r]
         l = nearest_direction(d[0], d[1], d[2], grid, cell_offsets, cell_items, vectors)
-        kx, ky, kz, sx, sy, sz = ray_shear(d[0], d[1], d[2])
+        shear = ray_shear(d[0], d[1], d[2])
         best_t = t_max[r]
         best_i = -1
         best_u = 0.0
@@ -180,14 +196,14 @@ def trace(origins, dirs, t_min, t_max, any_hit,
         hit = False
         if n_static > 0:
             best_t, best_i, best_u, best_v, found = _walk(
-                o, d, kx, ky, kz, sx, sy, sz, l, basis, centre, s_origin, s_inv, s_depth, n,
-                s_offsets, no_i64, s_ids, s_qnear, s_qmaxfar, no_i64, 0, s_tris, 0,
+                o, d, shear, l, basis, centre, s_origin, s_inv, s_depth, n,
+                s_tiles, no_i64, no_i64, s_ids, s_qnear, s_qmaxfar, no_i64, 0, s_tris, 0,
                 t_min[r], best_t, best_i, best_u, best_v, any_hit)
             hit = found
         if d_tris.shape[0] > 0 and not (any_hit and hit):
             best_t, best_i, best_u, best_v, found = _walk(
-                o, d, kx, ky, kz, sx, sy, sz, l, basis, centre, d_origin, d_inv, d_depth, n,
-                d_offsets, d_counts, d_ids, no_u16, no_u16, d_stamps, generation, d_tris, n_static,
+                o, d, shear, l, basis, centre, d_origin, d_inv, d_depth, n,
+                no_u64, d_offsets, d_counts, d_ids, no_u16, no_u16, d_stamps, generation, d_tris, n_static,
                 t_min[r], best_t, best_i, best_u, best_v, any_hit)
             hit = hit or found
         if any_hit:
