@@ -1,7 +1,7 @@
 """Static tile lists ordered along the beam: the 1D BSP of each tile.
 
-Every entry (tile, triangle) gets the depth interval [near, far] of the part of the triangle
-inside the tile's beam (the triangle clipped to the beam's four side planes, in float64). A
+Every entry (tile, triangle) gets a depth interval [near, far] that holds the part of the
+triangle inside the tile's beam (float64; see _tile_depth). A
 tile's entries are sorted by near depth, and each stores the running maximum of far depth, so:
 
 * a ray moving along +v that enters the tile at depth s0 skips, by binary search on the running
@@ -12,9 +12,9 @@ tile's entries are sorted by near depth, and each stores the running maximum of 
 
 Depths are stored as uint16 quantised against the direction's depth range, rounded outwards
 (near down, far up, one extra step each way), so the search is conservative: 8 bytes an entry
-(int32 id, uint16 near, uint16 running-max far). Entries whose clipped piece is empty (a GPU
-entry that only touched the widened tile) are dropped here: the same float64 predicate decides
-for both backends.
+(int32 id, uint16 near, uint16 running-max far). Entries whose triangle misses the widened
+tile (a GPU entry that only touched it within float32 slack) are dropped here: the same float64
+separating-axis test decides for both backends, so both produce the same lists.
 """
 from __future__ import annotations
 
@@ -28,63 +28,80 @@ Q_MAX = 65535
 
 
 @nb.njit(cache=True, inline="always")
-def _clip_axis(px, py, ps, m, qx, qy, qs, axis, bound, keep_above):
-    """Sutherland-Hodgman: clip polygon p (m vertices) by x|y >= bound (or <=) into q."""
-    k = 0
-    for a in range(m):
-        b = (a + 1) % m
-        va = px[a] if axis == 0 else py[a]
-        vb = px[b] if axis == 0 else py[b]
-        da = va - bound if keep_above else bound - va
-        db = vb - bound if keep_above else bound - vb
-        if da >= 0.0:
-            qx[k] = px[a]
-            qy[k] = py[a]
-            qs[k] = ps[a]
-            k += 1
-        if (da >= 0.0) != (db >= 0.0):
-            f = da / (da - db)
-            qx[k] = px[a] + f * (px[b] - px[a])
-            qy[k] = py[a] + f * (py[b] - py[a])
-            qs[k] = ps[a] + f * (ps[b] - ps[a])
-            k += 1
-    return k
+def _separated(ex, ey, xs, ys, cx, cy, hx, hy):
+    """Is the triangle (xs, ys) apart from the square (centre cx, cy; half sizes hx, hy) along
+    the normal of edge (ex, ey)? (Orientation-free, so degenerate triangles work too.)"""
+    nx = -ey
+    ny = ex
+    t0 = nx * xs[0] + ny * ys[0]
+    t1 = nx * xs[1] + ny * ys[1]
+    t2 = nx * xs[2] + ny * ys[2]
+    sc = nx * cx + ny * cy
+    sr = abs(nx) * hx + abs(ny) * hy
+    return min(t0, min(t1, t2)) > sc + sr or max(t0, max(t1, t2)) < sc - sr
 
 
 @nb.njit(cache=True, inline="always")
-def _tile_depth(tri_xys, i, j, eps, bx, by, bs, cx, cy, cs):
-    """(near, far) depth of triangle tri_xys (3x3: x, y, s) inside tile (i, j); near > far if empty."""
-    xmin = min(tri_xys[0, 0], min(tri_xys[1, 0], tri_xys[2, 0]))
-    xmax = max(tri_xys[0, 0], max(tri_xys[1, 0], tri_xys[2, 0]))
-    ymin = min(tri_xys[0, 1], min(tri_xys[1, 1], tri_xys[2, 1]))
-    ymax = max(tri_xys[0, 1], max(tri_xys[1, 1], tri_xys[2, 1]))
-    if xmin >= i - eps and xmax <= i + 1.0 + eps and ymin >= j - eps and ymax <= j + 1.0 + eps:
-        # the whole triangle lies in the widened tile: no clipping needed (the common case)
-        return (min(tri_xys[0, 2], min(tri_xys[1, 2], tri_xys[2, 2])),
-                max(tri_xys[0, 2], max(tri_xys[1, 2], tri_xys[2, 2])))
-    for k in range(3):
-        bx[k] = tri_xys[k, 0]
-        by[k] = tri_xys[k, 1]
-        bs[k] = tri_xys[k, 2]
-    m = _clip_axis(bx, by, bs, 3, cx, cy, cs, 0, i - eps, True)
-    m = _clip_axis(cx, cy, cs, m, bx, by, bs, 0, i + 1.0 + eps, False)
-    m = _clip_axis(bx, by, bs, m, cx, cy, cs, 1, j - eps, True)
-    m = _clip_axis(cx, cy, cs, m, bx, by, bs, 1, j + 1.0 + eps, False)
-    near = np.inf
-    far = -np.inf
-    for k in range(m):
-        near = min(near, bs[k])
-        far = max(far, bs[k])
-    return near, far
+def _tile_depth(xs, ys, ss, i, j, eps, steep):
+    """(near, far) bounds of the depth of triangle (xs, ys, ss) inside tile (i, j) widened by
+    eps; near > far when the triangle misses that square.
+
+    A triangle inside the square spans its corners' depths. Otherwise, after an exact
+    separating-axis test, the depth plane's range over the square's corners, cut to the
+    triangle's own range, bounds the piece (a superset of it, which is all the search needs).
+    A triangle seen nearly edge-on (depth plane steeper than ``steep`` per tile) keeps its
+    whole depth range: a plane that steep is not worth the rounding it would bring.
+    """
+    tri_near = min(ss[0], min(ss[1], ss[2]))
+    tri_far = max(ss[0], max(ss[1], ss[2]))
+    x0 = i - eps
+    x1 = i + 1.0 + eps
+    y0 = j - eps
+    y1 = j + 1.0 + eps
+    xmin = min(xs[0], min(xs[1], xs[2]))
+    xmax = max(xs[0], max(xs[1], xs[2]))
+    ymin = min(ys[0], min(ys[1], ys[2]))
+    ymax = max(ys[0], max(ys[1], ys[2]))
+    if xmin >= x0 and xmax <= x1 and ymin >= y0 and ymax <= y1:
+        return tri_near, tri_far
+    if xmin > x1 or xmax < x0 or ymin > y1 or ymax < y0:
+        return np.inf, -np.inf
+    cx = 0.5 * (x0 + x1)
+    cy = 0.5 * (y0 + y1)
+    hx = 0.5 * (x1 - x0)
+    hy = 0.5 * (y1 - y0)
+    if (_separated(xs[1] - xs[0], ys[1] - ys[0], xs, ys, cx, cy, hx, hy)
+            or _separated(xs[2] - xs[1], ys[2] - ys[1], xs, ys, cx, cy, hx, hy)
+            or _separated(xs[0] - xs[2], ys[0] - ys[2], xs, ys, cx, cy, hx, hy)):
+        return np.inf, -np.inf
+    ax = xs[1] - xs[0]
+    ay = ys[1] - ys[0]
+    bx = xs[2] - xs[0]
+    by = ys[2] - ys[0]
+    det = ax * by - ay * bx
+    if det == 0.0:
+        return tri_near, tri_far
+    sa = ss[1] - ss[0]
+    sb = ss[2] - ss[0]
+    gx = (sa * by - sb * ay) / det
+    gy = (ax * sb - bx * sa) / det
+    if abs(gx) + abs(gy) > steep:
+        return tri_near, tri_far
+    # plane over the square: s0 + gx (x - x0') + gy (y - y0'), extreme at opposite corners
+    base = ss[0] + gx * (cx - xs[0]) + gy * (cy - ys[0])
+    reach = abs(gx) * hx + abs(gy) * hy
+    return max(tri_near, base - reach), min(tri_far, base + reach)
 
 
 @nb.njit(parallel=True, cache=True)
-def _clip_depths(tris, basis, centre, origin, inv_size, n, offsets, ids, eps, near, far):
+def _clip_depths(tris, basis, centre, origin, inv_size, depth, n, offsets, ids, eps, near, far):
     L = basis.shape[0]
     for l in nb.prange(L):
-        xys = np.empty((3, 3))
-        bx = np.empty(8); by = np.empty(8); bs = np.empty(8)
-        cx = np.empty(8); cy = np.empty(8); cs = np.empty(8)
+        xs = np.empty(3)
+        ys = np.empty(3)
+        ss = np.empty(3)
+        # depth slope (per tile) above which a plane is not evaluated; see _tile_depth
+        steep = 1e6 * (depth[l, 1] - depth[l, 0]) + 1e-300
         for tile_in in range(n * n):
             tile = l * n * n + tile_in
             j = tile_in // n
@@ -95,12 +112,12 @@ def _clip_depths(tris, basis, centre, origin, inv_size, n, offsets, ids, eps, ne
                     rx = tris[t, k, 0] - centre[0]
                     ry = tris[t, k, 1] - centre[1]
                     rz = tris[t, k, 2] - centre[2]
-                    xys[k, 0] = (basis[l, 0, 0] * rx + basis[l, 0, 1] * ry + basis[l, 0, 2] * rz
-                                 - origin[l, 0]) * inv_size[l, 0]
-                    xys[k, 1] = (basis[l, 1, 0] * rx + basis[l, 1, 1] * ry + basis[l, 1, 2] * rz
-                                 - origin[l, 1]) * inv_size[l, 1]
-                    xys[k, 2] = basis[l, 2, 0] * rx + basis[l, 2, 1] * ry + basis[l, 2, 2] * rz
-                near[e], far[e] = _tile_depth(xys, i, j, eps, bx, by, bs, cx, cy, cs)
+                    xs[k] = (basis[l, 0, 0] * rx + basis[l, 0, 1] * ry + basis[l, 0, 2] * rz
+                             - origin[l, 0]) * inv_size[l, 0]
+                    ys[k] = (basis[l, 1, 0] * rx + basis[l, 1, 1] * ry + basis[l, 1, 2] * rz
+                             - origin[l, 1]) * inv_size[l, 1]
+                    ss[k] = basis[l, 2, 0] * rx + basis[l, 2, 1] * ry + basis[l, 2, 2] * rz
+                near[e], far[e] = _tile_depth(xs, ys, ss, i, j, eps, steep)
 
 
 @nb.njit(parallel=True, cache=True)
@@ -201,8 +218,8 @@ def order_static_lists(tris: np.ndarray, frames: GridFrames, offsets: np.ndarray
     near = np.empty(E)
     far = np.empty(E)
     if E:
-        _clip_depths(tris, frames.basis, frames.centre, frames.origin, frames.inv_size, frames.n,
-                     offsets, ids, CPU_EPS, near, far)
+        _clip_depths(tris, frames.basis, frames.centre, frames.origin, frames.inv_size, frames.depth,
+                     frames.n, offsets, ids, CPU_EPS, near, far)
     counts = np.zeros(frames.n_tiles, np.int64)
     _count_kept(offsets, near, far, counts)
     new_offsets = np.zeros(frames.n_tiles + 1, np.int64)
