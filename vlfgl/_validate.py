@@ -13,8 +13,8 @@ def _first_bad_row(bad: np.ndarray) -> int:
     return int(np.flatnonzero(rows)[0])
 
 
-def as_float_rows(name: str, value, width: int = 3, allow_empty: bool = True) -> np.ndarray:
-    """Return ``value`` as a C-contiguous (N, width) float64 array of finite numbers."""
+def as_numeric_rows(name: str, value, width: int = 3, allow_empty: bool = True) -> np.ndarray:
+    """``value`` as an (N, width) numeric array, not yet converted (no copy of a numpy input)."""
     try:
         arr = np.asarray(value)
     except Exception as exc:  # ragged lists and the like
@@ -25,12 +25,22 @@ def as_float_rows(name: str, value, width: int = 3, allow_empty: bool = True) ->
         raise ValueError(f"{name}: expected shape (N, {width}), got {arr.shape}")
     if not allow_empty and arr.shape[0] == 0:
         raise ValueError(f"{name}: expected at least one row, got none")
+    return arr
+
+
+def finite_float64(name: str, arr: np.ndarray, row_offset: int = 0) -> np.ndarray:
+    """C-contiguous float64 copy of numeric rows, refusing NaN/inf (rows numbered from row_offset)."""
     arr = np.ascontiguousarray(arr, dtype=np.float64)
     bad = ~np.isfinite(arr)
     if bad.any():
         row = _first_bad_row(bad)
-        raise ValueError(f"{name}: row {row} is not finite ({arr[row].tolist()})")
+        raise ValueError(f"{name}: row {row + row_offset} is not finite ({arr[row].tolist()})")
     return arr
+
+
+def as_float_rows(name: str, value, width: int = 3, allow_empty: bool = True) -> np.ndarray:
+    """Return ``value`` as a C-contiguous (N, width) float64 array of finite numbers."""
+    return finite_float64(name, as_numeric_rows(name, value, width, allow_empty))
 
 
 def as_faces(name: str, value, n_vertices: int) -> np.ndarray:
@@ -73,38 +83,57 @@ def as_pose(name: str, value) -> np.ndarray:
     return np.ascontiguousarray(arr)
 
 
-def as_window(name: str, value, n: int) -> np.ndarray:
-    """Return a scalar or (N,) ray-window bound as an (N,) float64 array (inf allowed, NaN not)."""
-    arr = np.asarray(value, dtype=np.float64)
-    if arr.ndim == 0:
-        arr = np.full(n, float(arr))
-    elif arr.shape != (n,):
+class RayBatch:
+    """Rays checked for shape up front and converted chunk by chunk, so that a batch of tens of
+    millions of rays never needs a float64 copy of itself (row numbers in errors stay global)."""
+
+    def __init__(self, origins, directions, t_min, t_max):
+        self._o = as_numeric_rows("origins", origins)
+        self._d = as_numeric_rows("directions", directions)
+        if self._o.shape[0] != self._d.shape[0]:
+            raise ValueError(f"directions: expected {self._o.shape[0]} rows to match origins, "
+                             f"got {self._d.shape[0]}")
+        self.n = self._o.shape[0]
+        self._lo = _window_raw("t_min", t_min, self.n)
+        self._hi = _window_raw("t_max", t_max, self.n)
+
+    def chunk(self, a: int, b: int):
+        """float64 (origins, directions, t_min, t_max) of rows [a, b), validated."""
+        o = finite_float64("origins", self._o[a:b], a)
+        d = finite_float64("directions", self._d[a:b], a)
+        zero = ~np.any(d != 0.0, axis=1)
+        if zero.any():
+            raise ValueError(f"directions: row {int(np.flatnonzero(zero)[0]) + a} has zero length")
+        lo = _window_chunk("t_min", self._lo, a, b)
+        hi = _window_chunk("t_max", self._hi, a, b)
+        bad = lo > hi
+        if bad.any():
+            row = int(np.flatnonzero(bad)[0])
+            raise ValueError(f"t_min: row {row + a} is greater than t_max ({lo[row]} > {hi[row]})")
+        return o, d, lo, hi
+
+
+def _window_raw(name: str, value, n: int):
+    arr = np.asarray(value)
+    if arr.dtype == object or not (np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)):
+        raise ValueError(f"{name}: expected a number or an array of numbers, got dtype {arr.dtype}")
+    if arr.ndim != 0 and arr.shape != (n,):
         raise ValueError(f"{name}: expected a scalar or shape ({n},), got {arr.shape}")
-    bad = np.isnan(arr)
+    return arr
+
+
+def _window_chunk(name: str, arr: np.ndarray, a: int, b: int) -> np.ndarray:
+    out = np.full(b - a, float(arr)) if arr.ndim == 0 else np.ascontiguousarray(arr[a:b], dtype=np.float64)
+    bad = np.isnan(out)
     if bad.any():
-        row = int(np.flatnonzero(bad)[0])
-        raise ValueError(f"{name}: row {row} is NaN")
-    return np.ascontiguousarray(arr)
+        raise ValueError(f"{name}: row {int(np.flatnonzero(bad)[0]) + a} is NaN")
+    return out
 
 
 def as_rays(origins, directions, t_min, t_max):
-    """Validate a batch of rays; returns float64 (origins, directions, t_min, t_max)."""
-    o = as_float_rows("origins", origins)
-    d = as_float_rows("directions", directions)
-    if o.shape[0] != d.shape[0]:
-        raise ValueError(f"directions: expected {o.shape[0]} rows to match origins, got {d.shape[0]}")
-    zero = ~np.any(d != 0.0, axis=1)
-    if zero.any():
-        row = int(np.flatnonzero(zero)[0])
-        raise ValueError(f"directions: row {row} has zero length")
-    n = o.shape[0]
-    lo = as_window("t_min", t_min, n)
-    hi = as_window("t_max", t_max, n)
-    bad = lo > hi
-    if bad.any():
-        row = int(np.flatnonzero(bad)[0])
-        raise ValueError(f"t_min: row {row} is greater than t_max ({lo[row]} > {hi[row]})")
-    return o, d, lo, hi
+    """Validate a whole batch of rays; returns float64 (origins, directions, t_min, t_max)."""
+    batch = RayBatch(origins, directions, t_min, t_max)
+    return batch.chunk(0, batch.n)
 
 
 def as_int_in_range(name: str, value, lo: int, hi: int) -> int:

@@ -18,7 +18,7 @@ import time
 
 import numpy as np
 
-from ._validate import as_int_in_range, as_rays
+from ._validate import RayBatch, as_int_in_range
 from .directions import DirectionSet
 from .frames import GridFrames, direction_bases
 from .hits import RayHits
@@ -30,6 +30,8 @@ log = logging.getLogger("vlfgl")
 
 MAX_RESOLUTION = 4096
 RAY_CHUNK = 1 << 20          # rays per traversal call: bounds the temporaries of huge batches
+STAMP_LIMIT = 2 ** 31 - 1    # dynamic tile stamps are int32
+MAX_TILES = 2 ** 31          # tile keys are 32-bit on the GPU
 
 
 class VisibilityField:
@@ -55,15 +57,32 @@ class VisibilityField:
         self.generation = 0
         self._timing = {"build_seconds": 0.0, "update_seconds": 0.0, "static_tile_seconds": 0.0,
                         "dynamic_tile_seconds": 0.0}
+        self._check_memory()
         self._build_static()
-        self._dyn_capacity_tiles = self._static_frames.n_tiles
-        self._dyn_stamps = np.full(self._dyn_capacity_tiles, -1, np.int64)
-        self._dyn_offsets = np.zeros(self._dyn_capacity_tiles, np.int64)
-        self._dyn_counts = np.zeros(self._dyn_capacity_tiles, np.int64)
+        # per-tile dynamic arrays, allocated when the scene first has a dynamic mesh
+        self._dyn_stamps = np.zeros(0, np.int32)
+        self._dyn_offsets = np.zeros(0, np.int64)
+        self._dyn_counts = np.zeros(0, np.int32)
         self._dyn_ids = np.zeros(0, np.int32)
         self._refresh_dynamic()
 
     # -- building -----------------------------------------------------------------------------
+    def _check_memory(self) -> None:
+        """Refuse, before building, a field whose tile arrays alone would not fit."""
+        L, n = len(self.directions), self.resolution
+        tiles = L * n * n
+        if tiles >= MAX_TILES:
+            raise ValueError(f"resolution: {L} directions x {n}^2 tiles = {tiles} tiles exceeds the "
+                             f"{MAX_TILES} a field can index; lower level or resolution")
+        # static tile words (8 B) plus, with dynamic meshes, 16 B a tile; entries come on top
+        has_dynamic = any(m.dynamic for m in self.scene.meshes)
+        need = tiles * (8 + (16 if has_dynamic else 0))
+        avail = _available_memory()
+        if avail is not None and need > 0.8 * avail:
+            raise MemoryError(f"a field of {L} directions at resolution {n} needs {need / 2**30:.1f} GiB "
+                              f"for its tiles alone, more than the {avail / 2**30:.1f} GiB available; "
+                              "lower level or resolution")
+
     def _build_static(self) -> None:
         t0 = time.perf_counter()
         scene = self.scene
@@ -93,6 +112,12 @@ class VisibilityField:
         self._dynamic_frames = frames
         self._dynamic_version = scene.dynamic_version
         if len(tris):
+            if len(self._dyn_stamps) == 0 or self.generation >= STAMP_LIMIT:
+                # first dynamic mesh, or the int32 stamps would wrap: start every tile stale
+                self._dyn_stamps = np.full(frames.n_tiles, -1, np.int32)
+                self._dyn_offsets = np.zeros(frames.n_tiles, np.int64)
+                self._dyn_counts = np.zeros(frames.n_tiles, np.int32)
+                self.generation %= STAMP_LIMIT
             t1 = time.perf_counter()
             offsets, ids = self._tiler.tile_dynamic(scene, frames)
             self._timing["dynamic_tile_seconds"] = time.perf_counter() - t1
@@ -107,6 +132,19 @@ class VisibilityField:
             self._dyn_ids = np.zeros(0, np.int32)
         self._timing["update_seconds"] = time.perf_counter() - t0
 
+    def close(self) -> None:
+        """Release the GL resources the field holds (the dynamic meshes' buffers)."""
+        close = getattr(self._tiler, "close", None)
+        if close is not None:
+            close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
+
     def update(self) -> None:
         """Re-tile the dynamic meshes at their current poses; GV += 1. Static lists untouched
         (unless the static geometry itself changed since the build: then it is rebuilt)."""
@@ -120,8 +158,8 @@ class VisibilityField:
     def _run(self, origins, directions, t_min, t_max, any_hit: bool):
         from .traversal import trace
 
-        o, d, lo, hi = as_rays(origins, directions, t_min, t_max)
-        n = len(o)
+        rays = RayBatch(origins, directions, t_min, t_max)
+        n = rays.n
         out_t = np.empty(n)
         out_tri = np.empty(n, np.int64)
         out_uv = np.empty((n, 2))
@@ -131,7 +169,8 @@ class VisibilityField:
         sf, df = self._static_frames, self._dynamic_frames
         for a in range(0, n, RAY_CHUNK):
             b = min(n, a + RAY_CHUNK)
-            trace(o[a:b], d[a:b], lo[a:b], hi[a:b], any_hit,
+            o, d, lo, hi = rays.chunk(a, b)
+            trace(o, d, lo, hi, any_hit,
                   ds._grid, ds._cell_offsets, ds._cell_items, ds.vectors, self._basis, self._centre,
                   self.resolution,
                   sf.origin, sf.inv_size, sf.depth, self._s_tiles, self._s_ids, self._s_qnear,
@@ -142,7 +181,6 @@ class VisibilityField:
         return out_t, out_tri, out_uv, out_normal, out_occ
 
     def cast_rays(self, origins, directions, t_min=0.0, t_max=np.inf) -> RayHits:
-        self._check_current()
         t, tri, uv, normal, _ = self._run(origins, directions, t_min, t_max, False)
         hit = tri >= 0
         mesh_all = np.concatenate([self._s_mesh, self._d_mesh])
@@ -154,16 +192,7 @@ class VisibilityField:
                        uv=uv, normal=normal)
 
     def occluded(self, origins, directions, t_max=np.inf, t_min=0.0) -> np.ndarray:
-        self._check_current()
         return self._run(origins, directions, t_min, t_max, True)[4]
-
-    def _check_current(self) -> None:
-        if self.scene.dynamic_version != self._dynamic_version or \
-                self.scene.static_version != self._static_version:
-            # A query must answer for the scene as the field holds it; say so once per change.
-            if getattr(self, "_warned_version", None) != (self.scene.static_version, self.scene.dynamic_version):
-                self._warned_version = (self.scene.static_version, self.scene.dynamic_version)
-                log.info("vlfgl: scene changed since the last update(); queries use the field's poses")
 
     @property
     def _s_offsets(self) -> np.ndarray:
@@ -202,6 +231,17 @@ class VisibilityField:
         out["static_tiler_tri_dirs_per_second"] = (n_static * L / st) if st > 0 else None
         out.update(self._tiler.stats())
         return out
+
+
+def _available_memory():
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        return None
+    return None
 
 
 def _make_tiler(backend: str, gl_options: dict):
