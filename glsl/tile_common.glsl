@@ -32,3 +32,36 @@ vec2 to_tile(DirectionFrame f, vec3 p) {
 ivec2 atlas_offset(int local_dir) {
     return ivec2(local_dir % atlas_cols, local_dir / atlas_cols) * n;
 }
+
+// ---- the exact overlap test and the append, shared by the vertex and fragment stages ----
+uniform uint capacity;
+layout(std430, binding = 5) coherent buffer Counter { uint appended; };
+layout(std430, binding = 6) writeonly buffer Pairs { uvec2 pairs[]; };   // (tile key, triangle)
+
+// Is the triangle (a, b, c) apart from the box (centre, half_size) along the normal of `edge`?
+// Orientation-free, so slivers and degenerate triangles are handled like any other.
+bool separated(vec2 edge, vec2 a, vec2 b, vec2 c, vec2 centre, vec2 half_size) {
+    vec2 axis = vec2(-edge.y, edge.x);
+    float ta = dot(axis, a), tb = dot(axis, b), tc = dot(axis, c);
+    float sc = dot(axis, centre);
+    float sr = abs(axis.x) * half_size.x + abs(axis.y) * half_size.y;
+    return min(min(ta, tb), tc) > sc + sr || max(max(ta, tb), tc) < sc - sr;
+}
+
+// Separating axes: the square's two (a box test) and the triangle's three edge normals.
+bool overlaps(ivec2 tile, vec2 a, vec2 b, vec2 c, vec2 slack) {
+    vec2 lo = vec2(tile) - slack;
+    vec2 hi = vec2(tile) + 1.0 + slack;
+    if (any(greaterThan(min(min(a, b), c), hi)) || any(lessThan(max(max(a, b), c), lo))) return false;
+    vec2 centre = 0.5 * (lo + hi);
+    vec2 half_size = 0.5 * (hi - lo);
+    return !(separated(b - a, a, b, c, centre, half_size) || separated(c - b, a, b, c, centre, half_size) ||
+             separated(a - c, a, b, c, centre, half_size));
+}
+
+// The append never writes past `capacity`, but the counter still counts: the host sees the
+// overflow and re-runs the pass with room, so nothing is ever truncated.
+void append(int dir, ivec2 tile, uint tri) {
+    uint slot = atomicAdd(appended, 1u);
+    if (slot < capacity) pairs[slot] = uvec2(uint((dir * n + tile.y) * n + tile.x), tri);
+}

@@ -111,12 +111,14 @@ class GLTiler:
     """Rasterise triangles into the tile grids of all directions."""
 
     def __init__(self, context: str | None = None, initial_capacity: int | None = None,
-                 max_point_side: int | None = None):
+                 max_point_side: int | None = None, vertex_tiles: int = 4):
         self.ctx, self.context_path = get_context(context)
         self.renderer = self.ctx.info.get("GL_RENDERER")
         self.programs = _programs_for(self.ctx)
         self.max_point_side = int(max_point_side or min(255, int(self.ctx.info.get("GL_POINT_SIZE_RANGE", (1, 255))[1])))
         self.initial_capacity = initial_capacity
+        # footprints up to this many tiles a side are resolved in the vertex stage (0: never)
+        self.vertex_tiles = int(vertex_tiles)
         self.reruns = 0
         self.last = {}
         self._dyn = None
@@ -253,10 +255,8 @@ class GLTiler:
                 ctx.viewport = (0, 0) + atlas
                 ctx.enable_only(moderngl.PROGRAM_POINT_SIZE)   # the vertex stage sizes points
                 for p in self.programs.values():
-                    p["n"].value = n
-                    p["atlas_cols"].value = cols
-                    p["atlas_px"].value = atlas
-                    p["capacity"].value = capacity
+                    _set_uniforms(p, n=n, atlas_cols=cols, atlas_px=atlas, capacity=capacity,
+                                  vertex_tiles=self.vertex_tiles)
                 for base in range(0, L, per_draw):
                     count = min(per_draw, L - base)
                     for kind, sel, nsel, mode, verts in (
@@ -264,7 +264,7 @@ class GLTiler:
                             ("triangles", sel_t, len(sel_tris), moderngl.TRIANGLES, 3)):
                         if nsel == 0:
                             continue
-                        self.programs[kind]["dir_base"].value = base
+                        _set_uniforms(self.programs[kind], dir_base=base)
                         sel.bind_to_storage_buffer(4)
                         vaos[kind].render(mode, vertices=verts * nsel, instances=count)
                     if bar is not None:
@@ -295,11 +295,19 @@ class GLTiler:
                     b.release()
             fbo.release()
         self.last = {"what": what, "triangles": T, "directions": L, "entries": appended,
+                     "vertex_tiles": self.vertex_tiles,
                      "point_triangles": int(len(sel_points)), "covering_triangles": int(len(sel_tris)),
                      "raster_seconds": t1 - t0, "csr_seconds": t2 - t1,
                      "tri_dirs_per_second": T * L / (t1 - t0) if t1 > t0 else None,
                      "capacity": capacity}
         return offsets, ids
+
+
+def _set_uniforms(program, **values) -> None:
+    """Set the uniforms a program uses (the GLSL compiler drops the ones a stage never reads)."""
+    for name, value in values.items():
+        if name in program:
+            program[name].value = value
 
 
 def _diameters(tris: np.ndarray) -> np.ndarray:
