@@ -24,6 +24,17 @@ SHIFT_FAR = np.uint64(48)
 
 
 @nb.njit(cache=True, inline="always")
+def _slab_inv(p0, inv_dp, lo, hi, ta, tb):
+    """Clip [ta, tb] to lo <= p0 + t dp <= hi, given inv_dp = 1/dp (dp != 0). A product
+    instead of a division: they differ by an ulp, far inside the walk's widening."""
+    t0 = (lo - p0) * inv_dp
+    t1 = (hi - p0) * inv_dp
+    if t0 > t1:
+        t0, t1 = t1, t0
+    return max(ta, t0), min(tb, t1)
+
+
+@nb.njit(cache=True, inline="always")
 def _slab(p0, dp, lo, hi, ta, tb):
     """Clip [ta, tb] to lo <= p0 + t dp <= hi."""
     if dp == 0.0:
@@ -69,6 +80,8 @@ def _walk(o, d, shear, l, basis, centre, origin, inv_size, depth, n,
         return best_t, best_i, best_u, best_v, found
     qscale = Q_MAX / span if span > 0.0 else 0.0
     s_ref = depth[l, 0]
+    inv_dx = 1.0 / dx if dx != 0.0 else 0.0
+    inv_dy = 1.0 / dy if dy != 0.0 else 0.0
     ya = y0 + ta * dy
     yb = y0 + tb * dy
     if dy >= 0.0:
@@ -82,7 +95,10 @@ def _walk(o, d, shear, l, basis, centre, origin, inv_size, depth, n,
     n_rows = (j_last - j_first) * j_step + 1
     for jr in range(n_rows):
         j = j_first + jr * j_step
-        r0, r1 = _slab(y0, dy, j - eps, j + 1.0 + eps, ta, min(tb, best_t))
+        if dy != 0.0:
+            r0, r1 = _slab_inv(y0, inv_dy, j - eps, j + 1.0 + eps, ta, min(tb, best_t))
+        else:
+            r0, r1 = ta, min(tb, best_t)
         if r0 > best_t:
             break
         if not r0 <= r1:
@@ -100,7 +116,10 @@ def _walk(o, d, shear, l, basis, centre, origin, inv_size, depth, n,
         n_cols = (i_last - i_first) * i_step + 1
         for ic in range(n_cols):
             i = i_first + ic * i_step
-            c0, c1 = _slab(x0, dx, i - eps, i + 1.0 + eps, r0, min(r1, best_t))
+            if dx != 0.0:
+                c0, c1 = _slab_inv(x0, inv_dx, i - eps, i + 1.0 + eps, r0, min(r1, best_t))
+            else:
+                c0, c1 = r0, min(r1, best_t)
             if c0 > best_t:
                 break
             if not c0 <= c1:
@@ -114,6 +133,8 @@ def _walk(o, d, shear, l, basis, centre, origin, inv_size, depth, n,
                     continue
                 tile_near = np.float64(np.uint16(rec >> SHIFT_NEAR))
                 tile_far = np.float64(np.uint16(rec >> SHIFT_FAR))
+                # the ray's depth window in the tile, as quantised depth (s rises with t when
+                # dsd > 0, falls when dsd < 0); q_exit shrinks to the best hit as hits are found
                 q_enter = (s0 + c0 * dsd - s_ref) * qscale
                 q_exit = (s0 + c1 * dsd - s_ref) * qscale
                 # the tile's whole depth range misses the ray's depth window: one word read
@@ -133,7 +154,6 @@ def _walk(o, d, shear, l, basis, centre, origin, inv_size, depth, n,
                         else:
                             hi = mid
                     for k in range(lo, b):
-                        q_exit = (s0 + min(c1, best_t) * dsd - s_ref) * qscale
                         if qnear[k] > q_exit:
                             break
                         t, u, v = intersect_sheared(o, kx, ky, kz, sx, sy, sz, tris, ids[k], t_lo, best_t)
@@ -141,6 +161,7 @@ def _walk(o, d, shear, l, basis, centre, origin, inv_size, depth, n,
                             best_t, best_i, best_u, best_v, found = t, tri_base + ids[k], u, v, True
                             if any_hit:
                                 return best_t, best_i, best_u, best_v, found
+                            q_exit = min(q_exit, (s0 + t * dsd - s_ref) * qscale)
                 else:
                     # moving against v: skip entries starting beyond the entry depth, walk back
                     lo = a
@@ -152,7 +173,6 @@ def _walk(o, d, shear, l, basis, centre, origin, inv_size, depth, n,
                         else:
                             hi = mid
                     for k in range(lo - 1, a - 1, -1):
-                        q_exit = (s0 + min(c1, best_t) * dsd - s_ref) * qscale
                         if qmaxfar[k] < q_exit:
                             break
                         t, u, v = intersect_sheared(o, kx, ky, kz, sx, sy, sz, tris, ids[k], t_lo, best_t)
@@ -160,6 +180,7 @@ def _walk(o, d, shear, l, basis, centre, origin, inv_size, depth, n,
                             best_t, best_i, best_u, best_v, found = t, tri_base + ids[k], u, v, True
                             if any_hit:
                                 return best_t, best_i, best_u, best_v, found
+                            q_exit = max(q_exit, (s0 + t * dsd - s_ref) * qscale)
             else:
                 if stamps[tile] != generation:
                     continue          # written by an older generation: stale, never visited again
