@@ -64,20 +64,26 @@ def as_faces(name: str, value, n_vertices: int) -> np.ndarray:
     return arr
 
 
+def as_finite_array(name: str, value, shape: tuple, what: str) -> np.ndarray:
+    """``value`` as a float64 array of exactly ``shape``, every entry finite."""
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except Exception as exc:
+        raise ValueError(f"{name}: cannot be read as {what} ({exc})") from None
+    if arr.shape != shape:
+        raise ValueError(f"{name}: expected {what}, got shape {arr.shape}")
+    bad = ~np.isfinite(arr)
+    if bad.any():
+        row = _first_bad_row(bad.reshape(shape[0], -1))
+        raise ValueError(f"{name}: row {row} is not finite ({arr[row].tolist()})")
+    return arr
+
+
 def as_pose(name: str, value) -> np.ndarray:
     """Return a finite 4x4 float64 matrix whose last row is (0, 0, 0, 1)."""
     if value is None:
         return np.eye(4)
-    try:
-        arr = np.asarray(value, dtype=np.float64)
-    except Exception as exc:
-        raise ValueError(f"{name}: cannot be read as a 4x4 matrix ({exc})") from None
-    if arr.shape != (4, 4):
-        raise ValueError(f"{name}: expected a 4x4 matrix, got shape {arr.shape}")
-    bad = ~np.isfinite(arr)
-    if bad.any():
-        row = _first_bad_row(bad)
-        raise ValueError(f"{name}: row {row} is not finite ({arr[row].tolist()})")
+    arr = as_finite_array(name, value, (4, 4), "a 4x4 matrix")
     if not np.allclose(arr[3], [0.0, 0.0, 0.0, 1.0], atol=1e-12):
         raise ValueError(f"{name}: row 3 must be (0, 0, 0, 1) for a rigid or affine pose, got {arr[3].tolist()}")
     return np.ascontiguousarray(arr)

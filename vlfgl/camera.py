@@ -17,7 +17,7 @@ import numpy as np
 
 from ._linalg import transform_rows
 
-from ._validate import as_float_rows, as_int_in_range, as_pose
+from ._validate import as_finite_array, as_float_rows, as_int_in_range, as_pose
 
 
 def _vec3(name: str, value) -> np.ndarray:
@@ -252,14 +252,7 @@ class Camera:
 
 
 def _as_bounds(bounds) -> np.ndarray:
-    try:
-        b = np.asarray(bounds, dtype=np.float64)
-    except Exception as exc:
-        raise ValueError(f"bounds: cannot be read as a (2, 3) array ({exc})") from None
-    if b.shape != (2, 3):
-        raise ValueError(f"bounds: expected shape (2, 3) (min corner, max corner), got {b.shape}")
-    if not np.all(np.isfinite(b)):
-        raise ValueError("bounds: not finite")
+    b = as_finite_array("bounds", bounds, (2, 3), "shape (2, 3) (min corner, max corner)")
     if np.any(b[1] < b[0]):
         raise ValueError(f"bounds: max corner below min corner ({b.tolist()})")
     return b

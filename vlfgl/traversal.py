@@ -48,6 +48,27 @@ def _slab(p0, dp, lo, hi, ta, tb):
     return max(ta, t0), min(tb, t1)
 
 
+@nb.njit(cache=True, inline="always")
+def _cell_window(p0, dp, inv_dp, k, eps, ta, tb):
+    """The part of [ta, tb] where p0 + t dp lies in row (or column) k, widened by eps."""
+    if dp == 0.0:
+        return ta, tb
+    return _slab_inv(p0, inv_dp, k - eps, k + 1.0 + eps, ta, tb)
+
+
+@nb.njit(cache=True, inline="always")
+def _cells_crossed(pa, pb, dp, eps, n):
+    """(first, step, count) of the rows (or columns) a coordinate moving from pa to pb crosses,
+    in the order it crosses them, each widened by eps and clamped to [0, n)."""
+    if dp >= 0.0:
+        first = max(int(np.floor(pa - eps)), 0)
+        last = min(int(np.floor(pb + eps)), n - 1)
+        return first, 1, last - first + 1
+    first = min(int(np.floor(pa + eps)), n - 1)
+    last = max(int(np.floor(pb - eps)), 0)
+    return first, -1, first - last + 1
+
+
 @nb.njit(cache=True)
 def _walk(o, d, shear, l, basis, centre, origin, inv_size, depth, n,
           tiles, offsets, counts, ids, qnear, qmaxfar, stamps, generation, tris, tri_base,
@@ -82,44 +103,18 @@ def _walk(o, d, shear, l, basis, centre, origin, inv_size, depth, n,
     s_ref = depth[l, 0]
     inv_dx = 1.0 / dx if dx != 0.0 else 0.0
     inv_dy = 1.0 / dy if dy != 0.0 else 0.0
-    ya = y0 + ta * dy
-    yb = y0 + tb * dy
-    if dy >= 0.0:
-        j_first = max(int(np.floor(ya - eps)), 0)
-        j_last = min(int(np.floor(yb + eps)), n - 1)
-        j_step = 1
-    else:
-        j_first = min(int(np.floor(ya + eps)), n - 1)
-        j_last = max(int(np.floor(yb - eps)), 0)
-        j_step = -1
-    n_rows = (j_last - j_first) * j_step + 1
+    j_first, j_step, n_rows = _cells_crossed(y0 + ta * dy, y0 + tb * dy, dy, eps, n)
     for jr in range(n_rows):
         j = j_first + jr * j_step
-        if dy != 0.0:
-            r0, r1 = _slab_inv(y0, inv_dy, j - eps, j + 1.0 + eps, ta, min(tb, best_t))
-        else:
-            r0, r1 = ta, min(tb, best_t)
+        r0, r1 = _cell_window(y0, dy, inv_dy, j, eps, ta, min(tb, best_t))
         if r0 > best_t:
             break
         if not r0 <= r1:
             continue
-        xa = x0 + r0 * dx
-        xb = x0 + r1 * dx
-        if dx >= 0.0:
-            i_first = max(int(np.floor(xa - eps)), 0)
-            i_last = min(int(np.floor(xb + eps)), n - 1)
-            i_step = 1
-        else:
-            i_first = min(int(np.floor(xa + eps)), n - 1)
-            i_last = max(int(np.floor(xb - eps)), 0)
-            i_step = -1
-        n_cols = (i_last - i_first) * i_step + 1
+        i_first, i_step, n_cols = _cells_crossed(x0 + r0 * dx, x0 + r1 * dx, dx, eps, n)
         for ic in range(n_cols):
             i = i_first + ic * i_step
-            if dx != 0.0:
-                c0, c1 = _slab_inv(x0, inv_dx, i - eps, i + 1.0 + eps, r0, min(r1, best_t))
-            else:
-                c0, c1 = r0, min(r1, best_t)
+            c0, c1 = _cell_window(x0, dx, inv_dx, i, eps, r0, min(r1, best_t))
             if c0 > best_t:
                 break
             if not c0 <= c1:
