@@ -108,15 +108,19 @@ class VisibilityField:
         scene = self.scene
         tris, mesh_of, prim_of = scene.dynamic_triangles()
         self._d_tris, self._d_mesh, self._d_prim = tris, mesh_of, prim_of
-        frames = GridFrames.fit(self._basis, self._centre, tris.reshape(-1, 3), self.resolution, self._scale)
+        frames = GridFrames.fit(self._basis, self._centre, tris.reshape(-1, 3),
+                                dynamic_resolution(len(tris), self.resolution), self._scale)
         self._dynamic_frames = frames
         self._dynamic_version = scene.dynamic_version
         if len(tris):
             if len(self._dyn_stamps) == 0 or self.generation >= STAMP_LIMIT:
-                # first dynamic mesh, or the int32 stamps would wrap: start every tile stale
-                self._dyn_stamps = np.full(frames.n_tiles, -1, np.int32)
-                self._dyn_offsets = np.zeros(frames.n_tiles, np.int64)
-                self._dyn_counts = np.zeros(frames.n_tiles, np.int32)
+                # first dynamic mesh, or the int32 stamps would wrap: start every tile stale.
+                # Sized for the finest dynamic grid; a coarser one uses a prefix, and a tile
+                # index reused across grid sizes only ever meets an older stamp.
+                tiles = self._static_frames.n_tiles
+                self._dyn_stamps = np.full(tiles, -1, np.int32)
+                self._dyn_offsets = np.zeros(tiles, np.int64)
+                self._dyn_counts = np.zeros(tiles, np.int32)
                 self.generation %= STAMP_LIMIT
             t1 = time.perf_counter()
             offsets, ids = self._tiler.tile_dynamic(scene, frames)
@@ -175,7 +179,7 @@ class VisibilityField:
                   self.resolution,
                   sf.origin, sf.inv_size, sf.depth, self._s_tiles, self._s_ids, self._s_qnear,
                   self._s_qmaxfar, self._s_tris,
-                  df.origin, df.inv_size, df.depth, self._dyn_offsets, self._dyn_counts, self._dyn_ids,
+                  df.n, df.origin, df.inv_size, df.depth, self._dyn_offsets, self._dyn_counts, self._dyn_ids,
                   self._dyn_stamps, self.generation, self._d_tris,
                   out_t[a:b], out_tri[a:b], out_uv[a:b], out_normal[a:b], out_occ[a:b])
         return out_t, out_tri, out_uv, out_normal, out_occ
@@ -216,6 +220,7 @@ class VisibilityField:
             "directions": L,
             "level": self.directions.level,
             "resolution": self.resolution,
+            "dynamic_resolution": self._dynamic_frames.n,
             "max_angle_deg": float(np.degrees(self.directions.max_angle)),
             "static_triangles": n_static,
             "dynamic_triangles": len(self._d_tris),
@@ -231,6 +236,14 @@ class VisibilityField:
         out["static_tiler_tri_dirs_per_second"] = (n_static * L / st) if st > 0 else None
         out.update(self._tiler.stats())
         return out
+
+
+def dynamic_resolution(n_triangles: int, resolution: int) -> int:
+    """Tiles a side of the dynamic grids: as fine as the static ones for many movers, coarser
+    for few. The dynamic grid is fitted to the movers alone, so at full resolution a single
+    small object would be cut into n x n tiles and each of its triangles listed in dozens of
+    them; about sqrt(T) tiles a side keeps a triangle in a few tiles of each direction."""
+    return int(min(resolution, max(4, np.ceil(np.sqrt(max(n_triangles, 1))))))
 
 
 def _available_memory():

@@ -193,7 +193,7 @@ def _walk(o, d, shear, l, basis, centre, origin, inv_size, depth, n,
 def trace(origins, dirs, t_min, t_max, any_hit,
           grid, cell_offsets, cell_items, vectors, basis, centre, n,
           s_origin, s_inv, s_depth, s_tiles, s_ids, s_qnear, s_qmaxfar, s_tris,
-          d_origin, d_inv, d_depth, d_offsets, d_counts, d_ids, d_stamps, generation, d_tris,
+          d_n, d_origin, d_inv, d_depth, d_offsets, d_counts, d_ids, d_stamps, generation, d_tris,
           out_t, out_tri, out_uv, out_normal, out_occluded):
     """Closest hit (any_hit=False) or occlusion (any_hit=True) for every ray."""
     no_i64 = np.empty(0, np.int64)
@@ -218,7 +218,7 @@ def trace(origins, dirs, t_min, t_max, any_hit,
             hit = found
         if d_tris.shape[0] > 0 and not (any_hit and hit):
             best_t, best_i, best_u, best_v, found = _walk(
-                o, d, shear, l, basis, centre, d_origin, d_inv, d_depth, n,
+                o, d, shear, l, basis, centre, d_origin, d_inv, d_depth, d_n,
                 no_u64, d_offsets, d_counts, d_ids, no_u16, no_u16, d_stamps, generation, d_tris, n_static,
                 t_min[r], best_t, best_i, best_u, best_v, any_hit)
             hit = hit or found
