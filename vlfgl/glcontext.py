@@ -160,12 +160,11 @@ def describe(path: str | None = None) -> dict:
         "vendor": ctx.info.get("GL_VENDOR"),
         "renderer": ctx.info.get("GL_RENDERER"),
         "version": ctx.info.get("GL_VERSION"),
-        "glsl": ctx.info.get("GL_SHADING_LANGUAGE_VERSION"),
         "max_framebuffer": [ctx.info.get("GL_MAX_FRAMEBUFFER_WIDTH"), ctx.info.get("GL_MAX_FRAMEBUFFER_HEIGHT")],
         "max_point_size": ctx.info.get("GL_POINT_SIZE_RANGE"),
         "conservative_coverage": coverage_strategy(ctx),
         "GL_NV_conservative_raster": "GL_NV_conservative_raster" in ext,
-        "capabilities_used": ["SSBO", "atomicAdd in fragment shaders", "vertex pulling",
+        "capabilities_used": ["SSBO", "atomicAdd in vertex and fragment shaders", "vertex pulling",
                               "instancing over directions", "framebuffer without attachments",
                               "program point size"],
     }

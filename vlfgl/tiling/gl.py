@@ -50,10 +50,11 @@ def load_shader(name: str) -> str:
 
 
 def coverage_strategy(ctx) -> str:
-    return ("point sprites / covering triangles over the tile box + exact triangle-square overlap "
-            "test in the fragment shader (no conservative-raster extension is needed"
-            + ("; GL_NV_conservative_raster present but not required)" if
-               "GL_NV_conservative_raster" in ctx.extensions else ")"))
+    nv = "GL_NV_conservative_raster" in ctx.extensions
+    return ("built by hand: footprints of up to 4x4 tiles tested exactly in the vertex stage; "
+            "larger ones rasterised as point sprites (or covering triangles) over the tile box, "
+            "each fragment kept by an exact triangle/square overlap test"
+            + (" (GL_NV_conservative_raster present, not needed)" if nv else ""))
 
 
 _programs: dict = {}
