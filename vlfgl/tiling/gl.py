@@ -151,7 +151,8 @@ class GLTiler:
             local_diam = np.concatenate([_diameters(m.vertices[m.faces]) for _, m in recs])
             local_radius = np.concatenate([np.full(len(m.faces), np.abs(m.vertices).max()) for _, m in recs])
             self._dyn = {"layout": layout, "buffers": self._upload(local.astype(np.float32), pose_of),
-                         "pose_of": pose_of, "local_diam": local_diam, "local_radius": local_radius}
+                         "pose_of": pose_of, "local_diam": local_diam, "local_radius": local_radius,
+                         "pool": _Pool(self.ctx)}
         dyn = self._dyn
         poses64 = np.stack([m.pose for _, m in recs])
         poses64[:, :3, 3] -= frames.centre
@@ -163,13 +164,14 @@ class GLTiler:
         # column-major for GLSL's mat4
         poses32 = np.ascontiguousarray(poses64.transpose(0, 2, 1), np.float32)
         return self._tile_pass(dyn["buffers"], poses32, frames, diam, radius, False, "dynamic",
-                               keep_pairs=True)
+                               pool=dyn["pool"])
 
     def release_dynamic(self):
         if self._dyn is not None:
             with self.ctx:
                 for b in self._dyn["buffers"].values():
                     b.release()
+                self._dyn["pool"].release()
             self._dyn = None
 
     def close(self):
@@ -203,7 +205,18 @@ class GLTiler:
         block[:, 3, :2] = slack
         return block
 
-    def _tile_pass(self, buffers, poses32, frames, diam, radius, progress, what, keep_pairs=False):
+    def _tile_pass(self, buffers, poses32, frames, diam, radius, progress, what, pool=None):
+        """One tiling pass; ``pool`` keeps its GL objects for the next pass (dynamic updates),
+        without one they are released at the end."""
+        own = pool is None
+        pool = _Pool(self.ctx) if own else pool
+        try:
+            return self._tile_pass_in(pool, buffers, poses32, frames, diam, radius, progress, what)
+        finally:
+            if own:
+                pool.release()
+
+    def _tile_pass_in(self, pool, buffers, poses32, frames, diam, radius, progress, what):
         ctx = self.ctx
         n = frames.n
         L = len(frames.basis)
@@ -225,15 +238,16 @@ class GLTiler:
         rows_used = -(-min(per_draw, L) // cols)
         atlas = (cols * n, rows_used * n)
 
-        capacity = int(self.initial_capacity or max(1 << 16, 4 * T * L))
-        frames_buf = ctx.buffer(block.tobytes())
-        poses_buf = ctx.buffer(poses32.tobytes())
-        sel_p = ctx.buffer(sel_points.tobytes() or b"\0" * 16)
-        sel_t = ctx.buffer(sel_tris.tobytes() or b"\0" * 16)
-        counter = ctx.buffer(reserve=4)
-        fbo = ctx.empty_framebuffer(atlas)
-        vaos = {k: ctx.vertex_array(p, []) for k, p in self.programs.items()}
-        pairs_buf = None
+        # room for the pairs: the last pass's count if this pool ran one, else an estimate
+        capacity = int(self.initial_capacity or max(1 << 16, pool.last_appended * 1.1, 4 * T * L
+                                                     if not pool.last_appended else 0))
+        frames_buf = pool.buffer("frames", block.tobytes())
+        poses_buf = pool.buffer("poses", poses32.tobytes())
+        sel_p = pool.buffer("points", sel_points.tobytes())
+        sel_t = pool.buffer("triangles", sel_tris.tobytes())
+        counter = pool.buffer("counter", reserve=4)
+        fbo = pool.framebuffer(atlas)
+        vaos = pool.vertex_arrays(self.programs)
         bar = None
         try:
             if progress:
@@ -241,10 +255,7 @@ class GLTiler:
 
                 bar = tqdm(total=L, desc=f"gl tiling ({what})", unit="dir", leave=False)
             while True:
-                if pairs_buf is None or pairs_buf.size < capacity * 8:
-                    if pairs_buf is not None:
-                        pairs_buf.release()
-                    pairs_buf = ctx.buffer(reserve=capacity * 8)
+                pairs_buf = pool.buffer("pairs", reserve=capacity * 8)
                 counter.write(np.zeros(1, np.uint32).tobytes())
                 buffers["corners"].bind_to_storage_buffer(0)
                 frames_buf.bind_to_storage_buffer(1)
@@ -289,12 +300,7 @@ class GLTiler:
         finally:
             if bar is not None:
                 bar.close()
-            for v in vaos.values():
-                v.release()
-            for b in (frames_buf, poses_buf, sel_p, sel_t, counter, pairs_buf):
-                if b is not None:
-                    b.release()
-            fbo.release()
+        pool.last_appended = appended
         self.last = {"what": what, "triangles": T, "directions": L, "entries": appended,
                      "vertex_tiles": self.vertex_tiles,
                      "point_triangles": int(len(sel_points)), "covering_triangles": int(len(sel_tris)),
@@ -302,6 +308,54 @@ class GLTiler:
                      "tri_dirs_per_second": T * L / (t1 - t0) if t1 > t0 else None,
                      "capacity": capacity}
         return offsets, ids
+
+
+class _Pool:
+    """The GL objects of tiling passes: buffers grown on demand and reused, one framebuffer per
+    atlas size, one vertex array per program. Released together."""
+
+    def __init__(self, ctx):
+        self.ctx = ctx
+        self.buffers = {}
+        self.fbo = None
+        self.vaos = None
+        self.last_appended = 0
+
+    def buffer(self, name, data: bytes | None = None, reserve: int = 0):
+        need = max(len(data) if data is not None else reserve, 16)
+        buf = self.buffers.get(name)
+        if buf is None or buf.size < need:
+            if buf is not None:
+                buf.release()
+            # a little headroom, so that a mover's slowly varying needs do not reallocate
+            buf = self.ctx.buffer(reserve=int(need * 1.25) if buf is not None else need)
+            self.buffers[name] = buf
+        if data:
+            buf.write(data)
+        return buf
+
+    def framebuffer(self, size):
+        if self.fbo is None or tuple(self.fbo.size) != tuple(size):
+            if self.fbo is not None:
+                self.fbo.release()
+            self.fbo = self.ctx.empty_framebuffer(size)
+        return self.fbo
+
+    def vertex_arrays(self, programs):
+        if self.vaos is None:
+            self.vaos = {k: self.ctx.vertex_array(p, []) for k, p in programs.items()}
+        return self.vaos
+
+    def release(self):
+        for b in self.buffers.values():
+            b.release()
+        self.buffers.clear()
+        for v in (self.vaos or {}).values():
+            v.release()
+        self.vaos = None
+        if self.fbo is not None:
+            self.fbo.release()
+            self.fbo = None
 
 
 def _set_uniforms(program, **values) -> None:
