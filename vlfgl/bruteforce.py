@@ -5,7 +5,7 @@ import numba as nb
 import numpy as np
 
 from ._validate import as_rays
-from .geometry import intersect_sheared, ray_shear, unit_normal
+from .geometry import barycentric, intersect_sheared, ray_shear, unit_normal
 from .hits import RayHits
 
 
@@ -24,6 +24,8 @@ def _closest_all(tris, origins, dirs, t_lo, t_hi, out_t, out_tri, out_uv):
             if t < best:
                 best, best_i, bu, bv = t, i, u, v
                 hi = t
+        if best_i >= 0:
+            bu, bv = barycentric(tris, best_i, o, dirs[r], best)
         out_t[r] = best
         out_tri[r] = best_i
         out_uv[r, 0] = bu

@@ -14,7 +14,7 @@ import numpy as np
 
 from ._validate import as_float_rows, as_int_in_range
 
-MAX_LEVEL = 6
+MAX_LEVEL = 5   # 1957 directions; level 6 (8005) would need L x n^2 tiles no field can hold
 
 
 def _tetrahedron_points(level: int) -> np.ndarray:
@@ -127,15 +127,25 @@ class DirectionSet:
             radius = np.maximum(radius, np.arccos(cosang))
         radius = radius * (1.0 + 1e-9) + 1e-9
 
-        ang = np.arccos(np.clip(np.abs(centre.reshape(-1, 3) @ self.vectors.T), 0.0, 1.0))
-        limit = ang.min(axis=1) + 2.0 * radius.reshape(-1)
-        cand = ang <= limit[:, None]
-        counts = cand.sum(axis=1)
+        centres = centre.reshape(-1, 3)
+        radius = radius.reshape(-1)
+        counts = []
+        items = []
+        # cells in batches, so that a cells x L angle table never takes more than ~64 MiB
+        batch = max(1, (1 << 23) // L)
+        for a in range(0, len(centres), batch):
+            ang = np.arccos(np.clip(np.abs(centres[a:a + batch] @ self.vectors.T), 0.0, 1.0))
+            limit = ang.min(axis=1) + 2.0 * radius[a:a + batch]
+            cand = ang <= limit[:, None]
+            # candidates of a cell, nearest-to-centre first so that typical queries settle early
+            order = np.argsort(np.where(cand, ang, np.inf), axis=1, kind="stable")
+            for i, c in enumerate(cand.sum(axis=1)):
+                counts.append(c)
+                items.append(order[i, :c])
+        counts = np.array(counts)
         self._grid = grid
         self._cell_offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-        # candidates of a cell, nearest-to-centre first so that typical queries settle early
-        order = np.argsort(np.where(cand, ang, np.inf), axis=1, kind="stable")
-        self._cell_items = np.concatenate([order[i, :counts[i]] for i in range(len(counts))]).astype(np.int64)
+        self._cell_items = np.concatenate(items).astype(np.int64)
         self.max_candidates = int(counts.max())
 
     @property
@@ -158,6 +168,11 @@ def nearest_direction(dx, dy, dz, grid, cell_offsets, cell_items, vectors):
     """Index of the stored direction maximising |dot(d, v)|, testing only its cell's candidates."""
     if dz < 0.0:
         dx, dy, dz = -dx, -dy, -dz
+    # scale by the largest component first: |dx| + |dy| + dz would overflow near 1e308
+    m = max(abs(dx), max(abs(dy), dz))
+    dx /= m
+    dy /= m
+    dz /= m
     s = abs(dx) + abs(dy) + dz
     px = dx / s
     py = dy / s

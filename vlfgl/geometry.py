@@ -2,7 +2,8 @@
 
 The test is the watertight one of Woop, Benthin and Wald (JCGT 2013), in float64 and
 double-sided: a ray through a shared edge or vertex of a closed mesh never slips between the
-triangles. Both the field's traversal and the brute-force reference call this same function, so
+triangles. A triangle whose sheared 2D area is below float64 noise (the ray lies in its plane, or
+it has no area) is never hit, so no ray picks up a phantom hit at a meaningless t. Both the field's traversal and the brute-force reference call this same function, so
 "exact" means: the field finds the same closest hit as testing every triangle.
 """
 from __future__ import annotations
@@ -11,6 +12,7 @@ import numba as nb
 import numpy as np
 
 NO_HIT = np.inf
+DET_NOISE = 2.0 ** -48   # a few dozen ulps of the 2x2 products behind the edge functions
 
 
 @nb.njit(cache=True, inline="always", fastmath=False)
@@ -60,7 +62,13 @@ def intersect_sheared(o, kx, ky, kz, sx, sy, sz, tris, i, t_lo, t_hi):
     if (eu < 0.0 or ev < 0.0 or ew < 0.0) and (eu > 0.0 or ev > 0.0 or ew > 0.0):
         return NO_HIT, 0.0, 0.0
     det = eu + ev + ew
-    if det == 0.0:
+    # A ray in the triangle's plane (or a zero-area triangle) has det = 0 exactly; rounding
+    # leaves noise of the order of the products that formed eu, ev, ew, whose sign means
+    # nothing. Below that noise the triangle counts as seen edge-on: never hit.
+    ra = abs(ax) + abs(ay)
+    rb = abs(bx) + abs(by)
+    rc = abs(cx) + abs(cy)
+    if abs(det) <= DET_NOISE * (rb * rc + rc * ra + ra * rb):
         return NO_HIT, 0.0, 0.0
     t = (eu * az + ev * bz + ew * cz) * sz / det
     if not (t >= t_lo and t <= t_hi):
@@ -83,3 +91,31 @@ def unit_normal(tris, i):
     if s == 0.0:
         return 0.0, 0.0, 0.0
     return nx / s, ny / s, nz / s
+
+
+@nb.njit(cache=True, inline="always")
+def barycentric(tris, i, o, d, t):
+    """(u, v) of the point o + t d on triangle i, from the triangle's own 3D geometry.
+
+    The edge functions of the sheared test give u, v too, but for a grazing ray the sheared
+    triangle is a sliver and those ratios lose most of their digits; the 3D solve is as well
+    conditioned as the triangle itself.
+    """
+    e1x = tris[i, 1, 0] - tris[i, 0, 0]
+    e1y = tris[i, 1, 1] - tris[i, 0, 1]
+    e1z = tris[i, 1, 2] - tris[i, 0, 2]
+    e2x = tris[i, 2, 0] - tris[i, 0, 0]
+    e2y = tris[i, 2, 1] - tris[i, 0, 1]
+    e2z = tris[i, 2, 2] - tris[i, 0, 2]
+    wx = o[0] + t * d[0] - tris[i, 0, 0]
+    wy = o[1] + t * d[1] - tris[i, 0, 1]
+    wz = o[2] + t * d[2] - tris[i, 0, 2]
+    d00 = e1x * e1x + e1y * e1y + e1z * e1z
+    d01 = e1x * e2x + e1y * e2y + e1z * e2z
+    d11 = e2x * e2x + e2y * e2y + e2z * e2z
+    d20 = wx * e1x + wy * e1y + wz * e1z
+    d21 = wx * e2x + wy * e2y + wz * e2z
+    denom = d00 * d11 - d01 * d01
+    if denom == 0.0:
+        return 0.0, 0.0
+    return (d11 * d20 - d01 * d21) / denom, (d00 * d21 - d01 * d20) / denom

@@ -14,7 +14,7 @@ import numba as nb
 import numpy as np
 
 from .directions import nearest_direction
-from .geometry import intersect_sheared, ray_shear, unit_normal
+from .geometry import barycentric, intersect_sheared, ray_shear, unit_normal
 from .lists import Q_MAX
 
 WALK_EPS = 1e-9   # tile units; << CPU_EPS, the widening every stored list already has
@@ -228,12 +228,14 @@ def trace(origins, dirs, t_min, t_max, any_hit,
         if hit:
             out_t[r] = best_t
             out_tri[r] = best_i
-            out_uv[r, 0] = best_u
-            out_uv[r, 1] = best_v
             if best_i < n_static:
                 nx, ny, nz = unit_normal(s_tris, best_i)
+                best_u, best_v = barycentric(s_tris, best_i, o, d, best_t)
             else:
                 nx, ny, nz = unit_normal(d_tris, best_i - n_static)
+                best_u, best_v = barycentric(d_tris, best_i - n_static, o, d, best_t)
+            out_uv[r, 0] = best_u
+            out_uv[r, 1] = best_v
             out_normal[r, 0] = nx
             out_normal[r, 1] = ny
             out_normal[r, 2] = nz
