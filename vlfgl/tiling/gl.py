@@ -100,11 +100,18 @@ def _pairs_to_csr(pairs, n_tiles, offsets, ids):
 
 def _with_context_current(method):
     """Run a GL method with this tiler's context current: another GL user in the process
-    (pyrender, a window) may have made its own current, or torn its display down, since."""
+    (pyrender, a window) may have made its own current, or torn its display down, since.
+    Re-entrant: a nested call must not end the outer one's currency on its way out."""
     @functools.wraps(method)
     def wrapper(self, *args, **kwargs):
-        with self.ctx:
+        if self._current_depth:
             return method(self, *args, **kwargs)
+        with self.ctx:
+            self._current_depth += 1
+            try:
+                return method(self, *args, **kwargs)
+            finally:
+                self._current_depth -= 1
     return wrapper
 
 
@@ -113,6 +120,7 @@ class GLTiler:
 
     def __init__(self, context: str | None = None, initial_capacity: int | None = None,
                  max_point_side: int | None = None, vertex_tiles: int = 4):
+        self._current_depth = 0
         self.ctx, self.context_path = get_context(context)
         self.renderer = self.ctx.info.get("GL_RENDERER")
         self.programs = _programs_for(self.ctx)
@@ -166,12 +174,12 @@ class GLTiler:
         return self._tile_pass(dyn["buffers"], poses32, frames, diam, radius, False, "dynamic",
                                pool=dyn["pool"])
 
+    @_with_context_current
     def release_dynamic(self):
         if self._dyn is not None:
-            with self.ctx:
-                for b in self._dyn["buffers"].values():
-                    b.release()
-                self._dyn["pool"].release()
+            for b in self._dyn["buffers"].values():
+                b.release()
+            self._dyn["pool"].release()
             self._dyn = None
 
     def close(self):
