@@ -110,12 +110,18 @@ def barycentric(tris, i, o, d, t):
     wx = o[0] + t * d[0] - tris[i, 0, 0]
     wy = o[1] + t * d[1] - tris[i, 0, 1]
     wz = o[2] + t * d[2] - tris[i, 0, 2]
-    d00 = e1x * e1x + e1y * e1y + e1z * e1z
-    d01 = e1x * e2x + e1y * e2y + e1z * e2z
-    d11 = e2x * e2x + e2y * e2y + e2z * e2z
-    d20 = wx * e1x + wy * e1y + wz * e1z
-    d21 = wx * e2x + wy * e2y + wz * e2z
-    denom = d00 * d11 - d01 * d01
-    if denom == 0.0:
+    # u = ((w x e2) . n) / |n|^2, v = ((e1 x w) . n) / |n|^2 with n = e1 x e2: cross products
+    # keep the conditioning of a needle triangle at its aspect ratio (normal equations square it)
+    nx = e1y * e2z - e1z * e2y
+    ny = e1z * e2x - e1x * e2z
+    nz = e1x * e2y - e1y * e2x
+    nn = nx * nx + ny * ny + nz * nz
+    if nn == 0.0:
         return 0.0, 0.0
-    return (d11 * d20 - d01 * d21) / denom, (d00 * d21 - d01 * d20) / denom
+    ax = wy * e2z - wz * e2y
+    ay = wz * e2x - wx * e2z
+    az = wx * e2y - wy * e2x
+    bx = e1y * wz - e1z * wy
+    by = e1z * wx - e1x * wz
+    bz = e1x * wy - e1y * wx
+    return (ax * nx + ay * ny + az * nz) / nn, (bx * nx + by * ny + bz * nz) / nn

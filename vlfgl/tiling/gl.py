@@ -157,7 +157,8 @@ class GLTiler:
             local = np.concatenate([m.vertices[m.faces].reshape(-1, 9) for _, m in recs])
             pose_of = np.concatenate([np.full(len(m.faces), k, np.uint32) for k, (_, m) in enumerate(recs)])
             local_diam = np.concatenate([_diameters(m.vertices[m.faces]) for _, m in recs])
-            local_radius = np.concatenate([np.full(len(m.faces), np.abs(m.vertices).max()) for _, m in recs])
+            local_radius = np.concatenate([np.full(len(m.faces), np.abs(m.vertices).max() if len(m.faces) else 0.0)
+                                           for _, m in recs])
             self._dyn = {"layout": layout, "buffers": self._upload(local.astype(np.float32), pose_of),
                          "pose_of": pose_of, "local_diam": local_diam, "local_radius": local_radius,
                          "pool": _Pool(self.ctx)}

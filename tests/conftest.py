@@ -1,0 +1,19 @@
+"""Fixtures shared by the correctness suite (see helpers.py for the builders and the compare)."""
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from helpers import gl_unavailable_reason  # noqa: E402
+
+
+@pytest.fixture(params=["cpu", "gl"])
+def backend(request):
+    """Both tile-list backends; "gl" skips with the GLUnavailable message when no context."""
+    if request.param == "gl":
+        reason = gl_unavailable_reason()
+        if reason is not None:
+            pytest.skip(f"GLUnavailable: {reason}")
+    return request.param

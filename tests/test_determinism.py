@@ -1,0 +1,133 @@
+"""Determinism: separate builds give bit-identical answers; shared edges resolve the same way."""
+import numpy as np
+import pytest
+import trimesh.creation as tc
+
+import vlfgl
+from helpers import (Snapshot, aimed_targets, aimed_rays, edge_points, random_rays, skip_unless_gl,
+                     soup, translate)
+
+
+def _scene(dynamic=False):
+    s = vlfgl.Scene()
+    s.add(soup(120, 70))
+    s.add(tc.icosphere(subdivisions=2, radius=0.4), pose=translate((0.5, 0.5, 0.5)), dynamic=dynamic)
+    s.add(tc.box(extents=(0.5, 0.5, 0.5)), pose=translate((1.5, 0.2, 0.3)), dynamic=dynamic)
+    return s
+
+
+def _rays(scene, seed=0):
+    rng = np.random.default_rng(seed)
+    snap = Snapshot(scene)
+    o, d = random_rays(snap.tris, 4000, rng)
+    # plenty of rays through shared edges and vertices of the closed meshes
+    tris = scene.mesh(1).world_triangles()
+    e = edge_points(tris, rng, 1)
+    eo, ed = aimed_rays(np.concatenate([e, tris.reshape(-1, 3)]), tris, rng, n=3000)
+    return np.concatenate([o, eo]), np.concatenate([d, ed])
+
+
+def _answers(field, o, d):
+    h = field.cast_rays(o, d)
+    return h.t, h.mesh_id, h.prim_id, h.uv, h.normal, field.occluded(o, d)
+
+
+def _same(a, b, what):
+    names = ["t", "mesh_id", "prim_id", "uv", "normal", "occluded"]
+    for name, x, y in zip(names, a, b):
+        assert x.dtype == y.dtype and x.shape == y.shape
+        if not np.array_equal(x, y):
+            bad = np.flatnonzero(np.any((x != y).reshape(len(x), -1), axis=1))
+            raise AssertionError(f"{what}: {name} differs on {len(bad)} rays, first {bad[0]}: "
+                                 f"{x[bad[0]]!r} vs {y[bad[0]]!r}")
+
+
+@pytest.mark.parametrize("dynamic", [False, True])
+def test_two_builds_are_bit_identical(backend, dynamic):
+    scene = _scene(dynamic)
+    o, d = _rays(scene)
+    a = vlfgl.VisibilityField(scene, level=2, resolution=32, backend=backend)
+    b = vlfgl.VisibilityField(scene, level=2, resolution=32, backend=backend)
+    ra = _answers(a, o, d)
+    _same(ra, _answers(b, o, d), "second build")
+    _same(ra, _answers(a, o, d), "same field, asked again")
+    # the answer of a ray does not depend on the batch it came in (parallel order, chunking)
+    perm = np.random.default_rng(1).permutation(len(o))
+    rp = _answers(a, o[perm], d[perm])
+    _same(tuple(x[perm] for x in ra), rp, "permuted batch")
+    part = _answers(a, o[:777], d[:777])
+    _same(tuple(x[:777] for x in ra), part, "sub-batch")
+    one = _answers(a, o[5:6], d[5:6])
+    _same(tuple(x[5:6] for x in ra), one, "single ray")
+    if dynamic:
+        scene.set_pose(1, translate((0.6, 0.4, 0.5)))
+        a.update()
+        b.update()
+        _same(_answers(a, o, d), _answers(b, o, d), "after the same update")
+
+
+def test_backends_agree_bit_for_bit_on_static_scenes():
+    """The static lists are identical across backends, so every answer is too."""
+    skip_unless_gl()
+    scene = _scene(False)
+    o, d = _rays(scene, 2)
+    cpu = vlfgl.VisibilityField(scene, level=2, resolution=32, backend="cpu")
+    gl = vlfgl.VisibilityField(scene, level=2, resolution=32, backend="gl")
+    _same(_answers(cpu, o, d), _answers(gl, o, d), "cpu vs gl")
+
+
+def _two_triangles():
+    # tri 0 and tri 1 share the edge (0,0,0)-(1,0,0); written in opposite windings, as a mesh does
+    v = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.5, 1.0, 0.0], [0.5, -1.0, 0.0]])
+    f = np.array([[0, 1, 2], [1, 0, 3]])
+    return v, f
+
+
+@pytest.mark.parametrize("level,n", [(0, 1), (2, 16), (3, 64)])
+def test_ray_through_a_shared_edge_always_picks_the_same_triangle(backend, level, n):
+    v, f = _two_triangles()
+    scene = vlfgl.Scene()
+    scene.add((v, f))
+    rng = np.random.default_rng(3)
+    xs = np.concatenate([[0.25, 0.5, 0.75, 0.1, 0.9], rng.uniform(0.01, 0.99, 40)])
+    target = np.stack([xs, np.zeros_like(xs), np.zeros_like(xs)], 1)
+    dirs = np.concatenate([[[0.0, 0.0, -1.0], [0.0, 0.0, 1.0], [0.3, 0.0, -1.0], [0.0, 0.4, -1.0]],
+                           rng.normal(size=(20, 3))])
+    dirs[np.abs(dirs[:, 2]) < 0.1, 2] = 1.0
+    o = (target[:, None, :] - 3.0 * dirs[None, :, :]).reshape(-1, 3)
+    d = np.tile(dirs, (len(target), 1))
+    first = None
+    for rep in range(3):
+        field = vlfgl.VisibilityField(scene, level=level, resolution=n, backend=backend)
+        for ask in range(3):
+            h = field.cast_rays(o, d)
+            assert np.all(np.isfinite(h.t)), \
+                f"{np.sum(~np.isfinite(h.t))} rays slipped through the shared edge (not watertight)"
+            assert np.allclose(h.t, 3.0, rtol=1e-12)
+            assert np.all(field.occluded(o, d))
+            if first is None:
+                first = h.prim_id.copy()
+            assert np.array_equal(h.prim_id, first), f"build {rep}, ask {ask}: the tie resolved differently"
+    # and the choice is the same ray by ray, whatever batch the ray is in
+    for k in range(0, len(o), 97):
+        assert field.cast_rays(o[k:k + 1], d[k:k + 1]).prim_id[0] == first[k]
+
+
+def test_rays_through_mesh_vertices_are_watertight_and_stable(backend):
+    """Rays through the vertices and edges of a closed mesh never slip through, and the triangle
+    each picks (one of the 5-6 meeting there) is the same in every build."""
+    scene = vlfgl.Scene()
+    scene.add(tc.icosphere(subdivisions=2))
+    tris = scene.mesh(0).world_triangles()
+    rng = np.random.default_rng(4)
+    targets = aimed_targets(tris, rng, 400)
+    pts = np.concatenate([targets["vertices"], targets["edges"]])
+    o = pts * 3.0 + rng.normal(0, 0.2, pts.shape)
+    d = pts - o
+    ids = []
+    for rep in range(2):
+        field = vlfgl.VisibilityField(scene, level=2, resolution=24, backend=backend)
+        h = field.cast_rays(o, d)
+        assert np.all(np.isfinite(h.t)), "a ray through a vertex or edge of a closed mesh slipped through"
+        ids.append(h.prim_id)
+    assert np.array_equal(ids[0], ids[1])

@@ -1,0 +1,354 @@
+"""Static scenes: every ray agrees with brute force (0 mismatches), both backends.
+
+Scenes: a random soup, trimesh's procedural meshes, a closed room with the camera inside, tiny /
+huge / far-from-origin copies, one triangle, a flat plane, needles and specks, real meshes. Rays:
+random, aimed at vertices / edges / centroids, axis-parallel, exactly stored directions and exactly
+between two, grazing, starting on a triangle; windows scalar and per ray; any direction length.
+"""
+import zlib
+
+import numpy as np
+import pytest
+import trimesh.creation as tc
+
+import vlfgl
+from helpers import (Snapshot, assert_exact, brute, load_real_mesh, needles_and_specks, plane_grid,
+                     pose, procedural_meshes, random_directions, random_rays, room_scene,
+                     scaled_copy, scene_of, soup, standard_ray_cases, translate, world_from_tile)
+
+LEVEL, RES = 2, 32
+
+
+def _soup_and_sphere(scale=1.0, offset=0.0):
+    scene = vlfgl.Scene()
+    scene.add(scaled_copy(soup(150, 31), scale, offset))
+    scene.add(scaled_copy(tc.icosphere(subdivisions=2, radius=0.3), scale, offset + 0.5 * scale))
+    return scene
+
+
+def _build(name):
+    if name == "soup":
+        return scene_of(soup(300, 30))
+    if name.startswith("procedural_"):
+        return scene_of(procedural_meshes()[name.split("_", 1)[1]])
+    if name == "room":
+        return room_scene()
+    if name == "tiny":
+        return _soup_and_sphere(scale=1e-3)
+    if name == "huge":
+        return _soup_and_sphere(scale=1e4)
+    if name == "far":
+        return _soup_and_sphere(offset=1e5)
+    if name == "far_tiny":
+        return _soup_and_sphere(scale=1e-2, offset=-3e4)
+    if name == "single":
+        return scene_of((np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]), [[0, 1, 2]]))
+    if name == "plane":
+        return scene_of(plane_grid(8))
+    if name == "tilted_plane":
+        s = vlfgl.Scene()
+        s.add(plane_grid(6), pose=pose((1, 1, 0), 0.9, (0.1, 0.2, 0.3)))
+        return s
+    if name == "needles":
+        s = scene_of(needles_and_specks(32))
+        s.add(soup(20, 33))
+        return s
+    if name in ("bunny.ply", "teapot.stl", "suzanne.ply"):
+        return scene_of(load_real_mesh(name))
+    raise KeyError(name)
+
+
+SCENES = ["soup", "procedural_icosphere", "procedural_box", "procedural_torus", "procedural_capsule",
+          "procedural_cylinder", "procedural_annulus", "room", "tiny", "huge", "far", "far_tiny",
+          "single", "plane", "tilted_plane", "needles", "bunny.ply", "teapot.stl", "suzanne.ply"]
+
+_scene_cache: dict = {}
+_field_cache: dict = {}
+
+
+def get_scene(name):
+    if name not in _scene_cache:
+        _scene_cache[name] = _build(name)
+    return _scene_cache[name]
+
+
+def get_field(name, backend, level=LEVEL, n=RES):
+    key = (name, backend, level, n)
+    if key not in _field_cache:
+        _field_cache[key] = vlfgl.VisibilityField(get_scene(name), level=level, resolution=n,
+                                                  backend=backend)
+    return _field_cache[key]
+
+
+@pytest.mark.parametrize("name", SCENES)
+def test_scene_is_exact(name, backend):
+    scene = get_scene(name)
+    field = get_field(name, backend)
+    snap = Snapshot(scene)
+    tris = snap.tris
+    n_rays = 800 if len(tris) > 5000 else 2000
+    rng = np.random.default_rng(zlib.crc32(name.encode()))
+    for case, (o, d) in standard_ray_cases(tris, field.directions, rng, n_rays).items():
+        # grazing rays: field vs brute force here; whether their hits are real: test_grazing_*
+        assert_exact(field, snap, o, d, label=f"{name}/{case}", check_geometry=case != "grazing")
+
+
+def test_room_from_inside_every_ray_hits(backend):
+    """A closed room, camera inside: every ray hits something, and exactly the right thing."""
+    scene = get_scene("room")
+    field = get_field("room", backend)
+    rng = np.random.default_rng(5)
+    eye = np.array([0.3, 0.2, -2.5])
+    d = random_directions(rng, 6000)
+    o = np.broadcast_to(eye, d.shape)
+    assert_exact(field, scene, o, d, label="room eye")
+    assert np.all(np.isfinite(field.cast_rays(o, d).t)), "a ray escaped the closed room"
+    # shadow-like rays from hit points towards a light, windows just short of the light
+    h = field.cast_rays(o, d)
+    p = o + d * h.t[:, None] + h.normal * 1e-9
+    light = np.array([0.0, 2.5, 0.0])
+    to_light = light - p
+    assert_exact(field, scene, p, to_light, t_min=1e-6, t_max=1.0 - 1e-6, label="room shadows")
+
+
+@pytest.mark.parametrize("level,n", [(0, 16), (1, 16), (3, 16), (4, 16), (2, 1), (2, 2), (2, 7),
+                                     (2, 64), (2, 128), (0, 128), (4, 1), (4, 64), (0, 1)])
+def test_levels_and_resolutions(level, n, backend):
+    name = "soup"
+    field = get_field(name, backend, level, n)
+    snap = Snapshot(get_scene(name))
+    rng = np.random.default_rng(level * 1000 + n)
+    cases = standard_ray_cases(snap.tris, field.directions, rng, 1200)
+    for case in ("random", "aimed_vertices", "aimed_edges", "axis", "stored_dirs", "between_dirs",
+                 "grazing", "on_triangle"):
+        o, d = cases[case]
+        assert_exact(field, snap, o, d, label=f"{name}/{case}", check_geometry=case != "grazing")
+
+
+def test_windows(backend):
+    name = "procedural_torus"
+    scene = get_scene(name)
+    field = get_field(name, backend)
+    snap = Snapshot(scene)
+    rng = np.random.default_rng(11)
+    o, d = random_rays(snap.tris, 3000, rng, outside=0.8)
+    t_hit = brute(snap, o, d)[0]
+    hit = np.isfinite(t_hit)
+    assert hit.sum() > 1000
+    oh, dh, th = o[hit], d[hit], t_hit[hit]
+    # scalar windows
+    for lo, hi in [(0.0, np.inf), (0.5, 2.0), (-np.inf, np.inf), (-5.0, 0.0), (-5.0, -1.0),
+                   (1e9, np.inf), (0.0, 0.0), (1.0, 1.0)]:
+        assert_exact(field, snap, o, d, t_min=lo, t_max=hi, label=f"window [{lo}, {hi}]")
+    # per-ray windows: exactly the hit, just before and just after it
+    assert_exact(field, snap, oh, dh, t_min=th, t_max=th, label="t_min = t_max = t_hit")
+    got = field.cast_rays(oh, dh, t_min=th, t_max=th)
+    assert np.array_equal(got.t, th), "a window [t_hit, t_hit] must return t_hit"
+    before = np.nextafter(th, -np.inf)
+    after = np.nextafter(th, np.inf)
+    assert_exact(field, snap, oh, dh, t_min=0.0, t_max=before, label="t_max just before the hit")
+    assert_exact(field, snap, oh, dh, t_min=0.0, t_max=after, label="t_max just after the hit")
+    assert np.array_equal(field.cast_rays(oh, dh, 0.0, after).t, th)
+    assert_exact(field, snap, oh, dh, t_min=after, t_max=np.inf, label="t_min just past the hit")
+    assert_exact(field, snap, oh, dh, t_min=before, t_max=np.inf, label="t_min just before the hit")
+    # random per-ray windows, negative t_min included
+    lo = rng.uniform(-3.0, 2.0, len(o))
+    hi = lo + rng.exponential(1.0, len(o))
+    hi[::7] = np.inf
+    lo[::11] = -np.inf
+    assert_exact(field, snap, o, d, t_min=lo, t_max=hi, label="random per-ray windows")
+    # mixed: scalar t_min, per-ray t_max (and the reverse)
+    assert_exact(field, snap, o, d, t_min=0.1, t_max=np.maximum(hi, 0.1), label="scalar t_min, per-ray t_max")
+    assert_exact(field, snap, o, d, t_min=np.minimum(lo, 0.0), t_max=3.0, label="per-ray t_min")
+
+
+@pytest.mark.parametrize("length", [1e-6, 1e6, "mixed", 1e-150, 1e150, 1e300])
+def test_direction_length_sets_the_unit_of_t(length, backend):
+    name = "procedural_capsule"
+    scene = get_scene(name)
+    field = get_field(name, backend)
+    snap = Snapshot(scene)
+    rng = np.random.default_rng(12)
+    o, d = random_rays(snap.tris, 3000, rng, outside=0.7)
+    d = d / np.linalg.norm(d, axis=1)[:, None]
+    k = 10.0 ** rng.uniform(-6, 6, len(d)) if length == "mixed" else np.full(len(d), length)
+    ds = d * k[:, None]
+    assert_exact(field, snap, o, ds, label=f"|d| = {length}")
+    unit = field.cast_rays(o, d)
+    scaled = field.cast_rays(o, ds)
+    hit = np.isfinite(unit.t)
+    assert np.array_equal(hit, np.isfinite(scaled.t))
+    assert np.allclose(scaled.t[hit] * k[hit], unit.t[hit], rtol=1e-9, atol=0.0)
+    # windows are in the same units
+    w = 0.5 * unit.t.copy()
+    w[~hit] = 1.0
+    assert_exact(field, snap, o, ds, t_min=w / k, label="window in units of |d|")
+
+
+@pytest.mark.parametrize("distance", [1e2, 1e3, 1e6, 1e8])
+def test_origins_far_outside(distance, backend):
+    name = "procedural_icosphere"
+    scene = get_scene(name)
+    field = get_field(name, backend)
+    snap = Snapshot(scene)
+    rng = np.random.default_rng(13)
+    u = random_directions(rng, 3000)
+    targets = snap.tris.reshape(-1, 3)[rng.integers(0, snap.tris.size // 3, len(u))]
+    targets[::2] = rng.uniform(-1, 1, (len(u[::2]), 3))
+    o = u * distance * 2.0
+    assert_exact(field, snap, o, targets - o, label=f"origins {distance} x away, aimed")
+    assert_exact(field, snap, o, -u, label=f"origins {distance} x away, radial")
+    assert_exact(field, snap, o, random_directions(rng, len(u)), label="origins far, random dirs")
+
+
+@pytest.mark.parametrize("name", ["soup", "tilted_plane", "procedural_torus", "suzanne.ply"])
+def test_grazing_hits_are_on_the_triangle(name, backend):
+    """Rays in a triangle's plane: a reported hit must be a point of the named triangle.
+
+    (The shared watertight test sees a coplanar triangle as a segment; rounding of its edge
+    functions must not turn that into a 'hit' at an arbitrary t.)
+    """
+    scene = get_scene(name)
+    field = get_field(name, backend)
+    snap = Snapshot(scene)
+    rng = np.random.default_rng(zlib.crc32(name.encode()) + 1)
+    o, d = standard_ray_cases(snap.tris, field.directions, rng, 2000)["grazing"]
+    assert_exact(field, snap, o, d, label=f"{name}/grazing", check_geometry=True)
+
+
+def test_coplanar_ray_minimal():
+    """Minimal case: a tilted flat grid, a ray along the grid's plane through one of its vertices.
+
+    The ray misses every triangle geometrically (it only runs along the plane); brute force (and
+    so the yardstick) must not report a hit at t = 3.18 on a triangle 20 tiles away."""
+    scene = get_scene("tilted_plane")
+    o = np.array([[2.504326938590258, 2.293521954454926, 0.02305211515825234]])
+    d = np.array([[-0.7071067811865475, -0.7071067811865475, 0.0]])
+    from vlfgl.bruteforce import cast_rays_bruteforce
+
+    bf = cast_rays_bruteforce(scene, o, d)
+    if np.isfinite(bf.t[0]):
+        tri = scene.mesh(int(bf.mesh_id[0])).world_triangles()[bf.prim_id[0]]
+        u, v = bf.uv[0]
+        p = (1 - u - v) * tri[0] + u * tri[1] + v * tri[2]
+        q = o[0] + bf.t[0] * d[0]
+        assert np.linalg.norm(p - q) < 1e-9, (
+            f"brute force reports a phantom hit: t={bf.t[0]} prim={bf.prim_id[0]} uv={bf.uv[0]}, "
+            f"o + t d = {q.tolist()} but the barycentric point is {p.tolist()}")
+
+
+def test_scene_from_a_trimesh_scene_with_node_transforms(backend):
+    """Scene.from_trimesh(trimesh.Scene): one mesh per geometry node, node transforms as poses."""
+    import trimesh
+
+    path = load_real_mesh.__globals__["scenes_dir"]() / "CesiumMilkTruck.glb"
+    if not path.is_file():
+        pytest.skip(f"{path} is absent (set VLFGL_SCENES)")
+    tm = trimesh.load(path)
+    assert isinstance(tm, trimesh.Scene) and len(tm.graph.nodes_geometry) > 1
+    scene = vlfgl.Scene.from_trimesh(tm)
+    assert len(scene) == len(tm.graph.nodes_geometry)
+    # the world triangles are trimesh's own placement of every node
+    want = []
+    for node in tm.graph.nodes_geometry:
+        transform, geom = tm.graph[node]
+        g = tm.geometry[geom]
+        v = np.asarray(g.vertices) @ transform[:3, :3].T + transform[:3, 3]
+        want.append(v[np.asarray(g.faces)])
+    assert np.allclose(scene.all_triangles()[0], np.concatenate(want), rtol=0, atol=1e-12)
+    field = vlfgl.VisibilityField(scene, level=LEVEL, resolution=RES, backend=backend)
+    snap = Snapshot(scene)
+    rng = np.random.default_rng(14)
+    for case, (o, d) in standard_ray_cases(snap.tris, field.directions, rng, 1500).items():
+        if case != "grazing":
+            assert_exact(field, snap, o, d, label=f"milk truck/{case}")
+    ids = field.cast_rays(*random_rays(snap.tris, 3000, rng)).mesh_id
+    assert len(set(ids[ids >= 0].tolist())) > 1, "hits should name several of the scene's meshes"
+    single = vlfgl.Scene.from_trimesh(tc.icosphere(), dynamic=True)
+    assert len(single) == 1 and single.mesh(0).dynamic
+
+
+def _border_rays(frames, rng, k=40):
+    """Rays along each stored direction whose projection lies exactly on tile borders and corners
+    (and some moving along a border line), at depths inside and outside the cuboid."""
+    n = frames.n
+    O, D = [], []
+    for l in range(len(frames.basis)):
+        ij = rng.integers(0, n + 1, (k, 2)).astype(float)
+        ij[k // 2:, 0] += rng.uniform(0, 1, k - k // 2)
+        s = rng.uniform(1.5 * frames.depth[l, 0], 1.5 * frames.depth[l, 1], k)
+        p = world_from_tile(frames, l, np.column_stack([ij, s]))
+        d = np.tile(frames.basis[l, 2], (k, 1)) * rng.choice([-1.0, 1.0], (k, 1))
+        m = k // 3
+        d[:m] += frames.basis[l, 0] * rng.uniform(-0.3, 0.3, (m, 1))
+        d[m:2 * m] += frames.basis[l, 1] * rng.uniform(-0.3, 0.3, (m, 1))
+        O.append(p)
+        D.append(d)
+    return np.concatenate(O), np.concatenate(D)
+
+
+@pytest.mark.parametrize("n", [1, 7, 32])
+def test_rays_on_tile_borders(backend, n):
+    scene = get_scene("soup")
+    field = get_field("soup", backend, 2, n)
+    snap = Snapshot(scene)
+    rng = np.random.default_rng(15 + n)
+    o, d = _border_rays(field._static_frames, rng)
+    assert_exact(field, snap, o, d, label="static tile borders")
+    lo = rng.uniform(-1, 1, len(o))
+    assert_exact(field, snap, o, d, t_min=lo, t_max=lo + rng.exponential(1.0, len(o)),
+                 label="static tile borders, windows")
+
+
+def test_rays_on_dynamic_tile_borders(backend):
+    scene = vlfgl.Scene()
+    scene.add(soup(100, 34))
+    m = scene.add(tc.icosphere(subdivisions=2, radius=0.4), dynamic=True)
+    field = vlfgl.VisibilityField(scene, level=2, resolution=16, backend=backend)
+    rng = np.random.default_rng(16)
+    for p in [(0.5, 0.5, 0.5), (30.0, -10.0, 2.0)]:
+        scene.set_pose(m, translate(p))
+        field.update()
+        o, d = _border_rays(field._dynamic_frames, rng)
+        assert_exact(field, scene, o, d, label=f"dynamic tile borders at {p}")
+
+
+@pytest.mark.parametrize("level,n", [(0, 1024), (1, 512)])
+def test_high_resolution(backend, level, n):
+    scene = vlfgl.Scene()
+    scene.add(tc.icosphere(subdivisions=2))
+    scene.add(tc.box(extents=(0.3, 0.3, 3.0)))
+    field = vlfgl.VisibilityField(scene, level=level, resolution=n, backend=backend)
+    snap = Snapshot(scene)
+    rng = np.random.default_rng(17)
+    for case, (o, d) in standard_ray_cases(snap.tris, field.directions, rng, 1500).items():
+        if case != "grazing":
+            assert_exact(field, snap, o, d, label=f"n={n}/{case}")
+
+
+def test_occluded_argument_order(backend):
+    """occluded(o, d, t_max, t_min): t_max comes first (unlike cast_rays)."""
+    name = "procedural_box"
+    field = get_field(name, backend)
+    snap = Snapshot(get_scene(name))
+    rng = np.random.default_rng(18)
+    o, d = random_rays(snap.tris, 2000, rng, outside=0.9)
+    t = brute(snap, o, d)[0]
+    assert np.isfinite(t).sum() > 300
+    for lo, hi in [(0.0, 0.5), (0.5, 2.0), (1.0, np.inf)]:
+        want = np.isfinite(brute(snap, o, d, lo, hi)[0])
+        assert np.array_equal(field.occluded(o, d, hi, lo), want)
+        assert np.array_equal(field.occluded(o, d, t_max=hi, t_min=lo), want)
+        assert np.array_equal(np.isfinite(field.cast_rays(o, d, lo, hi).t), want)
+
+
+def test_directions_argument_equals_level(backend):
+    scene = get_scene("procedural_cylinder")
+    ds = vlfgl.DirectionSet(1)
+    a = vlfgl.VisibilityField(scene, directions=ds, resolution=16, backend=backend)
+    b = vlfgl.VisibilityField(scene, level=1, resolution=16, backend=backend)
+    assert a.directions is ds and len(a.directions) == 7
+    o, d = random_rays(Snapshot(scene).tris, 2000, np.random.default_rng(19))
+    ha, hb = a.cast_rays(o, d), b.cast_rays(o, d)
+    assert np.array_equal(ha.t, hb.t) and np.array_equal(ha.prim_id, hb.prim_id)
+    assert_exact(a, scene, o, d, label="directions=DirectionSet(1)")

@@ -1,0 +1,286 @@
+"""Tile lists: the CPU scan-line tiler is exact, the GL rasteriser a superset within its slack.
+
+Every check is against an independent float64 separating-axis test written here (helpers.sat_*):
+    SAT(eps=0) <= CPU <= SAT(eps=CPU_EPS)   and   CPU <= GL <= SAT(eps=GL slack).
+"""
+import numpy as np
+import pytest
+
+import vlfgl
+from helpers import (csr_keys, degenerate_triangles, direction_field_arrays, frames_for,
+                     needles_and_specks, not_in, pose, strictly_ascending_per_tile, procedural_meshes, sat_entries, sat_keys,
+                     skip_unless_gl, soup, translate, world_from_tile)
+from vlfgl.tiling.cpu import CPU_EPS, tile_cpu
+
+
+def _tris(vf):
+    v, f = vf
+    return np.ascontiguousarray(np.asarray(v, float)[np.asarray(f)])
+
+
+def _edge_on(ds, seed, per_dir=3):
+    """Triangles whose plane contains a stored direction: seen edge-on (a segment) there."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for l in range(min(len(ds), 6)):
+        v = ds.vectors[l]
+        for _ in range(per_dir):
+            p = rng.uniform(0.2, 0.8, 3)
+            w = rng.normal(size=3)
+            out.append([p, p + rng.uniform(0.1, 0.5) * v, p + 0.3 * w / np.linalg.norm(w)])
+    # and one along an axis, for the axis-aligned stored directions of level >= 1
+    out.append([[0.5, 0.5, 0.1], [0.5, 0.5, 0.9], [0.5, 0.9, 0.5]])
+    return np.array(out)
+
+
+CUBE = np.array([[x, y, z] for x in (0.0, 1.0) for y in (0.0, 1.0) for z in (0.0, 1.0)])
+
+
+def _border_triangles(frames, n):
+    """Triangles with corners at integer tile coordinates (edges on tile borders, corner touches)."""
+    out = []
+    lo, hi = max(1, n // 4), max(1, (3 * n) // 4)
+    span = max(1, hi - lo)
+    for l in range(min(len(frames.basis), 4)):
+        s = 0.0
+        shapes = [
+            [(lo, lo, s), (lo + span, lo, s), (lo, lo + span, s)],           # legs on borders
+            [(lo, lo, s), (lo + 1, lo, s), (lo, lo + 1, s)],                 # one tile, corner-only elsewhere
+            [(lo + 0.5, lo, s), (lo + 0.5, lo + span, s), (lo + 0.75, lo + 0.5, s)],  # edge on the line y=lo
+            [(lo, lo + 0.5, s), (lo, lo + 0.5 + 0.25, s + 0.01), (lo, lo + 0.5, s + 0.02)],  # on x=lo, edge-on
+            [(lo, lo, s), (lo, lo, s + 0.1), (lo, lo, s + 0.2)],             # a point at a tile corner
+            [(lo + 1, lo + 1, s), (lo + 2, lo, s), (lo + 2, lo + 2, s)],     # touches tile (lo, lo) at a corner
+        ]
+        for tri in shapes:
+            out.append(world_from_tile(frames, l, np.array(tri, float)))
+    return np.array(out)
+
+
+def _scene_tris(kind, ds, n):
+    """(tris, frames) for a named small scene."""
+    if kind == "soup":
+        tris = _tris(soup(30, 1))
+    elif kind == "soup_far":
+        tris = _tris(soup(30, 2, offset=(1e5, -2e5, 3e5)))
+    elif kind == "soup_tiny":
+        tris = _tris(soup(30, 3, scale=1e-3))
+    elif kind == "soup_huge":
+        tris = _tris(soup(30, 4, scale=1e4))
+    elif kind == "slivers":
+        tris = _tris(needles_and_specks(5, n_needles=40, n_specks=0))
+    elif kind == "specks":
+        tris = np.concatenate([_tris(needles_and_specks(6, n_needles=0, n_specks=40)), CUBE[[0, 3, 5]][None]])
+    elif kind == "degenerate":
+        tris = np.concatenate([degenerate_triangles(7, 12), _tris(soup(5, 8))])
+    elif kind == "edge_on":
+        tris = _edge_on(ds, 9)
+    elif kind == "borders":
+        frames = frames_for(ds, CUBE * 2.0 - 1.0, n, centre=np.zeros(3))
+        return _border_triangles(frames, n), frames
+    else:
+        raise KeyError(kind)
+    return tris, frames_for(ds, tris, n)
+
+
+KINDS = ["soup", "soup_far", "soup_tiny", "soup_huge", "slivers", "specks", "degenerate", "edge_on",
+         "borders"]
+
+
+@pytest.fixture(scope="module")
+def gl_tiler():
+    skip_unless_gl()
+    from vlfgl.tiling.gl import GLTiler
+
+    return GLTiler()
+
+
+def _gl_bound(tiler, tris, frames):
+    """The GL tiler's widening (its documented slack) with a margin for float32 rounding."""
+    radius = float(np.abs(tris.reshape(-1, 3) - frames.centre).max())
+    slack = tiler._frames_block(frames, radius)[:, 3, :2].astype(float)
+    return max(1.5e-3, 1.25 * float(slack.max()))
+
+
+@pytest.mark.parametrize("n", [1, 7, 16])
+@pytest.mark.parametrize("level", [0, 2])
+@pytest.mark.parametrize("kind", KINDS)
+def test_cpu_lists_are_exact(kind, level, n):
+    ds = vlfgl.DirectionSet(level)
+    tris, frames = _scene_tris(kind, ds, n)
+    T = len(tris)
+    offsets, ids = tile_cpu(tris, frames)
+    assert offsets.shape == (frames.n_tiles + 1,) and offsets[0] == 0 and offsets[-1] == len(ids)
+    assert np.all(np.diff(offsets) >= 0)
+    assert ids.min(initial=0) >= 0 and ids.max(initial=0) < T
+    assert strictly_ascending_per_tile(offsets, ids), "CPU ids not strictly ascending per tile"
+    cpu = csr_keys(offsets, ids, T)
+    must = sat_keys(frames, tris, 0.0)
+    missing = not_in(must, cpu)
+    assert len(missing) == 0, (f"{len(missing)} (tile, triangle) overlaps missing from the CPU lists, "
+                               f"first tile {missing[0] // T} triangle {missing[0] % T}: "
+                               f"{tris[missing[0] % T].tolist()}")
+    near = sat_entries(frames, tris, cpu, CPU_EPS * 1.01 + 1e-12)
+    assert near.all(), (f"{(~near).sum()} CPU entries farther than CPU_EPS from their tile, first "
+                        f"tile {cpu[~near][0] // T} triangle {cpu[~near][0] % T}")
+
+
+@pytest.mark.parametrize("level,n", [(0, 1), (0, 7), (2, 7), (2, 16), (2, 64), (4, 16)])
+@pytest.mark.parametrize("kind", KINDS)
+def test_gl_lists_contain_cpu_lists_and_extras_touch_the_tile(gl_tiler, kind, level, n):
+    ds = vlfgl.DirectionSet(level)
+    tris, frames = _scene_tris(kind, ds, n)
+    T = len(tris)
+    c_off, c_ids = tile_cpu(tris, frames)
+    g_off, g_ids = gl_tiler.tile(tris, frames)
+    assert g_off.shape == c_off.shape and g_off[-1] == len(g_ids)
+    cpu = csr_keys(c_off, c_ids, T)
+    assert strictly_ascending_per_tile(g_off, g_ids), "GL ids not strictly ascending per tile (duplicates?)"
+    gl = csr_keys(g_off, g_ids, T)
+    missing = not_in(cpu, gl)
+    assert len(missing) == 0, (f"{len(missing)} CPU entries missing from the GL lists, first tile "
+                               f"{missing[0] // T} triangle {missing[0] % T}: {tris[missing[0] % T].tolist()}")
+    extra = not_in(gl, cpu)
+    if len(extra):
+        bound = _gl_bound(gl_tiler, tris, frames)
+        near = sat_entries(frames, tris, extra, bound)
+        assert near.all(), (f"{(~near).sum()} GL entries farther than {bound:.2e} tile units from "
+                            f"their tile, first tile {extra[~near][0] // T} triangle {extra[~near][0] % T}")
+
+
+def test_gl_split_draws_give_the_same_lists(gl_tiler):
+    """progress=True splits the directions over several draws: same lists, same order."""
+    ds = vlfgl.DirectionSet(4)                    # 469 directions: 4 draws of 128
+    tris = _tris(soup(40, 11))
+    frames = frames_for(ds, tris, 8)
+    a = gl_tiler.tile(tris, frames)
+    b = gl_tiler.tile(tris, frames, progress=True)
+    assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
+    c = tile_cpu(tris, frames)
+    assert len(not_in(csr_keys(*c, len(tris)), csr_keys(*a, len(tris)))) == 0
+
+
+def test_gl_large_grid_fills_many_atlas_rows(gl_tiler):
+    """n = 256 at level 3: 109 directions over two rows of the 16384-wide atlas."""
+    ds = vlfgl.DirectionSet(3)
+    tris = _tris(soup(20, 12, size=0.05))
+    frames = frames_for(ds, tris, 256)
+    c_off, c_ids = tile_cpu(tris, frames)
+    g_off, g_ids = gl_tiler.tile(tris, frames)
+    T = len(tris)
+    cpu, gl = csr_keys(c_off, c_ids, T), csr_keys(g_off, g_ids, T)
+    assert len(not_in(cpu, gl)) == 0
+    extra = not_in(gl, cpu)
+    assert sat_entries(frames, tris, extra, _gl_bound(gl_tiler, tris, frames)).all()
+
+
+@pytest.mark.parametrize("poses", ["rigid", "scaled", "far"])
+def test_gl_dynamic_lists_contain_cpu_lists(gl_tiler, poses):
+    """tile_dynamic (local corners on the GPU, float32 poses) covers the exact lists too."""
+    import trimesh.creation as tc
+
+    ds = vlfgl.DirectionSet(2)
+    scene = vlfgl.Scene()
+    scene.add(tc.icosphere(subdivisions=1), dynamic=True)
+    v, f = soup(20, 13)
+    scene.add((v - 0.5, f), dynamic=True)
+    if poses == "rigid":
+        scene.set_pose(0, pose((1, 2, 3), 0.7, (0.3, -0.2, 0.1)))
+        scene.set_pose(1, pose((0, 1, 0), -1.1, (2.0, 0.0, 0.5)))
+    elif poses == "scaled":
+        scene.set_pose(0, pose((1, 0, 0), 0.3, (0.0, 0.0, 0.0), scale=(3.0, 0.2, 1.0)))
+        scene.set_pose(1, pose((0, 0, 1), 0.5, (1.0, 1.0, 1.0), scale=0.01))
+    else:
+        scene.set_pose(0, translate((1e5, 2e5, -1e5)))
+        scene.set_pose(1, translate((1e5 + 3.0, 2e5, -1e5)))
+    tris = scene.dynamic_triangles()[0]
+    for n in (7, 32):
+        frames = frames_for(ds, tris, n)
+        c_off, c_ids = tile_cpu(tris, frames)
+        gl_tiler.release_dynamic()
+        g_off, g_ids = gl_tiler.tile_dynamic(scene, frames)
+        T = len(tris)
+        cpu, gl = csr_keys(c_off, c_ids, T), csr_keys(g_off, g_ids, T)
+        missing = not_in(cpu, gl)
+        assert len(missing) == 0, f"n={n}: {len(missing)} exact entries missing from the dynamic GL lists"
+        extra = not_in(gl, cpu)
+        bound = _gl_bound(gl_tiler, tris, frames)
+        assert sat_entries(frames, tris, extra, bound).all()
+    gl_tiler.release_dynamic()
+
+
+# -- the field's static lists: the same float64 clip filters both backends -----------------------
+def _field_scene(kind):
+    scene = vlfgl.Scene()
+    if kind == "procedural":
+        for k, (name, m) in enumerate(procedural_meshes().items()):
+            scene.add(m, pose=translate((3.0 * (k % 3), 3.0 * (k // 3), 0.0)), name=name)
+    elif kind == "soup":
+        scene.add(soup(200, 21))
+    elif kind == "needles":
+        scene.add(needles_and_specks(22))
+        scene.add(soup(20, 23))
+    elif kind == "far":
+        scene.add(soup(100, 24, offset=(1e5, 1e5, -1e5)))
+    return scene
+
+
+def _assert_same_static(a, b, what):
+    for name, arr in direction_field_arrays(a).items():
+        other = direction_field_arrays(b)[name]
+        assert arr.dtype == other.dtype and arr.shape == other.shape, \
+            f"{what}: {name} {arr.dtype}{arr.shape} vs {other.dtype}{other.shape}"
+        if not np.array_equal(arr, other):
+            bad = np.flatnonzero(arr != other)
+            raise AssertionError(f"{what}: {name} differs at {len(bad)} places, first {bad[0]}")
+
+
+@pytest.mark.parametrize("kind", ["procedural", "soup", "needles", "far"])
+@pytest.mark.parametrize("level,n", [(1, 7), (2, 32)])
+def test_static_lists_identical_across_backends(kind, level, n):
+    skip_unless_gl()
+    scene = _field_scene(kind)
+    cpu = vlfgl.VisibilityField(scene, level=level, resolution=n, backend="cpu")
+    gl = vlfgl.VisibilityField(scene, level=level, resolution=n, backend="gl")
+    _assert_same_static(cpu, gl, f"{kind} level={level} n={n}")
+    assert cpu.stats()["static_entries"] == gl.stats()["static_entries"]
+
+
+def test_overflow_rerun_gives_identical_lists():
+    skip_unless_gl()
+    scene = _field_scene("soup")
+    cpu = vlfgl.VisibilityField(scene, level=2, resolution=16, backend="cpu")
+    gl = vlfgl.VisibilityField(scene, level=2, resolution=16, backend="gl",
+                               gl_options={"initial_capacity": 16})
+    assert gl._tiler.reruns >= 1, "a 16-entry pair buffer must overflow and re-run"
+    _assert_same_static(cpu, gl, "initial_capacity=16")
+
+
+def test_overflow_rerun_on_dynamic_updates():
+    skip_unless_gl()
+    from helpers import assert_exact, random_rays
+
+    scene = vlfgl.Scene()
+    scene.add(soup(50, 25))
+    mid = scene.add(soup(60, 26), dynamic=True)
+    gl = vlfgl.VisibilityField(scene, level=2, resolution=16, backend="gl",
+                               gl_options={"initial_capacity": 16})
+    before = gl._tiler.reruns
+    rng = np.random.default_rng(0)
+    for k in range(3):
+        scene.set_pose(mid, pose((1, 1, 0), 0.4 * k, (0.2 * k, 0.0, 0.0)))
+        gl.update()
+        o, d = random_rays(scene.all_triangles()[0], 1500, rng)
+        assert_exact(gl, scene, o, d, label=f"overflowing update {k}")
+    assert gl._tiler.reruns >= before + 1
+
+
+def test_covering_triangle_path_gives_identical_lists():
+    skip_unless_gl()
+    scene = _field_scene("procedural")
+    scene.add(soup(30, 27, size=1.0, scale=6.0))     # big triangles: wide footprints
+    cpu = vlfgl.VisibilityField(scene, level=2, resolution=32, backend="cpu")
+    gl = vlfgl.VisibilityField(scene, level=2, resolution=32, backend="gl",
+                               gl_options={"max_point_side": 2})
+    last = gl._tiler.last
+    assert last.get("covering_triangles", 0) > 0, f"no triangle went the covering-triangle path: {last}"
+    _assert_same_static(cpu, gl, "max_point_side=2")
