@@ -38,7 +38,7 @@ class VisibilityField:
     """Exact ray queries against a Scene through per-direction tile lists."""
 
     def __init__(self, scene: Scene, level: int = 3, resolution: int = 64, backend: str = "gl",
-                 directions: DirectionSet | None = None, progress: bool = False, gl_options=None):
+                 directions: DirectionSet | None = None, progress: bool | None = None, gl_options=None):
         if not isinstance(scene, Scene):
             raise ValueError(f"scene: expected a vlfgl.Scene, got {type(scene).__name__}")
         if backend not in BACKENDS:
@@ -93,7 +93,9 @@ class VisibilityField:
         self._s_tris, self._s_mesh, self._s_prim = tris, mesh_of, prim_of
         frames = GridFrames.fit(self._basis, self._centre, tris.reshape(-1, 3), self.resolution, self._scale)
         t1 = time.perf_counter()
-        offsets, ids = self._tiler.tile(tris, frames, what="static", progress=self.progress)
+        # a progress bar for long builds (None: when there are millions of triangle-directions)
+        progress = self.progress if self.progress is not None else len(tris) * len(self._basis) > 5e6
+        offsets, ids = self._tiler.tile(tris, frames, what="static", progress=progress)
         t2 = time.perf_counter()
         self._s_tiles, self._s_ids, self._s_qnear, self._s_qmaxfar = order_static_lists(tris, frames, offsets, ids)
         self._static_frames = frames

@@ -1,0 +1,60 @@
+"""vlfgl benchmark suite: one command runs everything.
+
+    cd /work/main && PYTHONPATH=. /work/venv/bin/python -m bench            # full run, ~20-30 min
+    cd /work/main && PYTHONPATH=. /work/venv/bin/python -m bench --quick    # < ~5 min (2 cores)
+    python -m bench --only scenes|curves|size|dynamic|room|bunny|bunny261k|mix ...  [--out DIR]
+    python -m bench --replot [--out DIR]     # re-render results.md + PNGs from DIR/results.json
+
+Writes DIR/results.json (everything measured), DIR/results.md (tables), DIR/fig2_dynamic.csv and
+PNG plots (rays_per_second, curves_level_resolution, size_curve, fig2_dynamic, frame_vs_open3d);
+DIR defaults to bench/results. Progress goes to stdout.
+
+Sections:
+  scenes   room (23k, camera inside), bunny (16k), bunny261k (subdivided twice), mix (the shared
+           models): primary, shadow and AO rays for vlfgl (backends gl and cpu), Open3D
+           RaycastingScene, trimesh+embreex, trimesh ray_triangle (ray subset), numpy brute force
+           (tiny scenes, ray subset); build/update time, stats(), agreement with Open3D.
+  curves   rays/s, build time and memory against level (1..4) and resolution (16..256), room.
+  size     rays/s against scene size (bunny subdivided 0, 1, 2 times).
+  dynamic  the seed's Figure 2 (update gl / update cpu / traversal against 1..64 movers), frame
+           time against Open3D rebuilding per frame (~100k / ~267k static, 1k / 5k dynamic),
+           and "update time follows the dynamic triangles only".
+--quick: 320x240 images, 3 repeats, fewer scenes/backends/points (see bench/common.py Config.make).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+
+def _parse(argv):
+    ap = argparse.ArgumentParser(prog="python -m bench", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="small images, fewer repeats: < ~5 min")
+    ap.add_argument("--only", nargs="+", default=[], metavar="NAME",
+                    help="sections (scenes curves size dynamic) or scenes (room bunny bunny261k mix)")
+    ap.add_argument("--replot", action="store_true",
+                    help="only re-render results.md and the PNGs from OUT/results.json")
+    ap.add_argument("--out", default=str(Path(__file__).resolve().parent / "results"),
+                    help="output folder (default bench/results)")
+    return ap.parse_args(argv)
+
+
+def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = _parse(argv)
+    import warnings
+
+    warnings.filterwarnings("ignore", message=".*TBB.*")     # numba's threading-layer notice
+    if args.replot:
+        from .run import replot
+
+        return replot(Path(args.out))
+    from .run import main as run_main
+
+    return run_main(args.quick, args.only, Path(args.out), argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
