@@ -95,3 +95,20 @@ def test_crowded_dynamic_tiles_are_exact(backend):
         snap = Snapshot(s)
         o, d = random_rays(snap.tris, 3000, rng, outside=0.4)
         assert_exact(field, snap, o, d, label=f"crowded dynamic {k}")
+
+
+def test_fields_that_cannot_fit_are_refused_before_building(monkeypatch):
+    """A field whose tiles alone exceed what a field can index, or the memory available, is
+    refused with a clear error before anything big is allocated."""
+    scene = vlfgl.Scene()
+    scene.add((np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0]]), np.array([[0, 1, 2]])))
+    # level 5 (1957 directions) x 2048^2 tiles > 2^31 tile keys
+    with pytest.raises(ValueError, match="resolution"):
+        vlfgl.VisibilityField(scene, level=5, resolution=2048, backend="cpu")
+    # pretend only 1 MiB is available: 109 x 64^2 tiles need 3.4 MiB of tile words
+    monkeypatch.setattr(vfield, "_available_memory", lambda: 1 << 20)
+    with pytest.raises(MemoryError, match="lower level or resolution"):
+        vlfgl.VisibilityField(scene, level=3, resolution=64, backend="cpu")
+    monkeypatch.undo()
+    field = vlfgl.VisibilityField(scene, level=3, resolution=64, backend="cpu")
+    assert field.stats()["static_entries"] > 0
