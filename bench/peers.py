@@ -11,6 +11,8 @@ ray_triangle intersector, a numpy brute force (float64 Moller-Trumbore, tiny sce
 """
 from __future__ import annotations
 
+import abc
+
 import gc
 import time
 
@@ -20,21 +22,25 @@ from .common import jsonable as _jsonable
 from .scenes import merged
 
 
-class Engine:
+class Engine(abc.ABC):
+    """One ray caster behind the interface every workload calls."""
+
     name = "engine"
     max_rays: int | None = None
     max_triangles: int | None = None      # larger scenes are skipped
     available = True
 
+    @abc.abstractmethod
     def build(self, meshes, bench_scene=None) -> float:
         """Build the acceleration structure; return the seconds it took."""
-        raise NotImplementedError
 
+    @abc.abstractmethod
     def cast(self, o, d) -> dict:
-        raise NotImplementedError
+        """Closest hits: a dict with at least 't' (inf on a miss)."""
 
+    @abc.abstractmethod
     def occluded(self, o, d, t_max) -> np.ndarray:
-        raise NotImplementedError
+        """(N,) bool: any hit with t in [0, t_max]."""
 
     def close(self) -> None:
         pass
