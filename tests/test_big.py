@@ -112,3 +112,58 @@ def test_fields_that_cannot_fit_are_refused_before_building(monkeypatch):
     monkeypatch.undo()
     field = vlfgl.VisibilityField(scene, level=3, resolution=64, backend="cpu")
     assert field.stats()["static_entries"] > 0
+
+
+def test_ten_million_rays_in_one_call_with_bounded_memory():
+    """10M rays in one call: answers right (checked on a sample against brute force) and the
+    call's own allocations stay within its outputs plus a bounded working set (chunking)."""
+    import tracemalloc
+
+    from vlfgl.bruteforce import cast_rays_bruteforce
+
+    scene = vlfgl.Scene()
+    scene.add(tc.box(extents=(2.0, 2.0, 2.0)))
+    scene.add(tc.icosphere(subdivisions=1, radius=0.5), pose=translate((2.5, 0.0, 0.0)))
+    field = vlfgl.VisibilityField(scene, level=1, resolution=8, backend="cpu")
+    n = 10_000_000
+    rng = np.random.default_rng(5)
+    # float32 input: converting it all at once would take 480 MB; chunked, 2^20 rays at a time
+    o = rng.uniform(-4.0, 4.0, (n, 3)).astype(np.float32)
+    d = rng.normal(size=(n, 3)).astype(np.float32)
+    field.cast_rays(o[:10], d[:10])                   # compile outside the measurement
+    tracemalloc.start()
+    hits = field.cast_rays(o, d)
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    out_bytes = hits.t.nbytes + hits.mesh_id.nbytes + hits.prim_id.nbytes + hits.uv.nbytes + hits.normal.nbytes
+    # outputs, the per-ray triangle index and occlusion flags, and per-chunk temporaries of
+    # 2^20 rays; a whole-batch float64 copy of the inputs (480 MB) would not fit
+    assert peak < out_bytes + n * 16 + (1 << 20) * 200, (peak, out_bytes)
+    sample = rng.choice(n, 20_000, replace=False)
+    bf = cast_rays_bruteforce(scene, o[sample], d[sample])
+    assert np.array_equal(np.isfinite(hits.t[sample]), np.isfinite(bf.t))
+    hit = np.isfinite(bf.t)
+    assert np.allclose(hits.t[sample][hit], bf.t[hit], rtol=1e-12, atol=0)
+
+
+def test_a_million_triangles_at_a_modest_level():
+    """A scene of a million triangles builds at level 1, n=32 and answers exactly."""
+    from vlfgl.bruteforce import cast_rays_bruteforce
+
+    rng = np.random.default_rng(8)
+    n_tris = 1_000_000
+    centres = rng.uniform(-1.0, 1.0, (n_tris, 1, 3))
+    tris = centres + rng.normal(scale=2e-3, size=(n_tris, 3, 3))
+    scene = vlfgl.Scene()
+    scene.add((tris.reshape(-1, 3), np.arange(3 * n_tris).reshape(-1, 3)))
+    field = vlfgl.VisibilityField(scene, level=1, resolution=32, backend="cpu")
+    st = field.stats()
+    assert st["static_triangles"] == n_tris and st["static_entries"] >= n_tris * st["directions"]
+    o = rng.uniform(-1.5, 1.5, (400, 3))
+    d = rng.normal(size=(400, 3))
+    hits = field.cast_rays(o, d)
+    bf = cast_rays_bruteforce(scene, o, d)
+    assert np.array_equal(np.isfinite(hits.t), np.isfinite(bf.t))
+    hit = np.isfinite(bf.t)
+    assert hit.sum() > 50
+    assert np.allclose(hits.t[hit], bf.t[hit], rtol=1e-12, atol=0)
