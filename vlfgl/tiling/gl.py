@@ -1,10 +1,11 @@
 """Backend "gl": tile lists by GPU rasterisation (moderngl, headless EGL or OSMesa).
 
 Every direction owns an n x n cell of one atlas framebuffer without attachments (one pixel a
-tile); a draw instanced over directions pulls each triangle's corners from SSBOs, projects them
-in the vertex stage and covers the triangle's tile box with a point sprite (or, when wider than
-the largest point, a covering triangle). The fragment stage keeps the tiles the triangle really
-overlaps and appends (tile, triangle) pairs with atomics. The host reads the pairs back, re-runs
+tile); a draw instanced over directions pulls each triangle's corners from SSBOs and projects
+them in the vertex stage. A footprint of at most 4x4 tiles is tested there directly; a larger
+one is covered by a point sprite (or, when wider than the largest point, a covering triangle)
+and the fragment stage keeps the tiles the triangle really overlaps. Both append (tile,
+triangle) pairs with atomics. The host reads the pairs back, re-runs
 the pass with a larger buffer if it overflowed, and buckets them into CSR lists.
 
 Buffers are created per pass and released at its end, except the dynamic state (corners of the
