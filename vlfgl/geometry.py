@@ -77,16 +77,21 @@ def intersect_sheared(o, kx, ky, kz, sx, sy, sz, tris, i, t_lo, t_hi):
 
 
 @nb.njit(cache=True, inline="always")
-def unit_normal(tris, i):
+def _edges_and_normal(tris, i):
+    """Edges e1 = p1 - p0, e2 = p2 - p0 of triangle i and their (unnormalised) cross product."""
     e1x = tris[i, 1, 0] - tris[i, 0, 0]
     e1y = tris[i, 1, 1] - tris[i, 0, 1]
     e1z = tris[i, 1, 2] - tris[i, 0, 2]
     e2x = tris[i, 2, 0] - tris[i, 0, 0]
     e2y = tris[i, 2, 1] - tris[i, 0, 1]
     e2z = tris[i, 2, 2] - tris[i, 0, 2]
-    nx = e1y * e2z - e1z * e2y
-    ny = e1z * e2x - e1x * e2z
-    nz = e1x * e2y - e1y * e2x
+    return (e1x, e1y, e1z, e2x, e2y, e2z,
+            e1y * e2z - e1z * e2y, e1z * e2x - e1x * e2z, e1x * e2y - e1y * e2x)
+
+
+@nb.njit(cache=True, inline="always")
+def unit_normal(tris, i):
+    nx, ny, nz = _edges_and_normal(tris, i)[6:]
     s = np.sqrt(nx * nx + ny * ny + nz * nz)
     if s == 0.0:
         return 0.0, 0.0, 0.0
@@ -101,20 +106,12 @@ def barycentric(tris, i, o, d, t):
     triangle is a sliver and those ratios lose most of their digits; the 3D solve is as well
     conditioned as the triangle itself.
     """
-    e1x = tris[i, 1, 0] - tris[i, 0, 0]
-    e1y = tris[i, 1, 1] - tris[i, 0, 1]
-    e1z = tris[i, 1, 2] - tris[i, 0, 2]
-    e2x = tris[i, 2, 0] - tris[i, 0, 0]
-    e2y = tris[i, 2, 1] - tris[i, 0, 1]
-    e2z = tris[i, 2, 2] - tris[i, 0, 2]
+    e1x, e1y, e1z, e2x, e2y, e2z, nx, ny, nz = _edges_and_normal(tris, i)
     wx = o[0] + t * d[0] - tris[i, 0, 0]
     wy = o[1] + t * d[1] - tris[i, 0, 1]
     wz = o[2] + t * d[2] - tris[i, 0, 2]
     # u = ((w x e2) . n) / |n|^2, v = ((e1 x w) . n) / |n|^2 with n = e1 x e2: cross products
     # keep the conditioning of a needle triangle at its aspect ratio (normal equations square it)
-    nx = e1y * e2z - e1z * e2y
-    ny = e1z * e2x - e1x * e2z
-    nz = e1x * e2y - e1y * e2x
     nn = nx * nx + ny * ny + nz * nz
     if nn == 0.0:
         return 0.0, 0.0
