@@ -190,3 +190,12 @@ def write_json(path: Path, obj) -> None:
     tmp = path.with_suffix(path.suffix + ".tmp")
     tmp.write_text(json.dumps(jsonable(obj), indent=1))
     tmp.replace(path)
+
+
+def dig(d, *path):
+    """d[path[0]][path[1]]..., or None where a level is missing (results.json is sparse)."""
+    for p in path:
+        if not isinstance(d, dict) or p not in d:
+            return None
+        d = d[p]
+    return d

@@ -58,9 +58,7 @@ def _point(bs, prim, level, res, backend, repeats, trace=True, o3d=None):
             bs.scene.set_pose(mid, p0)
             field.update()
             out["update_s"] = float(np.median(ups[1:]))
-    tiler = getattr(field, "_tiler", None)
-    if tiler is not None and hasattr(tiler, "close"):
-        tiler.close()
+    field.close()
     del field
     gc.collect()
     return out

@@ -17,7 +17,7 @@ import time
 import numpy as np
 
 from . import scenes, workloads
-from .common import log, seconds_summary
+from .common import dig as _g, log, seconds_summary
 
 MOVER_SUBDIV = 3          # icosphere(3): 1,280 triangles
 
@@ -132,9 +132,7 @@ def run_frames(bs, mv, backend, frames, prim, trace=True):
         out["frame_s"] = float(np.median(np.array(ups) + np.array(trs)))
     if raster_s and raster_s[0] is not None:
         out["gl_raster"] = seconds_summary(raster_s)
-    tiler = getattr(field, "_tiler", None)
-    if tiler is not None and hasattr(tiler, "close"):
-        tiler.close()
+    field.close()
     del field
     gc.collect()
     return out
@@ -198,14 +196,6 @@ def fig2(cfg, out_dir) -> dict:
     _write_fig2_csv(rows, out_dir / "fig2_dynamic.csv", cfg)
     return {"image": [cfg.width, cfg.height], "mover_triangles": 20 * 4 ** MOVER_SUBDIV,
             "static_scene": "room", "rows": rows}
-
-
-def _g(d, *path):
-    for p in path:
-        if not isinstance(d, dict) or p not in d:
-            return None
-        d = d[p]
-    return d
 
 
 def _write_fig2_csv(rows, path, cfg):

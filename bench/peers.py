@@ -68,10 +68,8 @@ class VlfglEngine(Engine):
         self.field = vlfgl.VisibilityField(scene, level=self.level, resolution=self.resolution,
                                            backend=self.backend)
         dt = time.perf_counter() - t0
-        # the GL tiler's last pass is the static one only until the first update()
+        # stats()["gl_last_pass"] is the static pass only until the first update(): keep it now
         self.build_stats = _jsonable(self.field.stats())
-        tiler = getattr(self.field, "_tiler", None)
-        self.build_stats["gl_tiler_last"] = _jsonable(dict(getattr(tiler, "last", {}) or {}))
         return dt
 
     def warm_up(self, o, d):
@@ -87,12 +85,8 @@ class VlfglEngine(Engine):
         return self.field.occluded(o, d, t_max=t_max)
 
     def close(self):
-        tiler = getattr(self.field, "_tiler", None)
-        if tiler is not None and hasattr(tiler, "close"):
-            try:
-                tiler.close()
-            except Exception:
-                pass
+        if self.field is not None:
+            self.field.close()
         self.field = None
         gc.collect()
 

@@ -5,6 +5,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .common import dig as _g
+
 WORKLOADS = ("primary", "shadow", "ao")
 COLORS = {"vlfgl-gl": "C0", "vlfgl-cpu": "C1", "open3d": "C2", "trimesh+embreex": "C3",
           "trimesh-ray_triangle": "C4", "numpy-bruteforce": "C5"}
@@ -55,12 +57,38 @@ def _f(x, fmt="{:.3f}"):
         return str(x)
 
 
-def _g(d, *path):
-    for p in path:
-        if not isinstance(d, dict) or p not in d:
-            return None
-        d = d[p]
-    return d
+def _curve_panel(ax, pts, d, cur, key, label, sc, x_key, group_key, group_label, x_label, ticks,
+                 tick_labels, base):
+    """One panel of the level x resolution figure: `key` against `x_key`, a curve per value of
+    `group_key`, the default starred, and the GL tiler's build times beside the CPU ones."""
+    for g in sorted({p[group_key] for p in pts}):
+        ps = sorted([p for p in pts if p[group_key] == g], key=lambda p: p[x_key])
+        if len(ps) >= 2:
+            ax.plot([p[x_key] for p in ps], [p[key] * sc for p in ps], "o-", label=group_label(g, ps))
+    for p in pts:
+        if (p["level"], p["resolution"]) == (d["level"], d["resolution"]):
+            ax.plot(p[x_key], p[key] * sc, "*", ms=18, color="red", zorder=5, label="current default")
+    if key == "build_s" and cur.get("gl_build_points"):
+        # the GL builds of the default's row (its level) or column (its resolution)
+        fixed = "level" if group_key == "level" else "resolution"
+        gp = sorted([p for p in cur["gl_build_points"] if p.get("build_s") and p[fixed] == d[fixed]],
+                    key=lambda p: p[x_key])
+        if len(gp) >= 2:
+            what = f"level {d['level']}" if fixed == "level" else f"n = {d['resolution']}"
+            ax.plot([p[x_key] for p in gp], [p["build_s"] for p in gp], "s--", color="k",
+                    label=f"{what}, GL tiler")
+    ax.set_xscale("log", base=base)
+    ax.set_xticks(ticks, tick_labels)
+    if base == 10:
+        ax.minorticks_off()
+    ax.set_xlabel(x_label)
+    ax.set_ylabel(label)
+    if key in ("build_s", "bytes"):
+        ax.set_yscale("log")
+        _logfmt(ax)
+    ax.grid(alpha=0.3, which="both")
+    if ax.get_subplotspec().colspan.start == 0 or key == "build_s":
+        ax.legend(fontsize=7, framealpha=0.7)
 
 
 # -- markdown -------------------------------------------------------------------------------------------
@@ -140,7 +168,7 @@ def markdown(res: dict) -> str:
                 st = row.get("stats")
                 if not st:
                     continue
-                glp = row.get("stats", {}).get("gl_tiler_last") or {}
+                glp = row.get("stats", {}).get("gl_last_pass") or {}
                 glr = glp.get("tri_dirs_per_second")
                 glr_s = f"{_m(glr, 2)} M ({glp.get('what')} pass, {glp.get('triangles')} tris)" if glr else "—"
                 tris = sc["triangles"]
@@ -317,58 +345,16 @@ def plots(res: dict, out: Path) -> list[str]:
         fig, axs = plt.subplots(2, len(metrics), figsize=(4.8 * len(metrics), 8.5))
         levels = sorted({p["level"] for p in pts})
         ress = sorted({p["resolution"] for p in pts})
-        for col, (key, label, sc) in enumerate(metrics):
-            ax = axs[0, col]
-            for l in levels:
-                ps = sorted([p for p in pts if p["level"] == l], key=lambda p: p["resolution"])
-                if len(ps) >= 2:
-                    ax.plot([p["resolution"] for p in ps], [p[key] * sc for p in ps], "o-",
-                            label=f"level {l} (L={ps[0]['directions']})")
-            for p in pts:
-                if (p["level"], p["resolution"]) == (d["level"], d["resolution"]):
-                    ax.plot(p["resolution"], p[key] * sc, "*", ms=18, color="red", zorder=5, label="current default")
-            if key == "build_s" and cur.get("gl_build_points"):
-                gp = sorted([p for p in cur["gl_build_points"] if p.get("build_s") and p["level"] == d["level"]],
-                            key=lambda p: p["resolution"])
-                if len(gp) >= 2:
-                    ax.plot([p["resolution"] for p in gp], [p["build_s"] for p in gp], "s--", color="k",
-                            label=f"level {d['level']}, GL tiler")
-            ax.set_xscale("log", base=2)
-            ax.set_xticks(ress, [str(r) for r in ress])
-            ax.set_xlabel("resolution n (tiles per side)")
-            ax.set_ylabel(label)
-            if key in ("build_s", "bytes"):
-                ax.set_yscale("log")
-                _logfmt(ax)
-            ax.grid(alpha=0.3, which="both")
-            if col == 0 or key == "build_s":
-                ax.legend(fontsize=7, framealpha=0.7)
-            ax = axs[1, col]
-            for r in ress:
-                ps = sorted([p for p in pts if p["resolution"] == r], key=lambda p: p["level"])
-                if len(ps) >= 2:
-                    ax.plot([p["directions"] for p in ps], [p[key] * sc for p in ps], "o-", label=f"n = {r}")
-            for p in pts:
-                if (p["level"], p["resolution"]) == (d["level"], d["resolution"]):
-                    ax.plot(p["directions"], p[key] * sc, "*", ms=18, color="red", zorder=5, label="current default")
-            if key == "build_s" and cur.get("gl_build_points"):
-                gp = sorted([p for p in cur["gl_build_points"] if p.get("build_s") and p["resolution"] == d["resolution"]],
-                            key=lambda p: p["level"])
-                if len(gp) >= 2:
-                    ax.plot([p["directions"] for p in gp], [p["build_s"] for p in gp], "s--", color="k",
-                            label=f"n = {d['resolution']}, GL tiler")
-            ax.set_xscale("log")
-            lv = sorted({(p["directions"], p["level"]) for p in pts})
-            ax.set_xticks([a for a, _ in lv], [f"{a}\n(level {b})" for a, b in lv])
-            ax.minorticks_off()
-            ax.set_xlabel("directions L")
-            ax.set_ylabel(label)
-            if key in ("build_s", "bytes"):
-                ax.set_yscale("log")
-                _logfmt(ax)
-            ax.grid(alpha=0.3, which="both")
-            if col == 0 or key == "build_s":
-                ax.legend(fontsize=7, framealpha=0.7)
+        lv = sorted({(p["directions"], p["level"]) for p in pts})
+        # row 0: against resolution, one curve a level; row 1: against L, one curve a resolution
+        rows = (("resolution", "level", lambda g, ps: f"level {g} (L={ps[0]['directions']})",
+                 "resolution n (tiles per side)", ress, [str(r) for r in ress], 2),
+                ("directions", "resolution", lambda g, ps: f"n = {g}",
+                 "directions L", [a for a, _ in lv], [f"{a}\n(level {b})" for a, b in lv], 10))
+        for row, (x_key, group_key, group_label, x_label, ticks, tick_labels, base) in enumerate(rows):
+            for col, (key, label, sc) in enumerate(metrics):
+                _curve_panel(axs[row, col], pts, d, cur, key, label, sc, x_key, group_key, group_label,
+                             x_label, ticks, tick_labels, base)
         fig.suptitle(f"vlfgl on the room ({cur['triangles']} triangles), primary rays "
                      f"{cur['image'][0]}x{cur['image'][1]}: choosing level and resolution")
         fig.tight_layout()
