@@ -112,8 +112,9 @@ class CpuTiler:
     def tile(self, tris, frames, what="static", progress=False):
         return tile_cpu(tris, frames)
 
-    def tile_dynamic(self, scene, frames):
-        return tile_cpu(scene.dynamic_triangles()[0], frames)
+    def tile_dynamic(self, scene, frames, world=None):
+        """``world``: the dynamic meshes' world triangles, if the caller has them already."""
+        return tile_cpu(scene.dynamic_triangles()[0] if world is None else world, frames)
 
     def stats(self) -> dict:
         return {}

@@ -149,7 +149,7 @@ class GLTiler:
                 b.release()
 
     @_with_context_current
-    def tile_dynamic(self, scene, frames: GridFrames):
+    def tile_dynamic(self, scene, frames: GridFrames, world=None):
         """Dynamic meshes: corners uploaded once, only poses change between updates."""
         recs = [(i, m) for i, m in enumerate(scene.meshes) if m.dynamic]
         layout = tuple((i, id(m.vertices), id(m.faces)) for i, m in recs)
@@ -168,7 +168,8 @@ class GLTiler:
         poses64[:, :3, 3] -= frames.centre
         gain = np.array([np.linalg.norm(p[:3, :3], 2) for p in poses64])
         diam = dyn["local_diam"] * gain[dyn["pose_of"]]
-        world = scene.dynamic_triangles()[0]
+        if world is None:      # the world triangles only bound float32 error here
+            world = scene.dynamic_triangles()[0]
         radius = float(max(np.abs(world.reshape(-1, 3) - frames.centre).max(),
                            (dyn["local_radius"] * gain[dyn["pose_of"]]).max()))
         # column-major for GLSL's mat4
