@@ -412,3 +412,21 @@ def test_movers_with_far_local_coordinates_and_large_scales(backend):
         scene.set_pose(a, translate((-1e5 + 0.5 + 0.3 * k, -1e5 + 0.5, -1e5 + 0.5)))
         field.update()
         _check(field, scene, rng, f"far local coordinates {k}", (a, b), n=600)
+
+
+def test_rays_at_a_movers_bounding_box(backend):
+    from test_exact_static import _box_boundary_rays
+    scene = vlfgl.Scene()
+    scene.add(tc.icosphere(subdivisions=2, radius=0.5))
+    box = tc.box(extents=(0.4, 0.3, 0.2))
+    mid = scene.add(box, dynamic=True)
+    field = vlfgl.VisibilityField(scene, level=LEVEL, resolution=RES, backend=backend)
+    rng = np.random.default_rng(5)
+    for step, offset in enumerate([(0.9, 0.0, 0.0), (3.0, -2.0, 1.0), (0.0, 0.0, 0.45)]):
+        scene.set_pose(mid, pose(offset=offset))
+        field.update()
+        snap = Snapshot(scene)
+        lo, hi = box.bounds + np.asarray(offset)
+        for distance in (0.3, 1e4):
+            o, d = _box_boundary_rays(lo, hi, rng, 400, distance)
+            assert_exact(field, snap, o, d, label=f"mover's box, step {step}, from {distance}")

@@ -352,3 +352,37 @@ def test_directions_argument_equals_level(backend):
     ha, hb = a.cast_rays(o, d), b.cast_rays(o, d)
     assert np.array_equal(ha.t, hb.t) and np.array_equal(ha.prim_id, hb.prim_id)
     assert_exact(a, scene, o, d, label="directions=DirectionSet(1)")
+
+
+def _box_boundary_rays(lo, hi, rng, n, distance):
+    """Rays aimed at points on the faces, edges and corners of the box [lo, hi] (where a world
+    bounding box used to skip grids sits exactly), from near and far, plus rays running exactly
+    in the box's face planes."""
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    face_pts = rng.uniform(lo, hi, (n, 3))
+    axis = rng.integers(0, 3, n)
+    side = rng.integers(0, 2, n)
+    face_pts[np.arange(n), axis] = np.where(side == 1, hi[axis], lo[axis])
+    edge_pts = corners[rng.integers(0, 8, n)] * 1.0
+    k = rng.integers(0, 3, n)
+    edge_pts[np.arange(n), k] = rng.uniform(lo[k], hi[k])
+    targets = np.concatenate([face_pts, edge_pts, corners[rng.integers(0, 8, n)]])
+    u = random_directions(rng, len(targets))
+    o = targets + u * distance
+    # in-plane rays: origin on a face plane outside the box, direction within that plane
+    plane_o = face_pts + np.where(np.arange(3) == axis[:, None], 0.0, rng.uniform(-2, 2, (n, 3)))
+    plane_d = rng.normal(size=(n, 3))
+    plane_d[np.arange(n), axis] = 0.0
+    return np.concatenate([o, plane_o]), np.concatenate([targets - o, plane_d])
+
+
+@pytest.mark.parametrize("distance", [0.5, 1e3, 1e7])
+def test_rays_at_the_bounding_box(distance, backend):
+    box = tc.box(extents=(1.0, 2.0, 0.5))
+    box.apply_translation((0.3, -0.2, 0.1))
+    scene = scene_of(box)
+    field = vlfgl.VisibilityField(scene, level=LEVEL, resolution=RES, backend=backend)
+    snap = Snapshot(scene)
+    lo, hi = box.bounds
+    o, d = _box_boundary_rays(lo, hi, np.random.default_rng(int(np.log10(distance * 10))), 700, distance)
+    assert_exact(field, snap, o, d, label=f"box faces/edges/corners from {distance}")

@@ -5,6 +5,7 @@ offending row, as the contract requires. Nothing here is silent: bad rows are ne
 """
 from __future__ import annotations
 
+import numba as nb
 import numpy as np
 
 
@@ -105,18 +106,59 @@ class RayBatch:
 
     def chunk(self, a: int, b: int):
         """float64 (origins, directions, t_min, t_max) of rows [a, b), validated."""
-        o = finite_float64("origins", self._o[a:b], a)
-        d = finite_float64("directions", self._d[a:b], a)
-        zero = ~np.any(d != 0.0, axis=1)
-        if zero.any():
-            raise ValueError(f"directions: row {int(np.flatnonzero(zero)[0]) + a} has zero length")
-        lo = _window_chunk("t_min", self._lo, a, b)
-        hi = _window_chunk("t_max", self._hi, a, b)
-        bad = lo > hi
-        if bad.any():
-            row = int(np.flatnonzero(bad)[0])
-            raise ValueError(f"t_min: row {row + a} is greater than t_max ({lo[row]} > {hi[row]})")
+        o = np.ascontiguousarray(self._o[a:b], dtype=np.float64)
+        d = np.ascontiguousarray(self._d[a:b], dtype=np.float64)
+        lo = _window_chunk(self._lo, a, b)
+        hi = _window_chunk(self._hi, a, b)
+        # one parallel pass flags every bad row; the messages are worked out only when one is
+        flags = np.empty(b - a, np.uint8)
+        if _flag_bad_rays(o, d, lo, hi, flags):
+            _raise_first_bad(o, d, lo, hi, flags, a)
         return o, d, lo, hi
+
+
+BAD_ORIGIN, BAD_DIRECTION, ZERO_DIRECTION, NAN_T_MIN, NAN_T_MAX, EMPTY_WINDOW = 1, 2, 4, 8, 16, 32
+
+
+@nb.njit(parallel=True, cache=True)
+def _flag_bad_rays(o, d, lo, hi, flags):
+    """flags[r] = the BAD_* bits of ray r; returns whether any ray is bad."""
+    n_bad = 0
+    for r in nb.prange(o.shape[0]):
+        f = 0
+        if not (np.isfinite(o[r, 0]) and np.isfinite(o[r, 1]) and np.isfinite(o[r, 2])):
+            f |= BAD_ORIGIN
+        if not (np.isfinite(d[r, 0]) and np.isfinite(d[r, 1]) and np.isfinite(d[r, 2])):
+            f |= BAD_DIRECTION
+        elif d[r, 0] == 0.0 and d[r, 1] == 0.0 and d[r, 2] == 0.0:
+            f |= ZERO_DIRECTION
+        if np.isnan(lo[r]):
+            f |= NAN_T_MIN
+        if np.isnan(hi[r]):
+            f |= NAN_T_MAX
+        if lo[r] > hi[r]:
+            f |= EMPTY_WINDOW
+        flags[r] = f
+        n_bad += f != 0
+    return n_bad > 0
+
+
+def _raise_first_bad(o, d, lo, hi, flags, offset):
+    """The ValueError for the first bad row, checked argument by argument in the contract's order."""
+    for bit, name, why in ((BAD_ORIGIN, "origins", "is not finite"), (BAD_DIRECTION, "directions", "is not finite"),
+                           (ZERO_DIRECTION, "directions", "has zero length"), (NAN_T_MIN, "t_min", "is NaN"),
+                           (NAN_T_MAX, "t_max", "is NaN"), (EMPTY_WINDOW, "t_min", "is greater than t_max")):
+        rows = np.flatnonzero(flags & bit)
+        if len(rows) == 0:
+            continue
+        row = int(rows[0])
+        if bit in (BAD_ORIGIN, BAD_DIRECTION):
+            arr = o if bit == BAD_ORIGIN else d
+            raise ValueError(f"{name}: row {row + offset} {why} ({arr[row].tolist()})")
+        if bit == EMPTY_WINDOW:
+            raise ValueError(f"t_min: row {row + offset} is greater than t_max ({lo[row]} > {hi[row]})")
+        raise ValueError(f"{name}: row {row + offset} {why}")
+    raise AssertionError("a ray was flagged bad without a reason")
 
 
 def _window_raw(name: str, value, n: int):
@@ -128,12 +170,10 @@ def _window_raw(name: str, value, n: int):
     return arr
 
 
-def _window_chunk(name: str, arr: np.ndarray, a: int, b: int) -> np.ndarray:
-    out = np.full(b - a, float(arr)) if arr.ndim == 0 else np.ascontiguousarray(arr[a:b], dtype=np.float64)
-    bad = np.isnan(out)
-    if bad.any():
-        raise ValueError(f"{name}: row {int(np.flatnonzero(bad)[0]) + a} is NaN")
-    return out
+def _window_chunk(arr: np.ndarray, a: int, b: int) -> np.ndarray:
+    if arr.ndim == 0:
+        return np.full(b - a, float(arr))
+    return np.ascontiguousarray(arr[a:b], dtype=np.float64)
 
 
 def as_rays(origins, directions, t_min, t_max):

@@ -25,6 +25,7 @@ from .hits import RayHits
 from .lists import TILE_START_MASK, order_static_lists
 from .scene import Scene
 from .tiling import BACKENDS
+from .traversal import hit_ids, trace, world_box
 
 log = logging.getLogger("vlfgl")
 
@@ -91,6 +92,7 @@ class VisibilityField:
         self._scale = float(np.linalg.norm(bounds[1] - bounds[0])) or 1.0
         tris, mesh_of, prim_of = scene.static_triangles()
         self._s_tris, self._s_mesh, self._s_prim = tris, mesh_of, prim_of
+        self._s_box = world_box(tris)
         frames = GridFrames.fit(self._basis, self._centre, tris.reshape(-1, 3), self.resolution, self._scale)
         t1 = time.perf_counter()
         # a progress bar for long builds (None: when there are millions of triangle-directions)
@@ -110,6 +112,10 @@ class VisibilityField:
         scene = self.scene
         tris, mesh_of, prim_of = scene.dynamic_triangles()
         self._d_tris, self._d_mesh, self._d_prim = tris, mesh_of, prim_of
+        self._d_box = world_box(tris)
+        # mesh id and face index of every triangle index the traversal reports (static first)
+        self._tri_mesh = np.concatenate([self._s_mesh, mesh_of]).astype(np.int64)
+        self._tri_prim = np.concatenate([self._s_prim, prim_of]).astype(np.int64)
         frames = GridFrames.fit(self._basis, self._centre, tris.reshape(-1, 3),
                                 dynamic_resolution(len(tris), self.resolution), self._scale)
         self._dynamic_frames = frames
@@ -162,7 +168,6 @@ class VisibilityField:
 
     # -- queries ------------------------------------------------------------------------------
     def _run(self, origins, directions, t_min, t_max, any_hit: bool):
-        from .traversal import trace
 
         rays = RayBatch(origins, directions, t_min, t_max)
         n = rays.n
@@ -179,22 +184,19 @@ class VisibilityField:
             trace(o, d, lo, hi, any_hit,
                   ds._grid, ds._cell_offsets, ds._cell_items, ds.vectors, self._basis, self._centre,
                   self.resolution,
-                  sf.origin, sf.inv_size, sf.depth, self._s_tiles, self._s_ids, self._s_qnear,
+                  self._s_box, sf.origin, sf.inv_size, sf.depth, self._s_tiles, self._s_ids, self._s_qnear,
                   self._s_qmaxfar, self._s_tris,
-                  df.n, df.origin, df.inv_size, df.depth, self._dyn_offsets, self._dyn_counts, self._dyn_ids,
+                  self._d_box, df.n, df.origin, df.inv_size, df.depth, self._dyn_offsets, self._dyn_counts, self._dyn_ids,
                   self._dyn_stamps, self.generation, self._d_tris,
                   out_t[a:b], out_tri[a:b], out_uv[a:b], out_normal[a:b], out_occ[a:b])
         return out_t, out_tri, out_uv, out_normal, out_occ
 
     def cast_rays(self, origins, directions, t_min=0.0, t_max=np.inf) -> RayHits:
         t, tri, uv, normal, _ = self._run(origins, directions, t_min, t_max, False)
-        hit = tri >= 0
-        mesh_all = np.concatenate([self._s_mesh, self._d_mesh])
-        prim_all = np.concatenate([self._s_prim, self._d_prim])
-        safe = np.where(hit, tri, 0)
-        mesh_id = np.where(hit, mesh_all[safe], -1) if len(mesh_all) else np.full(len(t), -1)
-        prim_id = np.where(hit, prim_all[safe], -1) if len(prim_all) else np.full(len(t), -1)
-        return RayHits(t=t, mesh_id=mesh_id.astype(np.int64), prim_id=prim_id.astype(np.int64),
+        mesh_id = np.empty(len(t), np.int64)
+        prim_id = np.empty(len(t), np.int64)
+        hit_ids(tri, self._tri_mesh, self._tri_prim, mesh_id, prim_id)
+        return RayHits(t=t, mesh_id=mesh_id, prim_id=prim_id,
                        uv=uv, normal=normal)
 
     def occluded(self, origins, directions, t_max=np.inf, t_min=0.0) -> np.ndarray:

@@ -6,7 +6,10 @@ projected segment crosses (tile rows in ray order, then the columns of each row,
 widened by WALK_EPS tile units so that rounding can only add a tile, never skip one). In each
 tile the static entries are searched through their depth order (see lists.py) and the dynamic
 entries, when their stamp equals the field's generation, linearly. The walk stops once the next
-tile starts beyond the best hit. This module knows nothing of OpenGL.
+tile starts beyond the best hit. Before either grid is walked, the ray's window is clipped to
+that grid's world-space bounding box (padded): most rays miss a small dynamic object, and rays from
+outside miss most of a scene, at the cost of three slabs instead of a grid walk. This module knows
+nothing of OpenGL.
 """
 from __future__ import annotations
 
@@ -21,6 +24,19 @@ WALK_EPS = 1e-9   # tile units; << CPU_EPS, the widening every stored list alrea
 START_MASK = np.uint64(0xFFFFFFFF)   # packed static tile word: start | near << 32 | far << 48
 SHIFT_NEAR = np.uint64(32)
 SHIFT_FAR = np.uint64(48)
+BOX_PAD = 1e-9    # x the box diagonal: a triangle's points lie this far inside its grid's box
+T_SLACK = 1e-12   # relative: the box slabs' t rounds by a few ulps; accept within this margin
+
+
+def world_box(tris: np.ndarray) -> np.ndarray:
+    """(2, 3) float64 [lo, hi] of the triangles' corners, padded by BOX_PAD of the diagonal;
+    an empty box (lo > hi) for no triangles."""
+    if len(tris) == 0:
+        return np.array([[np.inf] * 3, [-np.inf] * 3])
+    pts = tris.reshape(-1, 3)
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    pad = BOX_PAD * (float(np.linalg.norm(hi - lo)) + float(np.abs(pts).max())) + 1e-300
+    return np.stack([lo - pad, hi + pad])
 
 
 @nb.njit(cache=True, inline="always")
@@ -69,7 +85,25 @@ def _cells_crossed(pa, pb, dp, eps, n):
     return first, -1, first - last + 1
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
+def _box_window(o, d, inv_d, box, ta, tb):
+    """Does o + t d, t in [ta, tb], meet the box? (Slabs with 1/d; a zero component tests the
+    origin against that slab; t may round by an ulp or so, hence the T_SLACK margin.)"""
+    for k in range(3):
+        if d[k] == 0.0:
+            if o[k] < box[0, k] or o[k] > box[1, k]:
+                return False
+        else:
+            t0 = (box[0, k] - o[k]) * inv_d[k]
+            t1 = (box[1, k] - o[k]) * inv_d[k]
+            if t0 > t1:
+                t0, t1 = t1, t0
+            ta = max(ta, t0)
+            tb = min(tb, t1)
+    return ta <= tb + T_SLACK * max(abs(ta), abs(tb))
+
+
+@nb.njit(cache=True, inline="always")
 def _walk(o, d, shear, l, basis, centre, origin, inv_size, depth, n,
           tiles, offsets, counts, ids, qnear, qmaxfar, stamps, generation, tris, tri_base,
           t_lo, best_t, best_i, best_u, best_v, any_hit):
@@ -78,7 +112,7 @@ def _walk(o, d, shear, l, basis, centre, origin, inv_size, depth, n,
     Returns the updated (best_t, best_i, best_u, best_v, found). With any_hit, returns at the
     first hit in [t_lo, best_t].
     """
-    # (more than 30 arguments would make CPython pass them as *args, which numba cannot inline)
+    # (at most 30 arguments: more would make CPython pass them as *args, which numba cannot inline)
     kx, ky, kz, sx, sy, sz = shear
     ordered = stamps.shape[0] == 0
     found = False
@@ -192,11 +226,12 @@ def _walk(o, d, shear, l, basis, centre, origin, inv_size, depth, n,
 @nb.njit(parallel=True, cache=True)
 def trace(origins, dirs, t_min, t_max, any_hit,
           grid, cell_offsets, cell_items, vectors, basis, centre, n,
-          s_origin, s_inv, s_depth, s_tiles, s_ids, s_qnear, s_qmaxfar, s_tris,
-          d_n, d_origin, d_inv, d_depth, d_offsets, d_counts, d_ids, d_stamps, generation, d_tris,
+          s_box, s_origin, s_inv, s_depth, s_tiles, s_ids, s_qnear, s_qmaxfar, s_tris,
+          d_box, d_n, d_origin, d_inv, d_depth, d_offsets, d_counts, d_ids, d_stamps, generation, d_tris,
           out_t, out_tri, out_uv, out_normal, out_occluded):
     """Closest hit (any_hit=False) or occlusion (any_hit=True) for every ray."""
     no_i64 = np.empty(0, np.int64)
+    no_i32 = np.empty(0, np.int32)
     no_u16 = np.empty(0, np.uint16)
     no_u64 = np.empty(0, np.uint64)
     n_static = s_tris.shape[0]
@@ -205,22 +240,34 @@ def trace(origins, dirs, t_min, t_max, any_hit,
         d = dirs[r]
         l = nearest_direction(d[0], d[1], d[2], grid, cell_offsets, cell_items, vectors)
         shear = ray_shear(d[0], d[1], d[2])
+        inv_d = (1.0 / d[0] if d[0] != 0.0 else 0.0, 1.0 / d[1] if d[1] != 0.0 else 0.0,
+                 1.0 / d[2] if d[2] != 0.0 else 0.0)
+        t_lo = t_min[r]
         best_t = t_max[r]
         best_i = -1
         best_u = 0.0
         best_v = 0.0
         hit = False
-        if n_static > 0:
+        # the static grid, then the dynamic one; a single call site of the inlined walk keeps
+        # compile time down (each inlined copy costs numba a full pass of type inference)
+        for g in range(2):
+            if g == 0:
+                if n_static == 0 or not _box_window(o, d, inv_d, s_box, t_lo, best_t):
+                    continue
+                g_origin, g_inv, g_depth, g_n, g_base = s_origin, s_inv, s_depth, n, 0
+                g_tiles, g_offsets, g_counts, g_stamps = s_tiles, no_i64, no_i32, no_i32
+                g_ids, g_qnear, g_qmaxfar, g_tris = s_ids, s_qnear, s_qmaxfar, s_tris
+            else:
+                if (d_tris.shape[0] == 0 or (any_hit and hit)
+                        or not _box_window(o, d, inv_d, d_box, t_lo, best_t)):
+                    break
+                g_origin, g_inv, g_depth, g_n, g_base = d_origin, d_inv, d_depth, d_n, n_static
+                g_tiles, g_offsets, g_counts, g_stamps = no_u64, d_offsets, d_counts, d_stamps
+                g_ids, g_qnear, g_qmaxfar, g_tris = d_ids, no_u16, no_u16, d_tris
             best_t, best_i, best_u, best_v, found = _walk(
-                o, d, shear, l, basis, centre, s_origin, s_inv, s_depth, n,
-                s_tiles, no_i64, no_i64, s_ids, s_qnear, s_qmaxfar, no_i64, 0, s_tris, 0,
-                t_min[r], best_t, best_i, best_u, best_v, any_hit)
-            hit = found
-        if d_tris.shape[0] > 0 and not (any_hit and hit):
-            best_t, best_i, best_u, best_v, found = _walk(
-                o, d, shear, l, basis, centre, d_origin, d_inv, d_depth, d_n,
-                no_u64, d_offsets, d_counts, d_ids, no_u16, no_u16, d_stamps, generation, d_tris, n_static,
-                t_min[r], best_t, best_i, best_u, best_v, any_hit)
+                o, d, shear, l, basis, centre, g_origin, g_inv, g_depth, g_n,
+                g_tiles, g_offsets, g_counts, g_ids, g_qnear, g_qmaxfar, g_stamps, generation, g_tris,
+                g_base, t_lo, best_t, best_i, best_u, best_v, any_hit)
             hit = hit or found
         if any_hit:
             out_occluded[r] = hit
@@ -247,3 +294,12 @@ def trace(origins, dirs, t_min, t_max, any_hit,
             out_normal[r, 0] = 0.0
             out_normal[r, 1] = 0.0
             out_normal[r, 2] = 0.0
+
+
+@nb.njit(parallel=True, cache=True)
+def hit_ids(tri, tri_mesh, tri_prim, out_mesh, out_prim):
+    """Scene mesh id and face index of each hit triangle index (-1, -1 where tri < 0)."""
+    for r in nb.prange(tri.shape[0]):
+        k = tri[r]
+        out_mesh[r] = tri_mesh[k] if k >= 0 else -1
+        out_prim[r] = tri_prim[k] if k >= 0 else -1
