@@ -24,7 +24,7 @@ WALK_EPS = 1e-9   # tile units; << CPU_EPS, the widening every stored list alrea
 START_MASK = np.uint64(0xFFFFFFFF)   # packed static tile word: start | near << 32 | far << 48
 SHIFT_NEAR = np.uint64(32)
 SHIFT_FAR = np.uint64(48)
-BOX_PAD = 1e-9    # x the box diagonal: a triangle's points lie this far inside its grid's box
+BOX_PAD = 1e-9    # x (diagonal + largest |coordinate|): how far every corner lies inside its box
 T_SLACK = 1e-12   # relative: the box slabs' t rounds by a few ulps; accept within this margin
 
 
@@ -88,7 +88,11 @@ def _cells_crossed(pa, pb, dp, eps, n):
 @nb.njit(cache=True, inline="always")
 def _box_window(o, d, inv_d, box, ta, tb):
     """Does o + t d, t in [ta, tb], meet the box? (Slabs with 1/d; a zero component tests the
-    origin against that slab; t may round by an ulp or so, hence the T_SLACK margin.)"""
+    origin against that slab; t may round by an ulp or so, hence the T_SLACK margin.)
+
+    Written so that doubt answers yes: a NaN (0 x inf, for a denormal component of d and an
+    origin exactly on a face) only drops a bound or fails the final comparison, which accepts.
+    The walk that follows is exact on its own; this test may only skip it when it is sure."""
     for k in range(3):
         if d[k] == 0.0:
             if o[k] < box[0, k] or o[k] > box[1, k]:
@@ -100,7 +104,7 @@ def _box_window(o, d, inv_d, box, ta, tb):
                 t0, t1 = t1, t0
             ta = max(ta, t0)
             tb = min(tb, t1)
-    return ta <= tb + T_SLACK * max(abs(ta), abs(tb))
+    return not ta > tb + T_SLACK * max(abs(ta), abs(tb))
 
 
 @nb.njit(cache=True, inline="always")
