@@ -111,7 +111,7 @@ class VisibilityField:
         t0 = time.perf_counter()
         scene = self.scene
         tris, mesh_of, prim_of = scene.dynamic_triangles()
-        self._d_tris, self._d_mesh, self._d_prim = tris, mesh_of, prim_of
+        self._d_tris = tris
         self._d_box = world_box(tris)
         # mesh id and face index of every triangle index the traversal reports (static first)
         self._tri_mesh = np.concatenate([self._s_mesh, mesh_of]).astype(np.int64)
@@ -168,7 +168,6 @@ class VisibilityField:
 
     # -- queries ------------------------------------------------------------------------------
     def _run(self, origins, directions, t_min, t_max, any_hit: bool):
-
         rays = RayBatch(origins, directions, t_min, t_max)
         n = rays.n
         out_t = np.empty(n)
