@@ -651,7 +651,7 @@ def sat_keys(frames, tris, eps):
 def direction_field_arrays(field):
     """Everything of a field's static lists that must agree between backends."""
     return {"_s_offsets": field._s_offsets, "_s_ids": field._s_ids,
-            "_s_qnear": field._s_qnear, "_s_qmaxfar": field._s_qmaxfar}
+            "_s_words": field._s_words}
 
 
 def sat_entries(frames, tris, keys, eps):

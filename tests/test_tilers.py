@@ -9,7 +9,7 @@ import pytest
 import vlfgl
 from helpers import (csr_keys, degenerate_triangles, direction_field_arrays, frames_for,
                      needles_and_specks, not_in, pose, strictly_ascending_per_tile, procedural_meshes, sat_entries, sat_keys,
-                     skip_unless_gl, soup, translate, world_from_tile)
+                     project_all, skip_unless_gl, soup, translate, world_from_tile)
 from vlfgl.tiling.cpu import CPU_EPS, tile_cpu
 
 
@@ -284,3 +284,45 @@ def test_covering_triangle_path_gives_identical_lists():
     last = gl._tiler.last
     assert last.get("covering_triangles", 0) > 0, f"no triangle went the covering-triangle path: {last}"
     _assert_same_static(cpu, gl, "max_point_side=2")
+
+
+@pytest.mark.parametrize("backend", ["cpu", "gl"])
+def test_entry_cover_holds_every_point_of_its_triangle(backend):
+    """Each static entry's 4 x 4 sub-cell cover (lists.py) must contain the sub-cell of every
+    point of its triangle inside the tile: corners, edge points and interior points, in dense
+    tiles (where the traversal filters by cover) and sparse ones. A missing bit would make a ray
+    skip a triangle it hits."""
+    skip_unless_gl(backend)
+    rng = np.random.default_rng(31)
+    scene = vlfgl.Scene()
+    scene.add(soup(400, 32, size=0.03))          # small triangles: crowded tiles
+    scene.add(soup(30, 33, size=0.6))            # large ones: many tiles each
+    with vlfgl.VisibilityField(scene, level=1, resolution=8, backend=backend, progress=False) as field:
+        frames = field._static_frames
+        tris = field._s_tris
+        T, n = len(tris), frames.n
+        offsets = field._s_offsets
+        tile_of_entry = np.repeat(np.arange(frames.n_tiles), np.diff(offsets))
+        keys = tile_of_entry * T + field._s_ids
+        order = np.argsort(keys)
+        keys, words = keys[order], field._s_words[order]
+        assert (np.diff(offsets) > 8).any(), "no crowded tile: the cover filter is never used"
+        # points on every triangle: corners, edge points and interior barycentric samples
+        bary = np.concatenate([np.eye(3), [[0.5, 0.5, 0], [0, 0.5, 0.5], [0.5, 0, 0.5]],
+                               rng.dirichlet(np.ones(3), 24)])
+        pts = np.einsum("kc,tcj->tkj", bary, tris)                       # (T, K, 3)
+        K = len(bary)
+        P = project_all(frames, pts.reshape(-1, 3, 3)).reshape(-1, T, K, 2)  # (L, T, K, 2)
+        x, y = P[..., 0], P[..., 1]
+        i = np.clip(np.floor(x), 0, n - 1).astype(np.int64)
+        j = np.clip(np.floor(y), 0, n - 1).astype(np.int64)
+        bit = (np.clip(np.floor((y - j) * 4), 0, 3) * 4 + np.clip(np.floor((x - i) * 4), 0, 3)).astype(np.int64)
+        L = len(frames.basis)
+        tile = (np.arange(L)[:, None, None] * n + j) * n + i
+        want = (tile * T + np.arange(T)[None, :, None]).ravel()
+        at = np.searchsorted(keys, want)
+        found = (at < len(keys)) & (keys[np.minimum(at, len(keys) - 1)] == want)
+        assert found.all(), f"{(~found).sum()} triangle points lie in tiles whose list lacks the triangle"
+        cover = (words[at].astype(np.int64) >> 16) & 0xFFFF
+        missing = (cover >> bit.ravel()) & 1 == 0
+        assert not missing.any(), f"{missing.sum()} of {missing.size} points outside their entry's cover"

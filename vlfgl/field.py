@@ -99,7 +99,7 @@ class VisibilityField:
         progress = self.progress if self.progress is not None else len(tris) * len(self._basis) > 5e6
         offsets, ids = self._tiler.tile(tris, frames, what="static", progress=progress)
         t2 = time.perf_counter()
-        self._s_tiles, self._s_ids, self._s_qnear, self._s_qmaxfar = order_static_lists(tris, frames, offsets, ids)
+        self._s_tiles, self._s_ids, self._s_words = order_static_lists(tris, frames, offsets, ids)
         self._static_frames = frames
         self._static_version = scene.static_version
         self._timing["static_tile_seconds"] = t2 - t1
@@ -183,8 +183,8 @@ class VisibilityField:
             trace(o, d, lo, hi, any_hit,
                   ds._grid, ds._cell_offsets, ds._cell_items, ds.vectors, self._basis, self._centre,
                   self.resolution,
-                  self._s_box, sf.origin, sf.inv_size, sf.depth, self._s_tiles, self._s_ids, self._s_qnear,
-                  self._s_qmaxfar, self._s_tris,
+                  self._s_box, sf.origin, sf.inv_size, sf.depth, self._s_tiles, self._s_ids, self._s_words,
+                  self._s_tris,
                   self._d_box, df.n, df.origin, df.inv_size, df.depth, self._dyn_offsets, self._dyn_counts, self._dyn_ids,
                   self._dyn_stamps, self.generation, self._d_tris,
                   out_t[a:b], out_tri[a:b], out_uv[a:b], out_normal[a:b], out_occ[a:b])
@@ -208,8 +208,7 @@ class VisibilityField:
 
     # -- reporting ----------------------------------------------------------------------------
     def stats(self) -> dict:
-        static_bytes = (self._s_tiles.nbytes + self._s_ids.nbytes + self._s_qnear.nbytes
-                        + self._s_qmaxfar.nbytes)
+        static_bytes = self._s_tiles.nbytes + self._s_ids.nbytes + self._s_words.nbytes
         dyn_bytes = (self._dyn_stamps.nbytes + self._dyn_offsets.nbytes + self._dyn_counts.nbytes
                      + self._dyn_ids.nbytes)
         tri_bytes = self._s_tris.nbytes + self._d_tris.nbytes

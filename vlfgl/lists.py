@@ -10,9 +10,15 @@ tile's entries are sorted by near depth, and each stores the running maximum of 
 * a ray moving along -v binary-searches the near depths for its entry depth and walks backwards,
   stopping once the running maximum falls below its best hit or exit depth.
 
-Depths are stored as uint16 quantised against the direction's depth range, rounded outwards
-(near down, far up, one extra step each way), so the search is conservative: 8 bytes an entry
-(int32 id, uint16 near, uint16 running-max far). Entries whose triangle misses the widened
+Depths are quantised twice, rounded outwards each time (near down, far up), so the search is
+conservative. Against the direction's depth range to 16 bits: a tile's word keeps the nearest
+near and farthest far of its entries. Against that tile range to 8 bits: each entry's word.
+Besides its depths, an entry's word holds the triangle's *cover*: which of the tile's 4 x 4
+sub-cells its bounding box touches. A ray tests an entry only where its own path through the
+tile touches one of those sub-cells: in a crowded tile (a dense mesh, many small triangles) a ray
+nearly parallel to the beam passes through one or two sub-cells and skips most of the tile's
+triangles at the cost of an AND. 8 bytes an entry: an int32 id and a uint32 word (near 8 bits,
+running-max far 8, cover 16). Entries whose triangle misses the widened
 tile (a GPU entry that only touched it within float32 slack) are dropped here: the same float64
 separating-axis test decides for both backends, so both produce the same lists.
 """
@@ -24,7 +30,31 @@ import numpy as np
 from .frames import GridFrames
 from .tiling.cpu import CPU_EPS
 
-Q_MAX = 65535
+Q_MAX = 65535          # tile words: depth quantised to 16 bits over the direction's range
+ENTRY_Q_MAX = 255      # entry words: depth quantised to 8 bits over the tile's own range
+COVER_EPS = 1e-6       # tile units (>> CPU_EPS): a box within this of a sub-cell covers it
+COVER_SHIFT = 16       # entry word: near | running-max far << 8 | cover << COVER_SHIFT
+
+
+@nb.njit(cache=True, inline="always")
+def _quarter(x, k):
+    """Which quarter (0..3) of cell [k, k+1] holds x (clamped: beyond the cell is its end)."""
+    return int(min(max((x - k) * 4.0, 0.0), 3.0))
+
+
+@nb.njit(cache=True, inline="always")
+def sub_cover(xlo, xhi, ylo, yhi, i, j):
+    """16-bit mask of the 4 x 4 sub-cells of tile (i, j) (bit 4 row + column) that the box
+    [xlo, xhi] x [ylo, yhi], widened by COVER_EPS, touches. The build takes a triangle's box,
+    the traversal its ray's path through the tile: if the two masks share no bit, the ray
+    cannot hit the triangle inside this tile."""
+    c0 = _quarter(xlo - COVER_EPS, i)
+    c1 = _quarter(xhi + COVER_EPS, i)
+    r0 = _quarter(ylo - COVER_EPS, j)
+    r1 = _quarter(yhi + COVER_EPS, j)
+    cols = (1 << (c1 + 1)) - (1 << c0)                     # one row's bits c0..c1
+    rows = (1 << (4 * r1 + 4)) - (1 << (4 * r0))           # the rows r0..r1, every bit
+    return (cols * 0x1111) & rows
 
 
 @nb.njit(cache=True, inline="always")
@@ -94,7 +124,7 @@ def _tile_depth(xs, ys, ss, i, j, eps, steep):
 
 
 @nb.njit(parallel=True, cache=True)
-def _clip_depths(tris, basis, centre, origin, inv_size, depth, n, offsets, ids, eps, near, far):
+def _clip_depths(tris, basis, centre, origin, inv_size, depth, n, offsets, ids, eps, near, far, cover):
     L = basis.shape[0]
     for l in nb.prange(L):
         xs = np.empty(3)
@@ -118,19 +148,25 @@ def _clip_depths(tris, basis, centre, origin, inv_size, depth, n, offsets, ids, 
                              - origin[l, 1]) * inv_size[l, 1]
                     ss[k] = basis[l, 2, 0] * rx + basis[l, 2, 1] * ry + basis[l, 2, 2] * rz
                 near[e], far[e] = _tile_depth(xs, ys, ss, i, j, eps, steep)
+                cover[e] = sub_cover(min(xs[0], min(xs[1], xs[2])), max(xs[0], max(xs[1], xs[2])),
+                                     min(ys[0], min(ys[1], ys[2])), max(ys[0], max(ys[1], ys[2])), i, j)
 
 
 @nb.njit(parallel=True, cache=True)
-def _order(offsets, ids, near, far, depth, n, new_offsets, out_ids, out_near, out_maxfar):
+def _order(offsets, ids, near, far, cover, depth, n, new_offsets, out_ids, out_words, tile_near, tile_far):
     L = depth.shape[0]
     for l in nb.prange(L):
         span = depth[l, 1] - depth[l, 0]
         qscale = Q_MAX / span if span > 0.0 else 0.0
         order = np.empty(64, np.int64)
+        qn16 = np.empty(64, np.int64)
+        qf16 = np.empty(64, np.int64)
         for tile in range(l * n * n, (l + 1) * n * n):
             a = offsets[tile]
             b = offsets[tile + 1]
             w = new_offsets[tile]
+            tile_near[tile] = 0
+            tile_far[tile] = 0
             if b == a:
                 continue
             # sort by (near, id): deterministic whatever order the entries arrived in (GPU
@@ -138,6 +174,8 @@ def _order(offsets, ids, near, far, depth, n, new_offsets, out_ids, out_near, ou
             m = b - a
             if m > len(order):
                 order = np.empty(2 * m, np.int64)
+                qn16 = np.empty(2 * m, np.int64)
+                qf16 = np.empty(2 * m, np.int64)
             if m > 128:
                 # crowded tile: O(m log m) sort of (near, id)
                 by_id = a + np.argsort(ids[a:b], kind="mergesort")
@@ -155,6 +193,8 @@ def _order(offsets, ids, near, far, depth, n, new_offsets, out_ids, out_near, ou
                         else:
                             break
                     order[y] = e
+            # 16-bit depths against the direction's range (near down, running-max far up)
+            kept = 0
             running = 0
             for k in range(m):
                 e = order[k]
@@ -166,9 +206,24 @@ def _order(offsets, ids, near, far, depth, n, new_offsets, out_ids, out_near, ou
                 qf = min(max(qf, 0.0), Q_MAX)
                 if int(qf) > running:
                     running = int(qf)
+                order[kept] = e
+                qn16[kept] = int(qn)
+                qf16[kept] = running
+                kept += 1
+            if kept == 0:
+                continue
+            # 8-bit depths against the tile's own range [t_near, t_far], again rounded outwards
+            t_near = qn16[0]
+            t_far = qf16[kept - 1]
+            tile_near[tile] = t_near
+            tile_far[tile] = t_far
+            scale = ENTRY_Q_MAX / max(t_far - t_near, 1)
+            for k in range(kept):
+                e = order[k]
+                q_near = min(int(np.floor((qn16[k] - t_near) * scale)), ENTRY_Q_MAX)
+                q_far = min(int(np.ceil((qf16[k] - t_near) * scale)), ENTRY_Q_MAX)
                 out_ids[w] = ids[e]
-                out_near[w] = np.uint16(qn)
-                out_maxfar[w] = np.uint16(running)
+                out_words[w] = np.uint32(q_near | (q_far << 8) | (np.int64(cover[e]) << COVER_SHIFT))
                 w += 1
 
 
@@ -183,19 +238,16 @@ def _count_kept(offsets, near, far, counts):
 
 
 @nb.njit(parallel=True, cache=True)
-def _pack_tiles(offsets, qnear, qmaxfar, tiles):
+def _pack_tiles(offsets, tile_near, tile_far, tiles):
     for t in nb.prange(offsets.shape[0] - 1):
-        a = offsets[t]
-        b = offsets[t + 1]
-        rec = np.uint64(a)
-        if b > a:
-            rec |= np.uint64(qnear[a]) << np.uint64(32)
-            rec |= np.uint64(qmaxfar[b - 1]) << np.uint64(48)
+        rec = np.uint64(offsets[t])
+        rec |= np.uint64(tile_near[t]) << np.uint64(32)
+        rec |= np.uint64(tile_far[t]) << np.uint64(48)
         tiles[t] = rec
     tiles[offsets.shape[0] - 1] = np.uint64(offsets[offsets.shape[0] - 1])
 
 
-def pack_tiles(offsets, qnear, qmaxfar) -> np.ndarray:
+def pack_tiles(offsets, tile_near, tile_far) -> np.ndarray:
     """One uint64 per tile: start (32 bits) | nearest near (16) | farthest far (16).
 
     A ray can reject a tile from this one word (its depth window misses the tile's whole depth
@@ -205,7 +257,7 @@ def pack_tiles(offsets, qnear, qmaxfar) -> np.ndarray:
         raise MemoryError(f"{offsets[-1]} static entries exceed the 2^32 a field can index; "
                           "lower level or resolution")
     tiles = np.empty(len(offsets), np.uint64)
-    _pack_tiles(offsets, qnear, qmaxfar, tiles)
+    _pack_tiles(offsets, tile_near, tile_far, tiles)
     return tiles
 
 
@@ -213,21 +265,24 @@ TILE_START_MASK = np.uint64(0xFFFFFFFF)
 
 
 def order_static_lists(tris: np.ndarray, frames: GridFrames, offsets: np.ndarray, ids: np.ndarray):
-    """Raw CSR lists -> (tiles uint64, ids int32, qnear uint16, qmaxfar uint16), ordered per tile."""
+    """Raw CSR lists -> (tiles uint64, ids int32, words uint32), ordered per tile."""
     E = len(ids)
     near = np.empty(E)
     far = np.empty(E)
+    cover = np.empty(E, np.uint16)
     if E:
         _clip_depths(tris, frames.basis, frames.centre, frames.origin, frames.inv_size, frames.depth,
-                     frames.n, offsets, ids, CPU_EPS, near, far)
+                     frames.n, offsets, ids, CPU_EPS, near, far, cover)
     counts = np.zeros(frames.n_tiles, np.int64)
     _count_kept(offsets, near, far, counts)
     new_offsets = np.zeros(frames.n_tiles + 1, np.int64)
     np.cumsum(counts, out=new_offsets[1:])
     K = int(new_offsets[-1])
     out_ids = np.empty(K, np.int32)
-    out_near = np.empty(K, np.uint16)
-    out_maxfar = np.empty(K, np.uint16)
+    out_words = np.empty(K, np.uint32)
+    tile_near = np.zeros(frames.n_tiles, np.uint16)
+    tile_far = np.zeros(frames.n_tiles, np.uint16)
     if E:
-        _order(offsets, ids, near, far, frames.depth, frames.n, new_offsets, out_ids, out_near, out_maxfar)
-    return pack_tiles(new_offsets, out_near, out_maxfar), out_ids, out_near, out_maxfar
+        _order(offsets, ids, near, far, cover, frames.depth, frames.n, new_offsets, out_ids, out_words,
+               tile_near, tile_far)
+    return pack_tiles(new_offsets, tile_near, tile_far), out_ids, out_words

@@ -5,7 +5,8 @@ the window [t_min, t_max] clipped to the cuboid, and a conservative walk over ev
 projected segment crosses (tile rows in ray order, then the columns of each row, every range
 widened by WALK_EPS tile units so that rounding can only add a tile, never skip one). In each
 tile the static entries are searched through their depth order (see lists.py) and the dynamic
-entries, when their stamp equals the field's generation, linearly. The walk stops once the next
+entries, when their stamp equals the field's generation, linearly; a static entry is tested only
+if the ray's path through the tile touches one of the sub-cells its triangle covers. The walk stops once the next
 tile starts beyond the best hit. Before either grid is walked, the ray's window is clipped to
 that grid's world-space bounding box (padded): most rays miss a small dynamic object, and rays from
 outside miss most of a scene, at the cost of three slabs instead of a grid walk. This module knows
@@ -18,14 +19,15 @@ import numpy as np
 
 from .directions import nearest_direction
 from .geometry import barycentric, intersect_sheared, ray_shear, unit_normal
-from .lists import Q_MAX
+from .lists import COVER_SHIFT, ENTRY_Q_MAX, Q_MAX, sub_cover
 
 WALK_EPS = 1e-9   # tile units; << CPU_EPS, the widening every stored list already has
 START_MASK = np.uint64(0xFFFFFFFF)   # packed static tile word: start | near << 32 | far << 48
 SHIFT_NEAR = np.uint64(32)
 SHIFT_FAR = np.uint64(48)
 BOX_PAD = 1e-9    # x (diagonal + largest |coordinate|): how far every corner lies inside its box
-T_SLACK = 1e-12   # relative: the box slabs' t rounds by a few ulps; accept within this margin
+T_SLACK = 1e-12
+COVER_MIN_ENTRIES = 8
 
 
 def world_box(tris: np.ndarray) -> np.ndarray:
@@ -108,8 +110,18 @@ def _box_window(o, d, inv_d, box, ta, tb):
 
 
 @nb.njit(cache=True, inline="always")
+def _path_cover(x0, y0, dx, dy, c0, c1, i, j):
+    """Sub-cells of tile (i, j) that the ray's path over [c0, c1] (its window there) touches."""
+    xa = x0 + c0 * dx
+    xb = x0 + c1 * dx
+    ya = y0 + c0 * dy
+    yb = y0 + c1 * dy
+    return sub_cover(min(xa, xb), max(xa, xb), min(ya, yb), max(ya, yb), i, j)
+
+
+@nb.njit(cache=True, inline="always")
 def _walk(o, d, shear, l, basis, centre, origin, inv_size, depth, n,
-          tiles, offsets, counts, ids, qnear, qmaxfar, stamps, generation, tris, tri_base,
+          tiles, offsets, counts, ids, words, stamps, generation, tris, tri_base,
           t_lo, best_t, best_i, best_u, best_v, any_hit):
     """Search one grid (static: ordered; dynamic: stamps/linear) for hits closer than best_t.
 
@@ -167,7 +179,7 @@ def _walk(o, d, shear, l, basis, centre, origin, inv_size, depth, n,
                 tile_near = np.float64(np.uint16(rec >> SHIFT_NEAR))
                 tile_far = np.float64(np.uint16(rec >> SHIFT_FAR))
                 # the ray's depth window in the tile, as quantised depth (s rises with t when
-                # dsd > 0, falls when dsd < 0); q_exit shrinks to the best hit as hits are found
+                # dsd > 0, falls when dsd < 0)
                 q_enter = (s0 + c0 * dsd - s_ref) * qscale
                 q_exit = (s0 + c1 * dsd - s_ref) * qscale
                 # the tile's whole depth range misses the ray's depth window: one word read
@@ -176,44 +188,58 @@ def _walk(o, d, shear, l, basis, centre, origin, inv_size, depth, n,
                         continue
                 elif tile_near > q_enter or tile_far < q_exit:
                     continue
+                # the same window on the entries' 8-bit scale over the tile's own depth range;
+                # e_exit shrinks to the best hit as hits are found
+                e_scale = ENTRY_Q_MAX / max(tile_far - tile_near, 1.0)
+                e_enter = (q_enter - tile_near) * e_scale
+                e_exit = (q_exit - tile_near) * e_scale
+                ray_cover = 0xFFFF     # every sub-cell: test every candidate
+                if b - a > COVER_MIN_ENTRIES:
+                    ray_cover = _path_cover(x0, y0, dx, dy, c0, c1, i, j)
                 if dsd > 0.0:
-                    # skip entries wholly before the entry depth: running max far < q_enter
+                    # skip entries wholly before the entry depth: running max far < e_enter
                     lo = a
                     hi = b
                     while lo < hi:
                         mid = (lo + hi) >> 1
-                        if qmaxfar[mid] < q_enter:
+                        if (words[mid] >> 8) & 0xFF < e_enter:
                             lo = mid + 1
                         else:
                             hi = mid
                     for k in range(lo, b):
-                        if qnear[k] > q_exit:
+                        word = words[k]
+                        if word & 0xFF > e_exit:
                             break
+                        if (word >> COVER_SHIFT) & ray_cover == 0:
+                            continue
                         t, u, v = intersect_sheared(o, kx, ky, kz, sx, sy, sz, tris, ids[k], t_lo, best_t)
                         if t < np.inf:
                             best_t, best_i, best_u, best_v, found = t, tri_base + ids[k], u, v, True
                             if any_hit:
                                 return best_t, best_i, best_u, best_v, found
-                            q_exit = min(q_exit, (s0 + t * dsd - s_ref) * qscale)
+                            e_exit = min(e_exit, ((s0 + t * dsd - s_ref) * qscale - tile_near) * e_scale)
                 else:
                     # moving against v: skip entries starting beyond the entry depth, walk back
                     lo = a
                     hi = b
                     while lo < hi:
                         mid = (lo + hi) >> 1
-                        if qnear[mid] <= q_enter:
+                        if words[mid] & 0xFF <= e_enter:
                             lo = mid + 1
                         else:
                             hi = mid
                     for k in range(lo - 1, a - 1, -1):
-                        if qmaxfar[k] < q_exit:
+                        word = words[k]
+                        if (word >> 8) & 0xFF < e_exit:
                             break
+                        if (word >> COVER_SHIFT) & ray_cover == 0:
+                            continue
                         t, u, v = intersect_sheared(o, kx, ky, kz, sx, sy, sz, tris, ids[k], t_lo, best_t)
                         if t < np.inf:
                             best_t, best_i, best_u, best_v, found = t, tri_base + ids[k], u, v, True
                             if any_hit:
                                 return best_t, best_i, best_u, best_v, found
-                            q_exit = max(q_exit, (s0 + t * dsd - s_ref) * qscale)
+                            e_exit = max(e_exit, ((s0 + t * dsd - s_ref) * qscale - tile_near) * e_scale)
             else:
                 if stamps[tile] != generation:
                     continue          # written by an older generation: stale, never visited again
@@ -230,13 +256,13 @@ def _walk(o, d, shear, l, basis, centre, origin, inv_size, depth, n,
 @nb.njit(parallel=True, cache=True)
 def trace(origins, dirs, t_min, t_max, any_hit,
           grid, cell_offsets, cell_items, vectors, basis, centre, n,
-          s_box, s_origin, s_inv, s_depth, s_tiles, s_ids, s_qnear, s_qmaxfar, s_tris,
+          s_box, s_origin, s_inv, s_depth, s_tiles, s_ids, s_words, s_tris,
           d_box, d_n, d_origin, d_inv, d_depth, d_offsets, d_counts, d_ids, d_stamps, generation, d_tris,
           out_t, out_tri, out_uv, out_normal, out_occluded):
     """Closest hit (any_hit=False) or occlusion (any_hit=True) for every ray."""
     no_i64 = np.empty(0, np.int64)
     no_i32 = np.empty(0, np.int32)
-    no_u16 = np.empty(0, np.uint16)
+    no_u32 = np.empty(0, np.uint32)
     no_u64 = np.empty(0, np.uint64)
     n_static = s_tris.shape[0]
     for r in nb.prange(origins.shape[0]):
@@ -260,17 +286,17 @@ def trace(origins, dirs, t_min, t_max, any_hit,
                     continue
                 g_origin, g_inv, g_depth, g_n, g_base = s_origin, s_inv, s_depth, n, 0
                 g_tiles, g_offsets, g_counts, g_stamps = s_tiles, no_i64, no_i32, no_i32
-                g_ids, g_qnear, g_qmaxfar, g_tris = s_ids, s_qnear, s_qmaxfar, s_tris
+                g_ids, g_words, g_tris = s_ids, s_words, s_tris
             else:
                 if (d_tris.shape[0] == 0 or (any_hit and hit)
                         or not _box_window(o, d, inv_d, d_box, t_lo, best_t)):
                     break
                 g_origin, g_inv, g_depth, g_n, g_base = d_origin, d_inv, d_depth, d_n, n_static
                 g_tiles, g_offsets, g_counts, g_stamps = no_u64, d_offsets, d_counts, d_stamps
-                g_ids, g_qnear, g_qmaxfar, g_tris = d_ids, no_u16, no_u16, d_tris
+                g_ids, g_words, g_tris = d_ids, no_u32, d_tris
             best_t, best_i, best_u, best_v, found = _walk(
                 o, d, shear, l, basis, centre, g_origin, g_inv, g_depth, g_n,
-                g_tiles, g_offsets, g_counts, g_ids, g_qnear, g_qmaxfar, g_stamps, generation, g_tris,
+                g_tiles, g_offsets, g_counts, g_ids, g_words, g_stamps, generation, g_tris,
                 g_base, t_lo, best_t, best_i, best_u, best_v, any_hit)
             hit = hit or found
         if any_hit:
