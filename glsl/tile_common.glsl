@@ -1,29 +1,20 @@
 // Shared declarations of the tiler's shaders (textually included by vlfgl.tiling.gl).
-// Triangles are pulled from SSBOs (no vertex attributes): corner k of triangle t is
-// corners[9t + 3k .. 9t + 3k + 2] in its mesh's own frame, placed by poses[pose_of[t]], which
-// already subtracts the field's centre so that float32 works on small numbers.
+// A triangle's corners are in its mesh's own frame, placed by poses[k] (which already subtracts
+// the field's centre, so that float32 works on small numbers); the static meshes use pose 0, the
+// identity.
 struct DirectionFrame {
     vec4 e1;      // xyz: first axis of the direction's tile plane
     vec4 e2;      // xyz: second axis
     vec4 grid;    // u0, w0 (corner of tile (0,0)), tiles per world unit along e1, e2
-    vec4 slack;   // x, y: widening of every tile in tile units, covering float32 error
+    vec4 slack;   // x, y: widening of every tile in tile units, covering float32 error;
+                  // z: the direction's index (int bits; read as an attribute by tile_points.vert)
 };
-layout(std430, binding = 0) readonly buffer Corners { float corners[]; };
-layout(std430, binding = 1) readonly buffer Frames { DirectionFrame frames[]; };
 layout(std430, binding = 2) readonly buffer Poses { mat4 poses[]; };
-layout(std430, binding = 3) readonly buffer PoseOf { uint pose_of[]; };
-layout(std430, binding = 4) readonly buffer Selected { uint selected[]; };
 
 uniform int n;            // tiles per side
 uniform int dir_base;     // first direction of this draw (gl_InstanceID counts from it)
 uniform int atlas_cols;   // directions per atlas row
 uniform vec2 atlas_px;    // atlas size in pixels (one pixel per tile)
-
-vec3 corner(uint t, int k) {
-    uint b = 9u * t + 3u * uint(k);
-    vec4 p = vec4(corners[b], corners[b + 1u], corners[b + 2u], 1.0);
-    return (poses[pose_of[t]] * p).xyz;
-}
 
 vec2 to_tile(DirectionFrame f, vec3 p) {
     return (vec2(dot(f.e1.xyz, p), dot(f.e2.xyz, p)) - f.grid.xy) * f.grid.zw;

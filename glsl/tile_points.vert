@@ -6,7 +6,21 @@
 // same exact test and append as the fragment stage, and the point is dropped: on a software
 // rasteriser (llvmpipe) setting up a point costs far more than testing a few tiles. 0 disables
 // this, sending every footprint through the rasteriser.
+//
+// The triangle (one vertex of an indexed draw: gl_VertexID is its id) and the direction (one
+// instance) arrive as vertex attributes rather than pulled from storage buffers: llvmpipe fetches
+// attributes in bulk, while every storage-buffer read is a per-lane gather (the pass ran ~25% faster).
 #pragma include "tile_common.glsl"
+
+in vec3 corner0;      // the triangle's corners in its mesh's frame
+in vec3 corner1;
+in vec3 corner2;
+in uint pose_index;   // its mesh's pose
+in vec4 frame_e1;     // the direction's DirectionFrame, one per instance
+in vec4 frame_e2;
+in vec4 frame_grid;
+in vec2 frame_slack;
+in int frame_dir;
 
 flat out vec2 pa;
 flat out vec2 pb;
@@ -18,14 +32,14 @@ flat out int dir;
 uniform int vertex_tiles;
 
 void main() {
-    uint t = selected[gl_VertexID];
-    int local_dir = gl_InstanceID;
-    dir = dir_base + local_dir;
-    DirectionFrame f = frames[dir];
-    pa = to_tile(f, corner(t, 0));
-    pb = to_tile(f, corner(t, 1));
-    pc = to_tile(f, corner(t, 2));
-    slack = f.slack.xy;
+    uint t = uint(gl_VertexID);
+    dir = frame_dir;
+    DirectionFrame f = DirectionFrame(frame_e1, frame_e2, frame_grid, vec4(frame_slack, 0.0, 0.0));
+    mat4 pose = poses[pose_index];
+    pa = to_tile(f, (pose * vec4(corner0, 1.0)).xyz);
+    pb = to_tile(f, (pose * vec4(corner1, 1.0)).xyz);
+    pc = to_tile(f, (pose * vec4(corner2, 1.0)).xyz);
+    slack = frame_slack;
     tri_id = t;
     vec2 lo = clamp(floor(min(min(pa, pb), pc) - slack), 0.0, float(n - 1));
     vec2 hi = clamp(floor(max(max(pa, pb), pc) + slack), 0.0, float(n - 1));
@@ -41,7 +55,7 @@ void main() {
     // keep the square inside the direction's n x n cell of the atlas: a point is clipped by its
     // centre, so a centre past the atlas edge would lose the whole footprint
     lo = min(lo, vec2(float(n) - side));
-    vec2 centre = vec2(atlas_offset(local_dir)) + lo + 0.5 * side;
+    vec2 centre = vec2(atlas_offset(dir - dir_base)) + lo + 0.5 * side;
     gl_Position = vec4(centre / atlas_px * 2.0 - 1.0, 0.0, 1.0);
     gl_PointSize = side;
 }

@@ -5,6 +5,18 @@
 // fill rules; tile_append.frag then keeps exactly the tiles the triangle touches.
 #pragma include "tile_common.glsl"
 
+// vertex pulling: the three vertices of a covering triangle each need all three corners
+layout(std430, binding = 0) readonly buffer Corners { float corners[]; };   // 9 per triangle
+layout(std430, binding = 1) readonly buffer Frames { DirectionFrame frames[]; };
+layout(std430, binding = 3) readonly buffer PoseOf { uint pose_of[]; };
+layout(std430, binding = 4) readonly buffer Selected { uint selected[]; };
+
+vec3 corner(uint t, int k) {
+    uint b = 9u * t + 3u * uint(k);
+    vec4 p = vec4(corners[b], corners[b + 1u], corners[b + 2u], 1.0);
+    return (poses[pose_of[t]] * p).xyz;
+}
+
 flat out vec2 pa;
 flat out vec2 pb;
 flat out vec2 pc;

@@ -1,8 +1,9 @@
 """Backend "gl": tile lists by GPU rasterisation (moderngl, headless EGL or OSMesa).
 
 Every direction owns an n x n cell of one atlas framebuffer without attachments (one pixel a
-tile); a draw instanced over directions pulls each triangle's corners from SSBOs and projects
-them in the vertex stage. A footprint of at most 4x4 tiles is tested there directly; a larger
+tile); a draw instanced over directions projects each triangle's corners in the vertex stage
+(fed as vertex attributes: an indexed draw over the selected triangles, the direction frames per
+instance; the rare covering triangles pull theirs from SSBOs). A footprint of at most 4x4 tiles is tested there directly; a larger
 one is covered by a point sprite (or, when wider than the largest point, a covering triangle)
 and the fragment stage keeps the tiles the triangle really overlaps. Both append (tile,
 triangle) pairs with atomics. The host reads the pairs back, re-runs
@@ -214,6 +215,7 @@ class GLTiler:
         # as the scene's radius, scaled by tiles per world unit
         slack = SLACK_MIN + 64.0 * F32_ERROR * (radius + np.abs(frames.origin)) * frames.inv_size
         block[:, 3, :2] = slack
+        block.view(np.int32)[:, 3, 2] = np.arange(L)      # the direction's index, an int attribute
         return block
 
     def _tile_pass(self, buffers, poses32, frames, diam, radius, progress, what, pool=None):
@@ -258,7 +260,12 @@ class GLTiler:
         sel_t = pool.buffer("triangles", sel_tris.tobytes())
         counter = pool.buffer("counter", reserve=4)
         fbo = pool.framebuffer(atlas)
-        vaos = pool.vertex_arrays(self.programs)
+        vaos = pool.vertex_arrays(self.programs, buffers["corners"], buffers["pose_of"], frames_buf, sel_p)
+        # one indexed, instanced draw of the points per batch of directions (base instance: the
+        # batch's first direction, so the per-instance frames start there)
+        batches = [(base, min(per_draw, L - base)) for base in range(0, L, per_draw)]
+        commands = pool.buffer("commands", np.array([[len(sel_points), count, 0, 0, base] for base, count in batches],
+                                                    np.uint32).tobytes())
         bar = None
         try:
             if progress:
@@ -280,16 +287,14 @@ class GLTiler:
                 for p in self.programs.values():
                     _set_uniforms(p, n=n, atlas_cols=cols, atlas_px=atlas, capacity=capacity,
                                   vertex_tiles=self.vertex_tiles)
-                for base in range(0, L, per_draw):
-                    count = min(per_draw, L - base)
-                    for kind, sel, nsel, mode, verts in (
-                            ("points", sel_p, len(sel_points), moderngl.POINTS, 1),
-                            ("triangles", sel_t, len(sel_tris), moderngl.TRIANGLES, 3)):
-                        if nsel == 0:
-                            continue
-                        _set_uniforms(self.programs[kind], dir_base=base)
-                        sel.bind_to_storage_buffer(4)
-                        vaos[kind].render(mode, vertices=verts * nsel, instances=count)
+                for batch, (base, count) in enumerate(batches):
+                    for p in self.programs.values():
+                        _set_uniforms(p, dir_base=base)
+                    if len(sel_points):
+                        vaos["points"].render_indirect(commands, moderngl.POINTS, count=1, first=batch)
+                    if len(sel_tris):
+                        sel_t.bind_to_storage_buffer(4)
+                        vaos["triangles"].render(moderngl.TRIANGLES, vertices=3 * len(sel_tris), instances=count)
                     if bar is not None:
                         ctx.finish()
                         bar.update(count)
@@ -330,6 +335,7 @@ class _Pool:
         self.buffers = {}
         self.fbo = None
         self.vaos = None
+        self.vaos_key = ()
         self.last_appended = 0
 
     def buffer(self, name, data: bytes | None = None, reserve: int = 0):
@@ -352,18 +358,36 @@ class _Pool:
             self.fbo = self.ctx.empty_framebuffer(size)
         return self.fbo
 
-    def vertex_arrays(self, programs):
-        if self.vaos is None:
-            self.vaos = {k: self.ctx.vertex_array(p, []) for k, p in programs.items()}
+    def vertex_arrays(self, programs, corners, pose_of, frames, selected):
+        """The points' vertex array reads these buffers (rebuilt when one of them was replaced);
+        the covering triangles' pulls everything from SSBOs."""
+        key = (corners, pose_of, frames, selected)     # the objects: a GL name can be reused
+        if self.vaos is None or any(a is not b for a, b in zip(self.vaos_key, key)):
+            self.release_vertex_arrays()
+            self.vaos = {
+                "points": self.ctx.vertex_array(
+                    programs["points"],
+                    [(corners, "3f 3f 3f", "corner0", "corner1", "corner2"),
+                     (pose_of, "1u", "pose_index"),
+                     (frames, "4f 4f 4f 2f 1i 4x/i", "frame_e1", "frame_e2", "frame_grid", "frame_slack",
+                      "frame_dir")],
+                    index_buffer=selected, index_element_size=4),
+                "triangles": self.ctx.vertex_array(programs["triangles"], []),
+            }
+            self.vaos_key = key
         return self.vaos
+
+    def release_vertex_arrays(self):
+        for v in (self.vaos or {}).values():
+            v.release()
+        self.vaos = None
+        self.vaos_key = ()
 
     def release(self):
         for b in self.buffers.values():
             b.release()
         self.buffers.clear()
-        for v in (self.vaos or {}).values():
-            v.release()
-        self.vaos = None
+        self.release_vertex_arrays()
         if self.fbo is not None:
             self.fbo.release()
             self.fbo = None
