@@ -74,8 +74,8 @@ def _programs_for(ctx):
 
 
 @nb.njit(cache=True)
-def _pairs_to_csr(pairs, n_tiles, offsets, ids):
-    """Bucket (key, triangle) pairs by key (counting sort), ids ascending within a tile."""
+def _bucket_pairs(pairs, n_tiles, offsets, ids):
+    """Bucket (key, triangle) pairs by key (counting sort)."""
     counts = np.zeros(n_tiles, np.int64)
     for k in range(pairs.shape[0]):
         counts[pairs[k, 0]] += 1
@@ -87,8 +87,12 @@ def _pairs_to_csr(pairs, n_tiles, offsets, ids):
         key = pairs[k, 0]
         ids[offsets[key] + counts[key]] = pairs[k, 1]
         counts[key] += 1
-    # atomics append in any order: sort each tile's ids so results never depend on it
-    for t in range(n_tiles):
+
+
+@nb.njit(parallel=True, cache=True)
+def _sort_segments(offsets, ids):
+    """Ids ascending within each tile (atomics append in any order; results must not depend on it)."""
+    for t in nb.prange(offsets.shape[0] - 1):
         a = offsets[t]
         b = offsets[t + 1]
         for x in range(a + 1, b):
@@ -98,6 +102,45 @@ def _pairs_to_csr(pairs, n_tiles, offsets, ids):
                 ids[y] = ids[y - 1]
                 y -= 1
             ids[y] = v
+
+
+def _pairs_to_csr(pairs, n_tiles, offsets, ids):
+    """(key, triangle) pairs -> CSR lists (offsets, ids), ids ascending within a tile."""
+    _bucket_pairs(pairs, n_tiles, offsets, ids)
+    _sort_segments(offsets, ids)
+
+
+@nb.njit(cache=True)
+def _expected_pairs_in(tris, basis, centre, inv_size, n, dirs):
+    """Mean over the directions ``dirs`` of the expected number of tiles the triangles touch:
+    a convex shape dropped at a random offset on a grid of unit squares touches on average the
+    area of its Minkowski sum with a square, area + x-width + y-width + 1 (tile units)."""
+    total = 0.0
+    for l in dirs:
+        for t in range(tris.shape[0]):
+            xs = np.empty(3)
+            ys = np.empty(3)
+            for k in range(3):
+                rx = tris[t, k, 0] - centre[0]
+                ry = tris[t, k, 1] - centre[1]
+                rz = tris[t, k, 2] - centre[2]
+                xs[k] = (basis[l, 0, 0] * rx + basis[l, 0, 1] * ry + basis[l, 0, 2] * rz) * inv_size[l, 0]
+                ys[k] = (basis[l, 1, 0] * rx + basis[l, 1, 1] * ry + basis[l, 1, 2] * rz) * inv_size[l, 1]
+            area = 0.5 * abs((xs[1] - xs[0]) * (ys[2] - ys[0]) - (xs[2] - xs[0]) * (ys[1] - ys[0]))
+            wx = max(xs[0], max(xs[1], xs[2])) - min(xs[0], min(xs[1], xs[2]))
+            wy = max(ys[0], max(ys[1], ys[2])) - min(ys[0], min(ys[1], ys[2]))
+            total += min(area + wx + wy + 1.0, float(n * n))
+    return total / len(dirs)
+
+
+def expected_pairs(tris: np.ndarray, frames: GridFrames, samples: int = 8) -> float:
+    """Expected (tile, triangle) pairs of a pass over all directions, from a few of them: within
+    a few percent on the bench scenes, so the pair buffer is sized once instead of guessed."""
+    L = len(frames.basis)
+    if len(tris) == 0:
+        return 0.0
+    dirs = np.unique(np.linspace(0, L - 1, min(samples, L)).astype(np.int64))
+    return L * _expected_pairs_in(tris, frames.basis, frames.centre, frames.inv_size, frames.n, dirs)
 
 
 def _with_context_current(method):
@@ -144,7 +187,8 @@ class GLTiler:
         diam = _diameters(tris)
         buffers = self._upload(rel, pose_of)
         try:
-            return self._tile_pass(buffers, poses, frames, diam, radius, progress, what)
+            return self._tile_pass(buffers, poses, frames, diam, radius, progress, what,
+                                   expected=expected_pairs(tris, frames))
         finally:
             for b in buffers.values():
                 b.release()
@@ -169,14 +213,15 @@ class GLTiler:
         poses64[:, :3, 3] -= frames.centre
         gain = np.array([np.linalg.norm(p[:3, :3], 2) for p in poses64])
         diam = dyn["local_diam"] * gain[dyn["pose_of"]]
-        if world is None:      # the world triangles only bound float32 error here
+        if world is None:      # the world triangles bound float32 error and size the first pass
             world = scene.dynamic_triangles()[0]
         radius = float(max(np.abs(world.reshape(-1, 3) - frames.centre).max(),
                            (dyn["local_radius"] * gain[dyn["pose_of"]]).max()))
         # column-major for GLSL's mat4
         poses32 = np.ascontiguousarray(poses64.transpose(0, 2, 1), np.float32)
+        expected = None if dyn["pool"].last_appended else expected_pairs(world, frames)
         return self._tile_pass(dyn["buffers"], poses32, frames, diam, radius, False, "dynamic",
-                               pool=dyn["pool"])
+                               pool=dyn["pool"], expected=expected)
 
     @_with_context_current
     def release_dynamic(self):
@@ -218,18 +263,18 @@ class GLTiler:
         block.view(np.int32)[:, 3, 2] = np.arange(L)      # the direction's index, an int attribute
         return block
 
-    def _tile_pass(self, buffers, poses32, frames, diam, radius, progress, what, pool=None):
+    def _tile_pass(self, buffers, poses32, frames, diam, radius, progress, what, pool=None, expected=None):
         """One tiling pass; ``pool`` keeps its GL objects for the next pass (dynamic updates),
         without one they are released at the end."""
         own = pool is None
         pool = _Pool(self.ctx) if own else pool
         try:
-            return self._tile_pass_in(pool, buffers, poses32, frames, diam, radius, progress, what)
+            return self._tile_pass_in(pool, buffers, poses32, frames, diam, radius, progress, what, expected)
         finally:
             if own:
                 pool.release()
 
-    def _tile_pass_in(self, pool, buffers, poses32, frames, diam, radius, progress, what):
+    def _tile_pass_in(self, pool, buffers, poses32, frames, diam, radius, progress, what, expected):
         ctx = self.ctx
         n = frames.n
         L = len(frames.basis)
@@ -251,9 +296,10 @@ class GLTiler:
         rows_used = -(-min(per_draw, L) // cols)
         atlas = (cols * n, rows_used * n)
 
-        # room for the pairs: the last pass's count if this pool ran one, else an estimate
-        capacity = int(self.initial_capacity or max(1 << 16, pool.last_appended * 1.1, 4 * T * L
-                                                     if not pool.last_appended else 0))
+        # room for the pairs: the last pass's count if this pool ran one, else the expected count
+        # (with a margin for the slack; an overflow is still caught and re-run below)
+        guess = pool.last_appended * 1.1 if pool.last_appended else 1.2 * (expected or 4.0 * T * L)
+        capacity = int(self.initial_capacity or max(1 << 16, guess))
         frames_buf = pool.buffer("frames", block.tobytes())
         poses_buf = pool.buffer("poses", poses32.tobytes())
         sel_p = pool.buffer("points", sel_points.tobytes())
