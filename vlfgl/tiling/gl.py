@@ -2,12 +2,13 @@
 
 Every direction owns an n x n cell of one atlas framebuffer without attachments (one pixel a
 tile); a draw instanced over directions projects each triangle's corners in the vertex stage
-(fed as vertex attributes: an indexed draw over the selected triangles, the direction frames per
-instance; the rare covering triangles pull theirs from SSBOs). A footprint of at most 4x4 tiles is tested there directly; a larger
-one is covered by a point sprite (or, when wider than the largest point, a covering triangle)
-and the fragment stage keeps the tiles the triangle really overlaps. Both append (tile,
-triangle) pairs with atomics. The host reads the pairs back, re-runs
-the pass with a larger buffer if it overflowed, and buckets them into CSR lists.
+(fed as vertex attributes: an indexed draw over the selected triangles, with the direction
+frames per instance; the rare covering triangles pull theirs from SSBOs). A footprint of at most
+4x4 tiles is tested there directly; a larger one is covered by a point sprite (or, when wider
+than the largest point, a covering triangle) and the fragment stage keeps the tiles the triangle
+really overlaps. Both append (tile, triangle) pairs with atomics into a buffer sized from the
+expected pair count. The host reads the pairs back, re-runs the pass with a larger buffer if it
+overflowed, and buckets them into CSR lists.
 
 Buffers are created per pass and released at its end, except the dynamic state (corners of the
 dynamic meshes, uploaded once; poses, rewritten per update; the pair buffer, reused), which lives
