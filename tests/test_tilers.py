@@ -245,6 +245,20 @@ def test_static_lists_identical_across_backends(kind, level, n):
     assert cpu.stats()["static_entries"] == gl.stats()["static_entries"]
 
 
+@pytest.mark.parametrize("vertex_tiles", [0, 1, 4, 64])
+def test_vertex_stage_and_rasteriser_paths_give_identical_lists(vertex_tiles):
+    """Footprints up to vertex_tiles a side are resolved in the vertex stage, the rest by point
+    sprites or covering triangles: every split must give the CPU tiler's lists (0: everything
+    rasterised; 64: nearly everything in the vertex stage)."""
+    skip_unless_gl()
+    scene = _field_scene("procedural")
+    cpu = vlfgl.VisibilityField(scene, level=2, resolution=32, backend="cpu")
+    gl = vlfgl.VisibilityField(scene, level=2, resolution=32, backend="gl",
+                               gl_options={"vertex_tiles": vertex_tiles})
+    assert gl._tiler.last["vertex_tiles"] == vertex_tiles
+    _assert_same_static(cpu, gl, f"vertex_tiles={vertex_tiles}")
+
+
 def test_overflow_rerun_gives_identical_lists():
     skip_unless_gl()
     scene = _field_scene("soup")

@@ -4,9 +4,9 @@ Every direction owns an n x n cell of one atlas framebuffer without attachments 
 tile); a draw instanced over directions projects each triangle's corners in the vertex stage
 (fed as vertex attributes: an indexed draw over the selected triangles, with the direction
 frames per instance; the rare covering triangles pull theirs from SSBOs). A footprint of at most
-4x4 tiles is tested there directly; a larger one is covered by a point sprite (or, when wider
-than the largest point, a covering triangle) and the fragment stage keeps the tiles the triangle
-really overlaps. Both append (tile, triangle) pairs with atomics into a buffer sized from the
+8x8 tiles (VERTEX_TILES) is tested there directly; a larger one is covered by a point sprite
+(or, when wider than the largest point, a covering triangle) and the fragment stage keeps the
+tiles the triangle really overlaps. Both append (tile, triangle) pairs with atomics into a buffer sized from the
 expected pair count. The host reads the pairs back, re-runs the pass with a larger buffer if it
 overflowed, and buckets them into CSR lists.
 
@@ -33,6 +33,9 @@ MAX_ATLAS = 16384
 F32_ERROR = 2.0 ** -24
 SLACK_MIN = 1e-3           # tile units: float32 rounding of the projection stays far below this
 DIRECTIONS_PER_DRAW = 128  # draws are split so that long builds can show progress
+# footprints of up to this many tiles a side are resolved in the vertex stage: 8 made llvmpipe's
+# static pass 4-22% faster than 4 on the bench scenes (beyond 8, no further gain was measured)
+VERTEX_TILES = 8
 
 
 def _glsl_dir() -> Path:
@@ -52,9 +55,10 @@ def load_shader(name: str) -> str:
     return re.sub(r'#pragma include "([^"]+)"', lambda m: (folder / m.group(1)).read_text(), src)
 
 
-def coverage_strategy(ctx) -> str:
+def coverage_strategy(ctx, vertex_tiles: int = None) -> str:
     nv = "GL_NV_conservative_raster" in ctx.extensions
-    return ("built by hand: footprints of up to 4x4 tiles tested exactly in the vertex stage; "
+    k = VERTEX_TILES if vertex_tiles is None else vertex_tiles
+    return (f"built by hand: footprints of up to {k}x{k} tiles tested exactly in the vertex stage; "
             "larger ones rasterised as point sprites (or covering triangles) over the tile box, "
             "each fragment kept by an exact triangle/square overlap test"
             + (" (GL_NV_conservative_raster present, not needed)" if nv else ""))
@@ -165,7 +169,7 @@ class GLTiler:
     """Rasterise triangles into the tile grids of all directions."""
 
     def __init__(self, context: str | None = None, initial_capacity: int | None = None,
-                 max_point_side: int | None = None, vertex_tiles: int = 4):
+                 max_point_side: int | None = None, vertex_tiles: int = VERTEX_TILES):
         self._current_depth = 0
         self.ctx, self.context_path = get_context(context)
         self.renderer = self.ctx.info.get("GL_RENDERER")
@@ -220,7 +224,9 @@ class GLTiler:
                            (dyn["local_radius"] * gain[dyn["pose_of"]]).max()))
         # column-major for GLSL's mat4
         poses32 = np.ascontiguousarray(poses64.transpose(0, 2, 1), np.float32)
-        expected = None if dyn["pool"].last_appended else expected_pairs(world, frames)
+        # sized afresh each update: movers that spread out need more room than the last pass had
+        # (sizing from the last count alone re-ran about one update in eight of 8 random movers)
+        expected = expected_pairs(world, frames)
         return self._tile_pass(dyn["buffers"], poses32, frames, diam, radius, False, "dynamic",
                                pool=dyn["pool"], expected=expected)
 
@@ -297,9 +303,9 @@ class GLTiler:
         rows_used = -(-min(per_draw, L) // cols)
         atlas = (cols * n, rows_used * n)
 
-        # room for the pairs: the last pass's count if this pool ran one, else the expected count
-        # (with a margin for the slack; an overflow is still caught and re-run below)
-        guess = pool.last_appended * 1.1 if pool.last_appended else 1.2 * (expected or 4.0 * T * L)
+        # room for the pairs: the expected count with a margin for the slack, and at least the last
+        # pass's count in this pool; an overflow is still caught and re-run below
+        guess = max(1.2 * (expected or 4.0 * T * L), 1.1 * pool.last_appended)
         capacity = int(self.initial_capacity or max(1 << 16, guess))
         frames_buf = pool.buffer("frames", block.tobytes())
         poses_buf = pool.buffer("poses", poses32.tobytes())
