@@ -259,6 +259,17 @@ def test_vertex_stage_and_rasteriser_paths_give_identical_lists(vertex_tiles):
     _assert_same_static(cpu, gl, f"vertex_tiles={vertex_tiles}")
 
 
+def test_draws_split_over_direction_batches_give_identical_lists():
+    """With a progress bar the GL pass draws 128 directions at a time (the points' frames start at
+    each batch's base instance): 469 directions in 4 batches must give the CPU tiler's lists."""
+    skip_unless_gl()
+    scene = _field_scene("soup")
+    cpu = vlfgl.VisibilityField(scene, level=4, resolution=8, backend="cpu")
+    gl = vlfgl.VisibilityField(scene, level=4, resolution=8, backend="gl", progress=True)
+    assert len(gl.directions) > 3 * 128
+    _assert_same_static(cpu, gl, "level 4 in batches of 128 directions")
+
+
 def test_overflow_rerun_gives_identical_lists():
     skip_unless_gl()
     scene = _field_scene("soup")

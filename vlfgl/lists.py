@@ -18,9 +18,11 @@ sub-cells its bounding box touches. A ray tests an entry only where its own path
 tile touches one of those sub-cells: in a crowded tile (a dense mesh, many small triangles) a ray
 nearly parallel to the beam passes through one or two sub-cells and skips most of the tile's
 triangles at the cost of an AND. 8 bytes an entry: an int32 id and a uint32 word (near 8 bits,
-running-max far 8, cover 16). Entries whose triangle misses the widened
-tile (a GPU entry that only touched it within float32 slack) are dropped here: the same float64
-separating-axis test decides for both backends, so both produce the same lists.
+running-max far 8, cover 16).
+
+Entries whose triangle misses the widened tile (a GPU entry that only touched it within float32
+slack) are dropped here: the same float64 separating-axis test decides for both backends, so
+both produce the same lists.
 """
 from __future__ import annotations
 

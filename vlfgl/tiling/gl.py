@@ -6,9 +6,9 @@ tile); a draw instanced over directions projects each triangle's corners in the 
 frames per instance; the rare covering triangles pull theirs from SSBOs). A footprint of at most
 8x8 tiles (VERTEX_TILES) is tested there directly; a larger one is covered by a point sprite
 (or, when wider than the largest point, a covering triangle) and the fragment stage keeps the
-tiles the triangle really overlaps. Both append (tile, triangle) pairs with atomics into a buffer sized from the
-expected pair count. The host reads the pairs back, re-runs the pass with a larger buffer if it
-overflowed, and buckets them into CSR lists.
+tiles the triangle really overlaps. Both append (tile, triangle) pairs with atomics into a
+buffer sized from the expected pair count. The host reads the pairs back, re-runs the pass with
+a larger buffer if it overflowed, and buckets them into CSR lists.
 
 Buffers are created per pass and released at its end, except the dynamic state (corners of the
 dynamic meshes, uploaded once; poses, rewritten per update; the pair buffer, reused), which lives
@@ -55,7 +55,7 @@ def load_shader(name: str) -> str:
     return re.sub(r'#pragma include "([^"]+)"', lambda m: (folder / m.group(1)).read_text(), src)
 
 
-def coverage_strategy(ctx, vertex_tiles: int = None) -> str:
+def coverage_strategy(ctx, vertex_tiles: int | None = None) -> str:
     nv = "GL_NV_conservative_raster" in ctx.extensions
     k = VERTEX_TILES if vertex_tiles is None else vertex_tiles
     return (f"built by hand: footprints of up to {k}x{k} tiles tested exactly in the vertex stage; "
@@ -121,10 +121,10 @@ def _expected_pairs_in(tris, basis, centre, inv_size, n, dirs):
     a convex shape dropped at a random offset on a grid of unit squares touches on average the
     area of its Minkowski sum with a square, area + x-width + y-width + 1 (tile units)."""
     total = 0.0
+    xs = np.empty(3)
+    ys = np.empty(3)
     for l in dirs:
         for t in range(tris.shape[0]):
-            xs = np.empty(3)
-            ys = np.empty(3)
             for k in range(3):
                 rx = tris[t, k, 0] - centre[0]
                 ry = tris[t, k, 1] - centre[1]
