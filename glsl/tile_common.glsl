@@ -12,7 +12,7 @@ struct DirectionFrame {
 layout(std430, binding = 2) readonly buffer Poses { mat4 poses[]; };
 
 uniform int n;            // tiles per side
-uniform int dir_base;     // first direction of this draw (gl_InstanceID counts from it)
+uniform int dir_base;     // first direction of this draw: direction d owns atlas cell d - dir_base
 uniform int atlas_cols;   // directions per atlas row
 uniform vec2 atlas_px;    // atlas size in pixels (one pixel per tile)
 

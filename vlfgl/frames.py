@@ -10,9 +10,23 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba as nb
 import numpy as np
 
 from ._linalg import transform_rows
+
+
+@nb.njit(cache=True, inline="always")
+def project_point(basis, centre, origin, inv_size, l, p):
+    """(x, y, s) of world point p in direction l's grid: tile coordinates and depth (float64; the
+    one projection every numba kernel uses, so the tilers and the lists agree to the bit)."""
+    rx = p[0] - centre[0]
+    ry = p[1] - centre[1]
+    rz = p[2] - centre[2]
+    x = (basis[l, 0, 0] * rx + basis[l, 0, 1] * ry + basis[l, 0, 2] * rz - origin[l, 0]) * inv_size[l, 0]
+    y = (basis[l, 1, 0] * rx + basis[l, 1, 1] * ry + basis[l, 1, 2] * rz - origin[l, 1]) * inv_size[l, 1]
+    s = basis[l, 2, 0] * rx + basis[l, 2, 1] * ry + basis[l, 2, 2] * rz
+    return x, y, s
 
 
 def direction_bases(vectors: np.ndarray) -> np.ndarray:

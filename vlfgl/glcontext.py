@@ -166,8 +166,8 @@ def describe(path: str | None = None) -> dict:
         "GL_NV_conservative_raster": "GL_NV_conservative_raster" in ext,
         "capabilities_used": ["SSBO", "atomicAdd in vertex and fragment shaders",
                               "per-instance vertex attributes with a base instance (indirect draw)",
-                              "vertex pulling (covering triangles)", "instancing over directions", "framebuffer without attachments",
-                              "program point size"],
+                              "vertex pulling (covering triangles)", "instancing over directions",
+                              "framebuffer without attachments", "program point size"],
     }
 
 

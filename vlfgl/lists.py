@@ -29,13 +29,19 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from .frames import GridFrames
+from .frames import GridFrames, project_point
 from .tiling.cpu import CPU_EPS
 
 Q_MAX = 65535          # tile words: depth quantised to 16 bits over the direction's range
 ENTRY_Q_MAX = 255      # entry words: depth quantised to 8 bits over the tile's own range
 COVER_EPS = 1e-6       # tile units (>> CPU_EPS): a box within this of a sub-cell covers it
-COVER_SHIFT = 16       # entry word: near | running-max far << 8 | cover << COVER_SHIFT
+# entry word (uint32): near | running-max far << ENTRY_FAR_SHIFT | cover << COVER_SHIFT
+ENTRY_FAR_SHIFT = 8
+COVER_SHIFT = 16
+# tile word (uint64): start of its entries | nearest near << TILE_NEAR_SHIFT | farthest far << TILE_FAR_SHIFT
+TILE_START_MASK = np.uint64(0xFFFFFFFF)
+TILE_NEAR_SHIFT = np.uint64(32)
+TILE_FAR_SHIFT = np.uint64(48)
 
 
 @nb.njit(cache=True, inline="always")
@@ -141,14 +147,7 @@ def _clip_depths(tris, basis, centre, origin, inv_size, depth, n, offsets, ids, 
             for e in range(offsets[tile], offsets[tile + 1]):
                 t = ids[e]
                 for k in range(3):
-                    rx = tris[t, k, 0] - centre[0]
-                    ry = tris[t, k, 1] - centre[1]
-                    rz = tris[t, k, 2] - centre[2]
-                    xs[k] = (basis[l, 0, 0] * rx + basis[l, 0, 1] * ry + basis[l, 0, 2] * rz
-                             - origin[l, 0]) * inv_size[l, 0]
-                    ys[k] = (basis[l, 1, 0] * rx + basis[l, 1, 1] * ry + basis[l, 1, 2] * rz
-                             - origin[l, 1]) * inv_size[l, 1]
-                    ss[k] = basis[l, 2, 0] * rx + basis[l, 2, 1] * ry + basis[l, 2, 2] * rz
+                    xs[k], ys[k], ss[k] = project_point(basis, centre, origin, inv_size, l, tris[t, k])
                 near[e], far[e] = _tile_depth(xs, ys, ss, i, j, eps, steep)
                 cover[e] = sub_cover(min(xs[0], min(xs[1], xs[2])), max(xs[0], max(xs[1], xs[2])),
                                      min(ys[0], min(ys[1], ys[2])), max(ys[0], max(ys[1], ys[2])), i, j)
@@ -167,8 +166,6 @@ def _order(offsets, ids, near, far, cover, depth, n, new_offsets, out_ids, out_w
             a = offsets[tile]
             b = offsets[tile + 1]
             w = new_offsets[tile]
-            tile_near[tile] = 0
-            tile_far[tile] = 0
             if b == a:
                 continue
             # sort by (near, id): deterministic whatever order the entries arrived in (GPU
@@ -213,7 +210,7 @@ def _order(offsets, ids, near, far, cover, depth, n, new_offsets, out_ids, out_w
                 qf16[kept] = running
                 kept += 1
             if kept == 0:
-                continue
+                continue          # the tile's word keeps near = far = 0, as allocated
             # 8-bit depths against the tile's own range [t_near, t_far], again rounded outwards
             t_near = qn16[0]
             t_far = qf16[kept - 1]
@@ -225,7 +222,7 @@ def _order(offsets, ids, near, far, cover, depth, n, new_offsets, out_ids, out_w
                 q_near = min(int(np.floor((qn16[k] - t_near) * scale)), ENTRY_Q_MAX)
                 q_far = min(int(np.ceil((qf16[k] - t_near) * scale)), ENTRY_Q_MAX)
                 out_ids[w] = ids[e]
-                out_words[w] = np.uint32(q_near | (q_far << 8) | (np.int64(cover[e]) << COVER_SHIFT))
+                out_words[w] = np.uint32(q_near | (q_far << ENTRY_FAR_SHIFT) | (np.int64(cover[e]) << COVER_SHIFT))
                 w += 1
 
 
@@ -243,8 +240,8 @@ def _count_kept(offsets, near, far, counts):
 def _pack_tiles(offsets, tile_near, tile_far, tiles):
     for t in nb.prange(offsets.shape[0] - 1):
         rec = np.uint64(offsets[t])
-        rec |= np.uint64(tile_near[t]) << np.uint64(32)
-        rec |= np.uint64(tile_far[t]) << np.uint64(48)
+        rec |= np.uint64(tile_near[t]) << TILE_NEAR_SHIFT
+        rec |= np.uint64(tile_far[t]) << TILE_FAR_SHIFT
         tiles[t] = rec
     tiles[offsets.shape[0] - 1] = np.uint64(offsets[offsets.shape[0] - 1])
 
@@ -262,8 +259,6 @@ def pack_tiles(offsets, tile_near, tile_far) -> np.ndarray:
     _pack_tiles(offsets, tile_near, tile_far, tiles)
     return tiles
 
-
-TILE_START_MASK = np.uint64(0xFFFFFFFF)
 
 
 def order_static_lists(tris: np.ndarray, frames: GridFrames, offsets: np.ndarray, ids: np.ndarray):

@@ -18,15 +18,16 @@ import numba as nb
 import numpy as np
 
 from .directions import nearest_direction
+from .frames import project_point
 from .geometry import barycentric, intersect_sheared, ray_shear, unit_normal
-from .lists import COVER_SHIFT, ENTRY_Q_MAX, Q_MAX, sub_cover
+from .lists import (COVER_SHIFT, ENTRY_FAR_SHIFT, ENTRY_Q_MAX, Q_MAX, TILE_FAR_SHIFT, TILE_NEAR_SHIFT,
+                    TILE_START_MASK, sub_cover)
 
 WALK_EPS = 1e-9   # tile units; << CPU_EPS, the widening every stored list already has
-START_MASK = np.uint64(0xFFFFFFFF)   # packed static tile word: start | near << 32 | far << 48
-SHIFT_NEAR = np.uint64(32)
-SHIFT_FAR = np.uint64(48)
 BOX_PAD = 1e-9    # x (diagonal + largest |coordinate|): how far every corner lies inside its box
-T_SLACK = 1e-12
+T_SLACK = 1e-12   # relative: the box slabs' t rounds by a few ulps; accept within this margin
+# a tile with more entries than this filters them by sub-cell cover (lists.py); in sparser tiles
+# working out the ray's own cover costs more than the few tests it would save (room: measured)
 COVER_MIN_ENTRIES = 8
 
 
@@ -132,12 +133,7 @@ def _walk(o, d, shear, l, basis, centre, origin, inv_size, depth, n,
     kx, ky, kz, sx, sy, sz = shear
     ordered = stamps.shape[0] == 0
     found = False
-    rx = o[0] - centre[0]
-    ry = o[1] - centre[1]
-    rz = o[2] - centre[2]
-    x0 = (basis[l, 0, 0] * rx + basis[l, 0, 1] * ry + basis[l, 0, 2] * rz - origin[l, 0]) * inv_size[l, 0]
-    y0 = (basis[l, 1, 0] * rx + basis[l, 1, 1] * ry + basis[l, 1, 2] * rz - origin[l, 1]) * inv_size[l, 1]
-    s0 = basis[l, 2, 0] * rx + basis[l, 2, 1] * ry + basis[l, 2, 2] * rz
+    x0, y0, s0 = project_point(basis, centre, origin, inv_size, l, o)   # as the lists were built
     dx = (basis[l, 0, 0] * d[0] + basis[l, 0, 1] * d[1] + basis[l, 0, 2] * d[2]) * inv_size[l, 0]
     dy = (basis[l, 1, 0] * d[0] + basis[l, 1, 1] * d[1] + basis[l, 1, 2] * d[2]) * inv_size[l, 1]
     dsd = basis[l, 2, 0] * d[0] + basis[l, 2, 1] * d[1] + basis[l, 2, 2] * d[2]
@@ -172,12 +168,12 @@ def _walk(o, d, shear, l, basis, centre, origin, inv_size, depth, n,
             tile = (l * n + j) * n + i
             if ordered:
                 rec = tiles[tile]
-                a = np.int64(rec & START_MASK)
-                b = np.int64(tiles[tile + 1] & START_MASK)
+                a = np.int64(rec & TILE_START_MASK)
+                b = np.int64(tiles[tile + 1] & TILE_START_MASK)
                 if a == b:
                     continue
-                tile_near = np.float64(np.uint16(rec >> SHIFT_NEAR))
-                tile_far = np.float64(np.uint16(rec >> SHIFT_FAR))
+                tile_near = np.float64(np.uint16(rec >> TILE_NEAR_SHIFT))
+                tile_far = np.float64(np.uint16(rec >> TILE_FAR_SHIFT))
                 # the ray's depth window in the tile, as quantised depth (s rises with t when
                 # dsd > 0, falls when dsd < 0)
                 q_enter = (s0 + c0 * dsd - s_ref) * qscale
@@ -202,13 +198,13 @@ def _walk(o, d, shear, l, basis, centre, origin, inv_size, depth, n,
                     hi = b
                     while lo < hi:
                         mid = (lo + hi) >> 1
-                        if (words[mid] >> 8) & 0xFF < e_enter:
+                        if (words[mid] >> ENTRY_FAR_SHIFT) & ENTRY_Q_MAX < e_enter:
                             lo = mid + 1
                         else:
                             hi = mid
                     for k in range(lo, b):
                         word = words[k]
-                        if word & 0xFF > e_exit:
+                        if word & ENTRY_Q_MAX > e_exit:
                             break
                         if (word >> COVER_SHIFT) & ray_cover == 0:
                             continue
@@ -224,13 +220,13 @@ def _walk(o, d, shear, l, basis, centre, origin, inv_size, depth, n,
                     hi = b
                     while lo < hi:
                         mid = (lo + hi) >> 1
-                        if words[mid] & 0xFF <= e_enter:
+                        if words[mid] & ENTRY_Q_MAX <= e_enter:
                             lo = mid + 1
                         else:
                             hi = mid
                     for k in range(lo - 1, a - 1, -1):
                         word = words[k]
-                        if (word >> 8) & 0xFF < e_exit:
+                        if (word >> ENTRY_FAR_SHIFT) & ENTRY_Q_MAX < e_exit:
                             break
                         if (word >> COVER_SHIFT) & ray_cover == 0:
                             continue

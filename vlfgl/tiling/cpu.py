@@ -11,19 +11,9 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from ..frames import GridFrames
+from ..frames import GridFrames, project_point
 
 CPU_EPS = 1e-7   # tile units; float64 projection error is ~1e-13 tile units
-
-
-@nb.njit(cache=True, inline="always")
-def _project(basis, centre, origin, inv_size, l, p):
-    rx = p[0] - centre[0]
-    ry = p[1] - centre[1]
-    rz = p[2] - centre[2]
-    x = (basis[l, 0, 0] * rx + basis[l, 0, 1] * ry + basis[l, 0, 2] * rz - origin[l, 0]) * inv_size[l, 0]
-    y = (basis[l, 1, 0] * rx + basis[l, 1, 1] * ry + basis[l, 1, 2] * rz - origin[l, 1]) * inv_size[l, 1]
-    return x, y
 
 
 @nb.njit(cache=True, inline="always")
@@ -54,7 +44,7 @@ def _scan(tris, basis, centre, origin, inv_size, n, l, eps, counts, offsets, ids
     base = l * n * n
     for t in range(tris.shape[0]):
         for k in range(3):
-            xs[k], ys[k] = _project(basis, centre, origin, inv_size, l, tris[t, k])
+            xs[k], ys[k], _ = project_point(basis, centre, origin, inv_size, l, tris[t, k])
         ymin = min(ys[0], min(ys[1], ys[2]))
         ymax = max(ys[0], max(ys[1], ys[2]))
         j0 = max(int(np.floor(ymin - eps)), 0)

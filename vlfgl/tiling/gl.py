@@ -26,7 +26,7 @@ import moderngl
 import numba as nb
 import numpy as np
 
-from ..frames import GridFrames
+from ..frames import GridFrames, project_point
 from ..glcontext import get_context
 
 MAX_ATLAS = 16384
@@ -116,7 +116,7 @@ def _pairs_to_csr(pairs, n_tiles, offsets, ids):
 
 
 @nb.njit(cache=True)
-def _expected_pairs_in(tris, basis, centre, inv_size, n, dirs):
+def _expected_pairs_in(tris, basis, centre, origin, inv_size, n, dirs):
     """Mean over the directions ``dirs`` of the expected number of tiles the triangles touch:
     a convex shape dropped at a random offset on a grid of unit squares touches on average the
     area of its Minkowski sum with a square, area + x-width + y-width + 1 (tile units)."""
@@ -126,11 +126,7 @@ def _expected_pairs_in(tris, basis, centre, inv_size, n, dirs):
     for l in dirs:
         for t in range(tris.shape[0]):
             for k in range(3):
-                rx = tris[t, k, 0] - centre[0]
-                ry = tris[t, k, 1] - centre[1]
-                rz = tris[t, k, 2] - centre[2]
-                xs[k] = (basis[l, 0, 0] * rx + basis[l, 0, 1] * ry + basis[l, 0, 2] * rz) * inv_size[l, 0]
-                ys[k] = (basis[l, 1, 0] * rx + basis[l, 1, 1] * ry + basis[l, 1, 2] * rz) * inv_size[l, 1]
+                xs[k], ys[k], _ = project_point(basis, centre, origin, inv_size, l, tris[t, k])
             area = 0.5 * abs((xs[1] - xs[0]) * (ys[2] - ys[0]) - (xs[2] - xs[0]) * (ys[1] - ys[0]))
             wx = max(xs[0], max(xs[1], xs[2])) - min(xs[0], min(xs[1], xs[2]))
             wy = max(ys[0], max(ys[1], ys[2])) - min(ys[0], min(ys[1], ys[2]))
@@ -145,7 +141,8 @@ def expected_pairs(tris: np.ndarray, frames: GridFrames, samples: int = 8) -> fl
     if len(tris) == 0:
         return 0.0
     dirs = np.unique(np.linspace(0, L - 1, min(samples, L)).astype(np.int64))
-    return L * _expected_pairs_in(tris, frames.basis, frames.centre, frames.inv_size, frames.n, dirs)
+    return L * _expected_pairs_in(tris, frames.basis, frames.centre, frames.origin, frames.inv_size,
+                                  frames.n, dirs)
 
 
 def _with_context_current(method):
@@ -193,7 +190,7 @@ class GLTiler:
         buffers = self._upload(rel, pose_of)
         try:
             return self._tile_pass(buffers, poses, frames, diam, radius, progress, what,
-                                   expected=expected_pairs(tris, frames))
+                                   expected_pairs(tris, frames))
         finally:
             for b in buffers.values():
                 b.release()
@@ -218,7 +215,7 @@ class GLTiler:
         poses64[:, :3, 3] -= frames.centre
         gain = np.array([np.linalg.norm(p[:3, :3], 2) for p in poses64])
         diam = dyn["local_diam"] * gain[dyn["pose_of"]]
-        if world is None:      # the world triangles bound float32 error and size the first pass
+        if world is None:      # the world triangles bound float32 error and size the pass
             world = scene.dynamic_triangles()[0]
         radius = float(max(np.abs(world.reshape(-1, 3) - frames.centre).max(),
                            (dyn["local_radius"] * gain[dyn["pose_of"]]).max()))
@@ -226,9 +223,8 @@ class GLTiler:
         poses32 = np.ascontiguousarray(poses64.transpose(0, 2, 1), np.float32)
         # sized afresh each update: movers that spread out need more room than the last pass had
         # (sizing from the last count alone re-ran about one update in eight of 8 random movers)
-        expected = expected_pairs(world, frames)
         return self._tile_pass(dyn["buffers"], poses32, frames, diam, radius, False, "dynamic",
-                               pool=dyn["pool"], expected=expected)
+                               expected_pairs(world, frames), pool=dyn["pool"])
 
     @_with_context_current
     def release_dynamic(self):
@@ -270,7 +266,7 @@ class GLTiler:
         block.view(np.int32)[:, 3, 2] = np.arange(L)      # the direction's index, an int attribute
         return block
 
-    def _tile_pass(self, buffers, poses32, frames, diam, radius, progress, what, pool=None, expected=None):
+    def _tile_pass(self, buffers, poses32, frames, diam, radius, progress, what, expected, pool=None):
         """One tiling pass; ``pool`` keeps its GL objects for the next pass (dynamic updates),
         without one they are released at the end."""
         own = pool is None
@@ -305,7 +301,7 @@ class GLTiler:
 
         # room for the pairs: the expected count with a margin for the slack, and at least the last
         # pass's count in this pool; an overflow is still caught and re-run below
-        guess = max(1.2 * (expected or 4.0 * T * L), 1.1 * pool.last_appended)
+        guess = max(1.2 * expected, 1.1 * pool.last_appended)
         capacity = int(self.initial_capacity or max(1 << 16, guess))
         frames_buf = pool.buffer("frames", block.tobytes())
         poses_buf = pool.buffer("poses", poses32.tobytes())
