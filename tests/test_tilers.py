@@ -351,3 +351,38 @@ def test_entry_cover_holds_every_point_of_its_triangle(backend):
         cover = (words[at].astype(np.int64) >> 16) & 0xFFFF
         missing = (cover >> bit.ravel()) & 1 == 0
         assert not missing.any(), f"{missing.sum()} of {missing.size} points outside their entry's cover"
+
+
+@pytest.mark.parametrize("backend", ["cpu", "gl"])
+def test_tile_occupancy_holds_the_depth_of_every_point_in_the_tile(backend):
+    """Each static tile's occupancy word (lists.py: 64 depth bins over its direction's range)
+    must hold the bin of every point of every triangle listed in it: a ray skips a tile whose
+    occupancy misses its depth window, so a missing bit would hide a hit."""
+    skip_unless_gl(backend)
+    from vlfgl.lists import OCC_SHIFT, Q_MAX
+    rng = np.random.default_rng(37)
+    scene = vlfgl.Scene()
+    scene.add(soup(300, 38, size=0.05))
+    scene.add(soup(20, 39, size=0.8))            # long triangles: wide depth ranges, many bins
+    with vlfgl.VisibilityField(scene, level=1, resolution=8, backend=backend, progress=False) as field:
+        frames = field._static_frames
+        tris = field._s_tris
+        T, n, L = len(tris), frames.n, len(frames.basis)
+        bary = np.concatenate([np.eye(3), [[0.5, 0.5, 0], [0, 0.5, 0.5], [0.5, 0, 0.5]],
+                               rng.dirichlet(np.ones(3), 24)])
+        pts = np.einsum("kc,tcj->tkj", bary, tris).reshape(-1, 3)            # (T K, 3)
+        P = project_all(frames, pts.reshape(-1, 3, 3)).reshape(L, -1, 2)    # (L, T K, 2)
+        s = np.einsum("lj,pj->lp", frames.basis[:, 2, :], pts - frames.centre)
+        span = frames.depth[:, 1] - frames.depth[:, 0]
+        q = (s - frames.depth[:, :1]) * (Q_MAX / span)[:, None]
+        inside = (P >= 0).all(-1) & (P < n).all(-1)
+        i = np.floor(P[..., 0]).astype(np.int64).clip(0, n - 1)
+        j = np.floor(P[..., 1]).astype(np.int64).clip(0, n - 1)
+        tile = (np.arange(L)[:, None] * n + j) * n + i
+        occ = field._s_tiles[tile, 1]
+        b = (np.floor(q).clip(0, Q_MAX).astype(np.int64) >> OCC_SHIFT).astype(np.uint64)
+        missing = inside & ((occ >> b) & np.uint64(1) == 0)
+        assert inside.sum() > 1000
+        assert not missing.any(), f"{missing.sum()} of {inside.sum()} points outside their tile's occupancy"
+        empty = np.diff(field._s_offsets) == 0
+        assert (field._s_tiles[:-1, 1][empty] == 0).all(), "an empty tile has occupied bins"

@@ -204,7 +204,7 @@ class VisibilityField:
     @property
     def _s_offsets(self) -> np.ndarray:
         """CSR offsets of the static lists (the start field of the packed tile words)."""
-        return (self._s_tiles & TILE_START_MASK).astype(np.int64)
+        return (self._s_tiles[:, 0] & TILE_START_MASK).astype(np.int64)
 
     # -- reporting ----------------------------------------------------------------------------
     def stats(self) -> dict:

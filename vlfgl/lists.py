@@ -12,7 +12,10 @@ tile's entries are sorted by near depth, and each stores the running maximum of 
 
 Depths are quantised twice, rounded outwards each time (near down, far up), so the search is
 conservative. Against the direction's depth range to 16 bits: a tile's word keeps the nearest
-near and farthest far of its entries. Against that tile range to 8 bits: each entry's word.
+near and farthest far of its entries, and beside it an occupancy word marks which of 64 depth
+bins of that range its entries' intervals touch (a ray whose window in the tile meets no marked
+bin skips the tile from these 16 bytes: in a room most tiles a ray crosses hold walls at both
+ends and air between). Against that tile range to 8 bits: each entry's word.
 Besides its depths, an entry's word holds the triangle's *cover*: which of the tile's 4 x 4
 sub-cells its bounding box touches. A ray tests an entry only where its own path through the
 tile touches one of those sub-cells: in a crowded tile (a dense mesh, many small triangles) a ray
@@ -42,6 +45,22 @@ COVER_SHIFT = 16
 TILE_START_MASK = np.uint64(0xFFFFFFFF)
 TILE_NEAR_SHIFT = np.uint64(32)
 TILE_FAR_SHIFT = np.uint64(48)
+# tile occupancy (uint64, beside the tile word): bit b set when some entry's own 16-bit
+# [near, far] meets [b << OCC_SHIFT, (b + 1) << OCC_SHIFT), i.e. 64 depth bins over the
+# direction's range: a ray rejects a tile whose bins its depth window misses from these two
+# words alone, with no per-tile scale to work out
+OCC_SHIFT = 10
+OCC_FULL = np.uint64(0xFFFFFFFFFFFFFFFF)
+
+
+@nb.njit(cache=True, inline="always")
+def occupancy_bins(lo, hi):
+    """uint64 with the bins of 16-bit depths lo..hi (clamped to [0, Q_MAX]) set. For a ray's
+    window the bounds are floats: an entry with near <= hi and far >= lo has a bin in this
+    mask, since the entry's bounds are integers and floor keeps the comparisons."""
+    b0 = int(min(max(lo, 0.0), float(Q_MAX))) >> OCC_SHIFT
+    b1 = int(min(max(hi, 0.0), float(Q_MAX))) >> OCC_SHIFT
+    return (OCC_FULL >> np.uint64(63 - b1)) & (OCC_FULL << np.uint64(b0))
 
 
 @nb.njit(cache=True, inline="always")
@@ -154,7 +173,8 @@ def _clip_depths(tris, basis, centre, origin, inv_size, depth, n, offsets, ids, 
 
 
 @nb.njit(parallel=True, cache=True)
-def _order(offsets, ids, near, far, cover, depth, n, new_offsets, out_ids, out_words, tile_near, tile_far):
+def _order(offsets, ids, near, far, cover, depth, n, new_offsets, out_ids, out_words, tile_near, tile_far,
+           occupancy):
     L = depth.shape[0]
     for l in nb.prange(L):
         span = depth[l, 1] - depth[l, 0]
@@ -162,6 +182,7 @@ def _order(offsets, ids, near, far, cover, depth, n, new_offsets, out_ids, out_w
         order = np.empty(64, np.int64)
         qn16 = np.empty(64, np.int64)
         qf16 = np.empty(64, np.int64)
+        own_qf16 = np.empty(64, np.int64)
         for tile in range(l * n * n, (l + 1) * n * n):
             a = offsets[tile]
             b = offsets[tile + 1]
@@ -175,6 +196,7 @@ def _order(offsets, ids, near, far, cover, depth, n, new_offsets, out_ids, out_w
                 order = np.empty(2 * m, np.int64)
                 qn16 = np.empty(2 * m, np.int64)
                 qf16 = np.empty(2 * m, np.int64)
+                own_qf16 = np.empty(2 * m, np.int64)
             if m > 128:
                 # crowded tile: O(m log m) sort of (near, id)
                 by_id = a + np.argsort(ids[a:b], kind="mergesort")
@@ -208,6 +230,7 @@ def _order(offsets, ids, near, far, cover, depth, n, new_offsets, out_ids, out_w
                 order[kept] = e
                 qn16[kept] = int(qn)
                 qf16[kept] = running
+                own_qf16[kept] = int(qf)
                 kept += 1
             if kept == 0:
                 continue          # the tile's word keeps near = far = 0, as allocated
@@ -217,13 +240,16 @@ def _order(offsets, ids, near, far, cover, depth, n, new_offsets, out_ids, out_w
             tile_near[tile] = t_near
             tile_far[tile] = t_far
             scale = ENTRY_Q_MAX / max(t_far - t_near, 1)
+            occ = np.uint64(0)
             for k in range(kept):
                 e = order[k]
                 q_near = min(int(np.floor((qn16[k] - t_near) * scale)), ENTRY_Q_MAX)
                 q_far = min(int(np.ceil((qf16[k] - t_near) * scale)), ENTRY_Q_MAX)
+                occ |= occupancy_bins(float(qn16[k]), float(own_qf16[k]))
                 out_ids[w] = ids[e]
                 out_words[w] = np.uint32(q_near | (q_far << ENTRY_FAR_SHIFT) | (np.int64(cover[e]) << COVER_SHIFT))
                 w += 1
+            occupancy[tile] = occ
 
 
 @nb.njit(parallel=True, cache=True)
@@ -237,32 +263,34 @@ def _count_kept(offsets, near, far, counts):
 
 
 @nb.njit(parallel=True, cache=True)
-def _pack_tiles(offsets, tile_near, tile_far, tiles):
+def _pack_tiles(offsets, tile_near, tile_far, occupancy, tiles):
     for t in nb.prange(offsets.shape[0] - 1):
         rec = np.uint64(offsets[t])
         rec |= np.uint64(tile_near[t]) << TILE_NEAR_SHIFT
         rec |= np.uint64(tile_far[t]) << TILE_FAR_SHIFT
-        tiles[t] = rec
-    tiles[offsets.shape[0] - 1] = np.uint64(offsets[offsets.shape[0] - 1])
+        tiles[t, 0] = rec
+        tiles[t, 1] = occupancy[t]
+    tiles[offsets.shape[0] - 1, 0] = np.uint64(offsets[offsets.shape[0] - 1])
+    tiles[offsets.shape[0] - 1, 1] = np.uint64(0)
 
 
-def pack_tiles(offsets, tile_near, tile_far) -> np.ndarray:
-    """One uint64 per tile: start (32 bits) | nearest near (16) | farthest far (16).
+def pack_tiles(offsets, tile_near, tile_far, occupancy) -> np.ndarray:
+    """(tiles + 1, 2) uint64: per tile its word, start (32 bits) | nearest near (16) |
+    farthest far (16), and its depth occupancy; the last row holds the end of the entries.
 
-    A ray can reject a tile from this one word (its depth window misses the tile's whole depth
-    range) without touching the entries; the next tile's word gives the end.
+    A ray rejects most tiles from these 16 bytes (its depth window misses every occupied
+    bin) without touching the entries; the next row's word gives the end.
     """
     if offsets[-1] >= 2 ** 32:
         raise MemoryError(f"{offsets[-1]} static entries exceed the 2^32 a field can index; "
                           "lower level or resolution")
-    tiles = np.empty(len(offsets), np.uint64)
-    _pack_tiles(offsets, tile_near, tile_far, tiles)
+    tiles = np.empty((len(offsets), 2), np.uint64)
+    _pack_tiles(offsets, tile_near, tile_far, occupancy, tiles)
     return tiles
 
 
-
 def order_static_lists(tris: np.ndarray, frames: GridFrames, offsets: np.ndarray, ids: np.ndarray):
-    """Raw CSR lists -> (tiles uint64, ids int32, words uint32), ordered per tile."""
+    """Raw CSR lists -> (tiles (T + 1, 2) uint64, ids int32, words uint32), ordered per tile."""
     E = len(ids)
     near = np.empty(E)
     far = np.empty(E)
@@ -279,7 +307,8 @@ def order_static_lists(tris: np.ndarray, frames: GridFrames, offsets: np.ndarray
     out_words = np.empty(K, np.uint32)
     tile_near = np.zeros(frames.n_tiles, np.uint16)
     tile_far = np.zeros(frames.n_tiles, np.uint16)
+    occupancy = np.zeros(frames.n_tiles, np.uint64)
     if E:
         _order(offsets, ids, near, far, cover, frames.depth, frames.n, new_offsets, out_ids, out_words,
-               tile_near, tile_far)
-    return pack_tiles(new_offsets, tile_near, tile_far), out_ids, out_words
+               tile_near, tile_far, occupancy)
+    return pack_tiles(new_offsets, tile_near, tile_far, occupancy), out_ids, out_words

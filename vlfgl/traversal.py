@@ -21,7 +21,7 @@ from .directions import nearest_direction
 from .frames import project_point
 from .geometry import barycentric, intersect_sheared, ray_shear, unit_normal
 from .lists import (COVER_SHIFT, ENTRY_FAR_SHIFT, ENTRY_Q_MAX, Q_MAX, TILE_FAR_SHIFT, TILE_NEAR_SHIFT,
-                    TILE_START_MASK, sub_cover)
+                    TILE_START_MASK, occupancy_bins, sub_cover)
 
 WALK_EPS = 1e-9   # tile units; << CPU_EPS, the widening every stored list already has
 BOX_PAD = 1e-9    # x (diagonal + largest |coordinate|): how far every corner lies inside its box
@@ -147,6 +147,8 @@ def _walk(o, d, shear, l, basis, centre, origin, inv_size, depth, n,
         return best_t, best_i, best_u, best_v, found
     qscale = Q_MAX / span if span > 0.0 else 0.0
     s_ref = depth[l, 0]
+    q_origin = (s0 - s_ref) * qscale     # quantised depth along the ray: q_origin + t q_slope
+    q_slope = dsd * qscale
     inv_dx = 1.0 / dx if dx != 0.0 else 0.0
     inv_dy = 1.0 / dy if dy != 0.0 else 0.0
     j_first, j_step, n_rows = _cells_crossed(y0 + ta * dy, y0 + tb * dy, dy, eps, n)
@@ -167,23 +169,20 @@ def _walk(o, d, shear, l, basis, centre, origin, inv_size, depth, n,
                 continue
             tile = (l * n + j) * n + i
             if ordered:
-                rec = tiles[tile]
-                a = np.int64(rec & TILE_START_MASK)
-                b = np.int64(tiles[tile + 1] & TILE_START_MASK)
-                if a == b:
-                    continue
-                tile_near = np.float64(np.uint16(rec >> TILE_NEAR_SHIFT))
-                tile_far = np.float64(np.uint16(rec >> TILE_FAR_SHIFT))
                 # the ray's depth window in the tile, as quantised depth (s rises with t when
                 # dsd > 0, falls when dsd < 0)
-                q_enter = (s0 + c0 * dsd - s_ref) * qscale
-                q_exit = (s0 + c1 * dsd - s_ref) * qscale
-                # the tile's whole depth range misses the ray's depth window: one word read
-                if dsd > 0.0:
-                    if tile_near > q_exit or tile_far < q_enter:
-                        continue
-                elif tile_near > q_enter or tile_far < q_exit:
+                q_enter = q_origin + c0 * q_slope
+                q_exit = q_origin + c1 * q_slope
+                # no entry's depth interval meets the window: skip the tile from its occupancy
+                # word alone (a room's beams hold walls at both ends and air between; an
+                # empty tile has no bit set)
+                if tiles[tile, 1] & occupancy_bins(min(q_enter, q_exit), max(q_enter, q_exit)) == 0:
                     continue
+                rec = tiles[tile, 0]
+                a = np.int64(rec & TILE_START_MASK)
+                b = np.int64(tiles[tile + 1, 0] & TILE_START_MASK)
+                tile_near = np.float64(np.uint16(rec >> TILE_NEAR_SHIFT))
+                tile_far = np.float64(np.uint16(rec >> TILE_FAR_SHIFT))
                 # the same window on the entries' 8-bit scale over the tile's own depth range;
                 # e_exit shrinks to the best hit as hits are found
                 e_scale = ENTRY_Q_MAX / max(tile_far - tile_near, 1.0)
@@ -213,7 +212,7 @@ def _walk(o, d, shear, l, basis, centre, origin, inv_size, depth, n,
                             best_t, best_i, best_u, best_v, found = t, tri_base + ids[k], u, v, True
                             if any_hit:
                                 return best_t, best_i, best_u, best_v, found
-                            e_exit = min(e_exit, ((s0 + t * dsd - s_ref) * qscale - tile_near) * e_scale)
+                            e_exit = min(e_exit, (q_origin + t * q_slope - tile_near) * e_scale)
                 else:
                     # moving against v: skip entries starting beyond the entry depth, walk back
                     lo = a
@@ -235,7 +234,7 @@ def _walk(o, d, shear, l, basis, centre, origin, inv_size, depth, n,
                             best_t, best_i, best_u, best_v, found = t, tri_base + ids[k], u, v, True
                             if any_hit:
                                 return best_t, best_i, best_u, best_v, found
-                            e_exit = max(e_exit, ((s0 + t * dsd - s_ref) * qscale - tile_near) * e_scale)
+                            e_exit = max(e_exit, (q_origin + t * q_slope - tile_near) * e_scale)
             else:
                 if stamps[tile] != generation:
                     continue          # written by an older generation: stale, never visited again
@@ -259,7 +258,7 @@ def trace(origins, dirs, t_min, t_max, any_hit,
     no_i64 = np.empty(0, np.int64)
     no_i32 = np.empty(0, np.int32)
     no_u32 = np.empty(0, np.uint32)
-    no_u64 = np.empty(0, np.uint64)
+    no_tiles = np.empty((0, 2), np.uint64)
     n_static = s_tris.shape[0]
     for r in nb.prange(origins.shape[0]):
         o = origins[r]
@@ -288,7 +287,7 @@ def trace(origins, dirs, t_min, t_max, any_hit,
                         or not _box_window(o, d, inv_d, d_box, t_lo, best_t)):
                     break
                 g_origin, g_inv, g_depth, g_n, g_base = d_origin, d_inv, d_depth, d_n, n_static
-                g_tiles, g_offsets, g_counts, g_stamps = no_u64, d_offsets, d_counts, d_stamps
+                g_tiles, g_offsets, g_counts, g_stamps = no_tiles, d_offsets, d_counts, d_stamps
                 g_ids, g_words, g_tris = d_ids, no_u32, d_tris
             best_t, best_i, best_u, best_v, found = _walk(
                 o, d, shear, l, basis, centre, g_origin, g_inv, g_depth, g_n,
