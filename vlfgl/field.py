@@ -75,9 +75,10 @@ class VisibilityField:
         if tiles >= MAX_TILES:
             raise ValueError(f"resolution: {L} directions x {n}^2 tiles = {tiles} tiles exceeds the "
                              f"{MAX_TILES} a field can index; lower level or resolution")
-        # static tile words (8 B) plus, with dynamic meshes, 16 B a tile; entries come on top
+        # static tile records (16 B: word and occupancy) plus, with dynamic meshes, 16 B a tile;
+        # entries come on top
         has_dynamic = any(m.dynamic for m in self.scene.meshes)
-        need = tiles * (8 + (16 if has_dynamic else 0))
+        need = tiles * (16 + (16 if has_dynamic else 0))
         avail = _available_memory()
         if avail is not None and need > 0.8 * avail:
             raise MemoryError(f"a field of {L} directions at resolution {n} needs {need / 2**30:.1f} GiB "
