@@ -14,7 +14,7 @@ Depths are quantised twice, rounded outwards each time (near down, far up), so t
 conservative. Against the direction's depth range to 16 bits: a tile's word keeps the nearest
 near and farthest far of its entries, and beside it an occupancy word marks which of 64 depth
 bins of that range its entries' intervals touch (a ray whose window in the tile meets no marked
-bin skips the tile from these 16 bytes: in a room most tiles a ray crosses hold walls at both
+bin skips the tile on that word alone: in a room most tiles a ray crosses hold walls at both
 ends and air between). Against that tile range to 8 bits: each entry's word.
 Besides its depths, an entry's word holds the triangle's *cover*: which of the tile's 4 x 4
 sub-cells its bounding box touches. A ray tests an entry only where its own path through the
@@ -47,8 +47,8 @@ TILE_NEAR_SHIFT = np.uint64(32)
 TILE_FAR_SHIFT = np.uint64(48)
 # tile occupancy (uint64, beside the tile word): bit b set when some entry's own 16-bit
 # [near, far] meets [b << OCC_SHIFT, (b + 1) << OCC_SHIFT), i.e. 64 depth bins over the
-# direction's range: a ray rejects a tile whose bins its depth window misses from these two
-# words alone, with no per-tile scale to work out
+# direction's range: a ray rejects a tile whose bins its depth window misses from this word
+# alone, with no per-tile scale to work out
 OCC_SHIFT = 10
 OCC_FULL = np.uint64(0xFFFFFFFFFFFFFFFF)
 
@@ -182,7 +182,6 @@ def _order(offsets, ids, near, far, cover, depth, n, new_offsets, out_ids, out_w
         order = np.empty(64, np.int64)
         qn16 = np.empty(64, np.int64)
         qf16 = np.empty(64, np.int64)
-        own_qf16 = np.empty(64, np.int64)
         for tile in range(l * n * n, (l + 1) * n * n):
             a = offsets[tile]
             b = offsets[tile + 1]
@@ -196,7 +195,6 @@ def _order(offsets, ids, near, far, cover, depth, n, new_offsets, out_ids, out_w
                 order = np.empty(2 * m, np.int64)
                 qn16 = np.empty(2 * m, np.int64)
                 qf16 = np.empty(2 * m, np.int64)
-                own_qf16 = np.empty(2 * m, np.int64)
             if m > 128:
                 # crowded tile: O(m log m) sort of (near, id)
                 by_id = a + np.argsort(ids[a:b], kind="mergesort")
@@ -217,6 +215,7 @@ def _order(offsets, ids, near, far, cover, depth, n, new_offsets, out_ids, out_w
             # 16-bit depths against the direction's range (near down, running-max far up)
             kept = 0
             running = 0
+            occ = np.uint64(0)       # bins of the entries' own intervals (not the running max)
             for k in range(m):
                 e = order[k]
                 if near[e] > far[e]:
@@ -230,7 +229,7 @@ def _order(offsets, ids, near, far, cover, depth, n, new_offsets, out_ids, out_w
                 order[kept] = e
                 qn16[kept] = int(qn)
                 qf16[kept] = running
-                own_qf16[kept] = int(qf)
+                occ |= occupancy_bins(qn, qf)
                 kept += 1
             if kept == 0:
                 continue          # the tile's word keeps near = far = 0, as allocated
@@ -240,12 +239,10 @@ def _order(offsets, ids, near, far, cover, depth, n, new_offsets, out_ids, out_w
             tile_near[tile] = t_near
             tile_far[tile] = t_far
             scale = ENTRY_Q_MAX / max(t_far - t_near, 1)
-            occ = np.uint64(0)
             for k in range(kept):
                 e = order[k]
                 q_near = min(int(np.floor((qn16[k] - t_near) * scale)), ENTRY_Q_MAX)
                 q_far = min(int(np.ceil((qf16[k] - t_near) * scale)), ENTRY_Q_MAX)
-                occ |= occupancy_bins(float(qn16[k]), float(own_qf16[k]))
                 out_ids[w] = ids[e]
                 out_words[w] = np.uint32(q_near | (q_far << ENTRY_FAR_SHIFT) | (np.int64(cover[e]) << COVER_SHIFT))
                 w += 1
@@ -278,8 +275,9 @@ def pack_tiles(offsets, tile_near, tile_far, occupancy) -> np.ndarray:
     """(tiles + 1, 2) uint64: per tile its word, start (32 bits) | nearest near (16) |
     farthest far (16), and its depth occupancy; the last row holds the end of the entries.
 
-    A ray rejects most tiles from these 16 bytes (its depth window misses every occupied
-    bin) without touching the entries; the next row's word gives the end.
+    A ray rejects most tiles from the occupancy word alone (its depth window misses every
+    occupied bin) without touching the tile word or the entries; the next row's word gives
+    the end. Word and occupancy share a record, hence mostly a cache line.
     """
     if offsets[-1] >= 2 ** 32:
         raise MemoryError(f"{offsets[-1]} static entries exceed the 2^32 a field can index; "
