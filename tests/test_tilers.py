@@ -208,6 +208,28 @@ def test_gl_dynamic_lists_contain_cpu_lists(gl_tiler, poses):
     gl_tiler.release_dynamic()
 
 
+def test_gl_pooled_index_buffers_are_drawn_to_their_current_length(gl_tiler):
+    """The dynamic pass keeps its GL buffers between updates, and a pooled index buffer can be
+    longer than the current selection (16 bytes at least, headroom after growth): every draw
+    must stop at the selection's end, or stale indices append triangles twice."""
+    ds = vlfgl.DirectionSet(2)
+    scene = vlfgl.Scene()
+    one = scene.add((np.array([[0.0, 0, 0], [0.3, 0, 0], [0, 0.3, 0.1]]), np.array([[0, 1, 2]])),
+                    dynamic=True)
+    scene.add(soup(30, 14), dynamic=True)
+    gl_tiler.release_dynamic()
+    for k, scale in enumerate((1.0, 40.0, 1.0, 0.05)):     # selections shrink and grow
+        scene.set_pose(one, pose((0, 0, 1), 0.3 * k, (0.1 * k, 0.0, 0.0), scale=scale))
+        tris = scene.dynamic_triangles()[0]
+        frames = frames_for(ds, tris, 16)
+        g_off, g_ids = gl_tiler.tile_dynamic(scene, frames)
+        assert strictly_ascending_per_tile(g_off, g_ids), f"update {k}: a triangle appended twice"
+        c_off, c_ids = tile_cpu(tris, frames)
+        T = len(tris)
+        assert len(not_in(csr_keys(c_off, c_ids, T), csr_keys(g_off, g_ids, T))) == 0
+    gl_tiler.release_dynamic()
+
+
 # -- the field's static lists: the same float64 clip filters both backends -----------------------
 def _field_scene(kind):
     scene = vlfgl.Scene()

@@ -6,7 +6,10 @@ tile); a draw instanced over directions projects each triangle's corners in the 
 frames per instance; the rare covering triangles pull theirs from SSBOs). A footprint of at most
 8x8 tiles (VERTEX_TILES) is tested there directly; a larger one is covered by a point sprite
 (or, when wider than the largest point, a covering triangle) and the fragment stage keeps the
-tiles the triangle really overlaps. Both append (tile, triangle) pairs with atomics into a
+tiles the triangle really overlaps. A triangle whose footprint is that small in *every* direction
+(most triangles of a dense mesh) skips the per-direction vertices altogether: one invocation of
+tile_in_vertex.vert places its corners once and loops over a batch of directions, with nothing
+rasterised. All three append (tile, triangle) pairs with atomics into a
 buffer sized from the expected pair count. The host reads the pairs back, re-runs the pass with
 a larger buffer if it overflowed, and buckets them into CSR lists.
 
@@ -33,6 +36,9 @@ MAX_ATLAS = 16384
 F32_ERROR = 2.0 ** -24
 SLACK_MIN = 1e-3           # tile units: float32 rounding of the projection stays far below this
 DIRECTIONS_PER_DRAW = 128  # draws are split so that long builds can show progress
+BATCH_DIRECTIONS = 128     # directions of one looped vertex-stage draw (its uniform block's size)
+FRAME_BYTES = 64           # one DirectionFrame (4 vec4), the same in std430 and std140
+GL_RASTERIZER_DISCARD = 0x8C89
 # footprints of up to this many tiles a side are resolved in the vertex stage: 8 made llvmpipe's
 # static pass 4-22% faster than 4 on the bench scenes (beyond 8, no further gain was measured)
 VERTEX_TILES = 8
@@ -58,7 +64,9 @@ def load_shader(name: str) -> str:
 def coverage_strategy(ctx, vertex_tiles: int | None = None) -> str:
     nv = "GL_NV_conservative_raster" in ctx.extensions
     k = VERTEX_TILES if vertex_tiles is None else vertex_tiles
-    return (f"built by hand: footprints of up to {k}x{k} tiles tested exactly in the vertex stage; "
+    return (f"built by hand: footprints of up to {k}x{k} tiles tested exactly in the vertex stage "
+            "(one looped invocation per triangle over a batch of directions where the triangle is "
+            "that small in all of them); "
             "larger ones rasterised as point sprites (or covering triangles) over the tile box, "
             "each fragment kept by an exact triangle/square overlap test"
             + (" (GL_NV_conservative_raster present, not needed)" if nv else ""))
@@ -74,24 +82,39 @@ def _programs_for(ctx):
         _programs[key] = {
             "points": ctx.program(vertex_shader=load_shader("tile_points.vert"), fragment_shader=frag),
             "triangles": ctx.program(vertex_shader=load_shader("tile_triangles.vert"), fragment_shader=frag),
+            # vertex stage only: its draws are rasterizer-discarded
+            "in_vertex": ctx.program(vertex_shader=load_shader("tile_in_vertex.vert")),
         }
     return _programs[key]
 
 
-@nb.njit(cache=True)
-def _bucket_pairs(pairs, n_tiles, offsets, ids):
-    """Bucket (key, triangle) pairs by key (counting sort)."""
-    counts = np.zeros(n_tiles, np.int64)
-    for k in range(pairs.shape[0]):
-        counts[pairs[k, 0]] += 1
+CSR_CHUNKS = 4   # at most this many threads bucket the pairs (each keeps a count per tile)
+
+
+@nb.njit(parallel=True, cache=True)
+def _bucket_pairs(pairs, n_tiles, chunks, offsets, ids):
+    """Bucket (key, triangle) pairs by key: a counting sort, each of a few chunks of the pairs
+    counted and scattered by its own thread (a chunk's slots in a tile follow the earlier
+    chunks'), since on llvmpipe this pass took a third of a build."""
+    E = pairs.shape[0]
+    step = -(-E // chunks)
+    cursor = np.zeros((chunks, n_tiles), np.int64)
+    for c in nb.prange(chunks):
+        for k in range(c * step, min(E, (c + 1) * step)):
+            cursor[c, pairs[k, 0]] += 1
     offsets[0] = 0
     for t in range(n_tiles):
-        offsets[t + 1] = offsets[t] + counts[t]
-        counts[t] = 0
-    for k in range(pairs.shape[0]):
-        key = pairs[k, 0]
-        ids[offsets[key] + counts[key]] = pairs[k, 1]
-        counts[key] += 1
+        at = offsets[t]
+        for c in range(chunks):
+            m = cursor[c, t]
+            cursor[c, t] = at      # from counts to each chunk's first slot in the tile
+            at += m
+        offsets[t + 1] = at
+    for c in nb.prange(chunks):
+        for k in range(c * step, min(E, (c + 1) * step)):
+            key = pairs[k, 0]
+            ids[cursor[c, key]] = pairs[k, 1]
+            cursor[c, key] += 1
 
 
 @nb.njit(parallel=True, cache=True)
@@ -111,7 +134,8 @@ def _sort_segments(offsets, ids):
 
 def _pairs_to_csr(pairs, n_tiles, offsets, ids):
     """(key, triangle) pairs -> CSR lists (offsets, ids), ids ascending within a tile."""
-    _bucket_pairs(pairs, n_tiles, offsets, ids)
+    chunks = max(1, min(nb.get_num_threads(), CSR_CHUNKS, len(pairs) // 65536))
+    _bucket_pairs(pairs, n_tiles, chunks, offsets, ids)
     _sort_segments(offsets, ids)
 
 
@@ -170,7 +194,8 @@ class GLTiler:
         self._current_depth = 0
         self.ctx, self.context_path = get_context(context)
         self.renderer = self.ctx.info.get("GL_RENDERER")
-        self.programs = _programs_for(self.ctx)
+        with self.ctx:       # another GL user may have made its own context current since
+            self.programs = _programs_for(self.ctx)
         self.max_point_side = int(max_point_side or min(255, int(self.ctx.info.get("GL_POINT_SIZE_RANGE", (1, 255))[1])))
         self.initial_capacity = initial_capacity
         # footprints up to this many tiles a side are resolved in the vertex stage (0: never)
@@ -289,9 +314,11 @@ class GLTiler:
         block = self._frames_block(frames, radius)
         # widest footprint of each triangle over all directions, in tiles
         side = diam * float(frames.inv_size.max()) + 2.0 * float(block[:, 3, :2].max()) + 2.0
-        small = side <= self.max_point_side
+        in_vertex = side <= self.vertex_tiles      # small in every direction: the looped draw
+        small = (side <= self.max_point_side) & ~in_vertex
+        sel_vertex = np.flatnonzero(in_vertex).astype(np.uint32)
         sel_points = np.flatnonzero(small).astype(np.uint32)
-        sel_tris = np.flatnonzero(~small).astype(np.uint32)
+        sel_tris = np.flatnonzero(~small & ~in_vertex).astype(np.uint32)
 
         cols = max(1, min(L, MAX_ATLAS // n))
         rows = max(1, min(-(-L // cols), MAX_ATLAS // n))
@@ -303,13 +330,15 @@ class GLTiler:
         # pass's count in this pool; an overflow is still caught and re-run below
         guess = max(1.2 * expected, 1.1 * pool.last_appended)
         capacity = int(self.initial_capacity or max(1 << 16, guess))
-        frames_buf = pool.buffer("frames", block.tobytes())
+        # padded by a batch, so that every batch's uniform range is a whole block
+        frames_buf = pool.buffer("frames", block.tobytes() + bytes(BATCH_DIRECTIONS * FRAME_BYTES))
         poses_buf = pool.buffer("poses", poses32.tobytes())
         sel_p = pool.buffer("points", sel_points.tobytes())
         sel_t = pool.buffer("triangles", sel_tris.tobytes())
+        sel_v = pool.buffer("in_vertex", sel_vertex.tobytes())
         counter = pool.buffer("counter", reserve=4)
         fbo = pool.framebuffer(atlas)
-        vaos = pool.vertex_arrays(self.programs, buffers["corners"], buffers["pose_of"], frames_buf, sel_p)
+        vaos = pool.vertex_arrays(self.programs, buffers["corners"], buffers["pose_of"], frames_buf, sel_p, sel_v)
         # one indexed, instanced draw of the points per batch of directions (base instance: the
         # batch's first direction, so the per-instance frames start there)
         batches = [(base, min(per_draw, L - base)) for base in range(0, L, per_draw)]
@@ -337,6 +366,8 @@ class GLTiler:
                     _set_uniforms(p, n=n, atlas_cols=cols, atlas_px=atlas, capacity=capacity,
                                   vertex_tiles=self.vertex_tiles)
                 for batch, (base, count) in enumerate(batches):
+                    if len(sel_vertex):
+                        self._draw_in_vertex(vaos["in_vertex"], len(sel_vertex), frames_buf, base, count)
                     for p in self.programs.values():
                         _set_uniforms(p, dir_base=base)
                     if len(sel_points):
@@ -357,7 +388,9 @@ class GLTiler:
                 if bar is not None:
                     bar.reset()
             t1 = time.perf_counter()
-            raw = np.frombuffer(pairs_buf.read(size=appended * 8), np.uint32).reshape(-1, 2)
+            raw = np.empty((appended, 2), np.uint32)
+            pairs_buf.read_into(raw, size=appended * 8)
+            t_read = time.perf_counter()
             offsets = np.empty(n_tiles + 1, np.int64)
             ids = np.empty(appended, np.int32)
             _pairs_to_csr(raw, n_tiles, offsets, ids)
@@ -368,11 +401,27 @@ class GLTiler:
         pool.last_appended = appended
         self.last = {"what": what, "triangles": T, "directions": L, "entries": appended,
                      "vertex_tiles": self.vertex_tiles,
-                     "point_triangles": int(len(sel_points)), "covering_triangles": int(len(sel_tris)),
-                     "raster_seconds": t1 - t0, "csr_seconds": t2 - t1,
+                     "vertex_triangles": int(len(sel_vertex)), "point_triangles": int(len(sel_points)),
+                     "covering_triangles": int(len(sel_tris)),
+                     "raster_seconds": t1 - t0, "readback_seconds": t_read - t1, "csr_seconds": t2 - t_read,
                      "tri_dirs_per_second": T * L / (t1 - t0) if t1 > t0 else None,
                      "capacity": capacity}
         return offsets, ids
+
+    def _draw_in_vertex(self, vao, n_triangles, frames_buf, base, count):
+        """The looped vertex-stage draw of the first n_triangles indices (the pooled index buffer
+        may be longer) over directions base .. base + count, a uniform block of frames at a
+        time; nothing is rasterised."""
+        program = self.programs["in_vertex"]
+        self.ctx.enable_direct(GL_RASTERIZER_DISCARD)
+        try:
+            for first in range(base, base + count, BATCH_DIRECTIONS):
+                _set_uniforms(program, dir_base=first, dir_count=min(BATCH_DIRECTIONS, base + count - first))
+                frames_buf.bind_to_uniform_block(0, offset=first * FRAME_BYTES,
+                                                 size=BATCH_DIRECTIONS * FRAME_BYTES)
+                vao.render(moderngl.POINTS, vertices=n_triangles)
+        finally:
+            self.ctx.disable_direct(GL_RASTERIZER_DISCARD)
 
 
 class _Pool:
@@ -407,10 +456,10 @@ class _Pool:
             self.fbo = self.ctx.empty_framebuffer(size)
         return self.fbo
 
-    def vertex_arrays(self, programs, corners, pose_of, frames, selected):
-        """The points' vertex array reads these buffers (rebuilt when one of them was replaced);
-        the covering triangles' pulls everything from SSBOs."""
-        key = (corners, pose_of, frames, selected)     # the objects: a GL name can be reused
+    def vertex_arrays(self, programs, corners, pose_of, frames, selected, selected_in_vertex):
+        """The points' and the looped draw's vertex arrays read these buffers (rebuilt when one
+        of them was replaced); the covering triangles' pulls everything from SSBOs."""
+        key = (corners, pose_of, frames, selected, selected_in_vertex)   # objects: GL names are reused
         if self.vaos is None or any(a is not b for a, b in zip(self.vaos_key, key)):
             self.release_vertex_arrays()
             self.vaos = {
@@ -421,6 +470,10 @@ class _Pool:
                      (frames, "4f 4f 4f 2f 1i 4x/i", "frame_e1", "frame_e2", "frame_grid", "frame_slack",
                       "frame_dir")],
                     index_buffer=selected, index_element_size=4),
+                "in_vertex": self.ctx.vertex_array(
+                    programs["in_vertex"],
+                    [(corners, "3f 3f 3f", "corner0", "corner1", "corner2"), (pose_of, "1u", "pose_index")],
+                    index_buffer=selected_in_vertex, index_element_size=4),
                 "triangles": self.ctx.vertex_array(programs["triangles"], []),
             }
             self.vaos_key = key
