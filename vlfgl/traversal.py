@@ -8,7 +8,8 @@ tile whose occupancy bins miss the ray's depth window there is passed over on th
 in the others the static entries are searched through their depth order (see lists.py). The
 dynamic entries are searched, when their stamp equals the field's generation, linearly; in a
 crowded tile a static entry is tested only if the ray's path through the tile touches a sub-cell
-its triangle covers. The walk stops once the next tile starts beyond the best hit. Before either
+its triangle covers (the path from the depth where the first candidate begins: before it the ray
+meets no entry, and its sub-cells there would only let more candidates through). The walk stops once the next tile starts beyond the best hit. Before either
 grid is walked, the ray's window is clipped to that grid's world-space bounding box (padded):
 most rays miss a small dynamic object, and rays from outside miss most of a scene, at the cost
 of three slabs instead of a grid walk. This module knows nothing of OpenGL.
@@ -122,6 +123,15 @@ def _path_cover(x0, y0, dx, dy, c0, c1, i, j):
 
 
 @nb.njit(cache=True, inline="always")
+def _t_at_entry_depth(e, tile_near, e_scale, q_origin, q_slope, c0, c1):
+    """The ray's t at depth e on a tile's entry scale, kept inside [c0, c1] (c0 if the slope is
+    0: then every depth of the window is the same)."""
+    if q_slope == 0.0:
+        return c0
+    return min(max(c0, (tile_near + e / e_scale - q_origin) / q_slope), c1)
+
+
+@nb.njit(cache=True, inline="always")
 def _walk(o, d, shear, l, basis, centre, origin, inv_size, depth, n,
           tiles, offsets, counts, ids, words, stamps, generation, tris, tri_base,
           t_lo, best_t, best_i, best_u, best_v, any_hit):
@@ -190,8 +200,7 @@ def _walk(o, d, shear, l, basis, centre, origin, inv_size, depth, n,
                 e_enter = (q_enter - tile_near) * e_scale
                 e_exit = (q_exit - tile_near) * e_scale
                 ray_cover = 0xFFFF     # every sub-cell: test every candidate
-                if b - a > COVER_MIN_ENTRIES:
-                    ray_cover = _path_cover(x0, y0, dx, dy, c0, c1, i, j)
+                crowded = b - a > COVER_MIN_ENTRIES
                 if dsd > 0.0:
                     # skip entries wholly before the entry depth: running max far < e_enter
                     lo = a
@@ -202,6 +211,13 @@ def _walk(o, d, shear, l, basis, centre, origin, inv_size, depth, n,
                             lo = mid + 1
                         else:
                             hi = mid
+                    if crowded and lo < b:
+                        # sorted by near: no candidate starts nearer than entry lo, so the path
+                        # before that depth (one entry unit earlier) meets none and stays out of
+                        # the ray's cover
+                        ca = _t_at_entry_depth(np.float64(words[lo] & ENTRY_Q_MAX) - 1.0, tile_near, e_scale,
+                                               q_origin, q_slope, c0, c1)
+                        ray_cover = _path_cover(x0, y0, dx, dy, ca, c1, i, j)
                     for k in range(lo, b):
                         word = words[k]
                         if word & ENTRY_Q_MAX > e_exit:
@@ -224,6 +240,12 @@ def _walk(o, d, shear, l, basis, centre, origin, inv_size, depth, n,
                             lo = mid + 1
                         else:
                             hi = mid
+                    if crowded and lo > a:
+                        # no candidate reaches farther than the running maximum at lo - 1: the
+                        # path before (above) that depth meets none
+                        ca = _t_at_entry_depth(np.float64((words[lo - 1] >> ENTRY_FAR_SHIFT) & ENTRY_Q_MAX) + 1.0,
+                                               tile_near, e_scale, q_origin, q_slope, c0, c1)
+                        ray_cover = _path_cover(x0, y0, dx, dy, ca, c1, i, j)
                     for k in range(lo - 1, a - 1, -1):
                         word = words[k]
                         if (word >> ENTRY_FAR_SHIFT) & ENTRY_Q_MAX < e_exit:
