@@ -1,18 +1,19 @@
 """CPU traversal of the visibility field: numba, parallel over rays, float64 throughout.
 
-Per ray: the nearest stored direction v (O(1) lookup), the ray in that direction's tile frame,
-the window [t_min, t_max] clipped to the cuboid, and a conservative walk over every tile the
-projected segment crosses (tile rows in ray order, then the columns of each row, every range
-widened by WALK_EPS tile units so that rounding can only add a tile, never skip one). A static
-tile whose occupancy bins miss the ray's depth window there is passed over on that word alone;
-in the others the static entries are searched through their depth order (see lists.py). The
-dynamic entries are searched, when their stamp equals the field's generation, linearly; in a
-crowded tile a static entry is tested only if the ray's path through the tile touches a sub-cell
-its triangle covers (the path from the depth where the first candidate begins: before it the ray
-meets no entry, and its sub-cells there would only let more candidates through). The walk stops once the next tile starts beyond the best hit. Before either
-grid is walked, the ray's window is clipped to that grid's world-space bounding box (padded):
-most rays miss a small dynamic object, and rays from outside miss most of a scene, at the cost
-of three slabs instead of a grid walk. This module knows nothing of OpenGL.
+Per ray: the nearest stored direction v (O(1) lookup), the ray in that direction's tile frame, the
+window [t_min, t_max] clipped to the cuboid, and a conservative walk over every tile the projected
+segment crosses (tile rows in ray order, then the columns of each row, every range widened by
+WALK_EPS tile units so that rounding can only add a tile, never skip one). A static tile whose
+occupancy bins miss the ray's depth window there is passed over on that word alone; in the others
+the static entries are searched through their depth order (see lists.py). The dynamic entries are
+searched, when their stamp equals the field's generation, linearly; in a crowded tile a static
+entry is tested only if the ray's path through the tile touches a sub-cell its triangle covers
+(the path from the depth where the first candidate begins: before it the ray meets no entry, and
+its sub-cells there would only let more candidates through). The walk stops once the next tile
+starts beyond the best hit. Before either grid is walked, the ray's window is clipped to that
+grid's world-space bounding box (padded): most rays miss a small dynamic object, and rays from
+outside miss most of a scene, at the cost of three slabs instead of a grid walk. This module knows
+nothing of OpenGL.
 """
 from __future__ import annotations
 
