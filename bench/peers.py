@@ -49,6 +49,29 @@ class Engine(abc.ABC):
 # -- vlfgl --------------------------------------------------------------------------------------------
 
 
+_compiled = set()
+
+
+def _compile_once(backend: str, scene) -> None:
+    """Build (and drop) a tiny field of the same kind first, once per backend and process, so
+    that no timed build includes numba's compilation or GL program linking (with cold numba
+    caches that took seconds: a room build measured 8.8 s instead of 0.7)."""
+    import vlfgl
+
+    key = (backend, any(m.dynamic for m in scene.meshes))
+    if key in _compiled:
+        return
+    tiny = vlfgl.Scene()
+    tiny.add((np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]]), np.array([[0, 1, 2], [0, 1, 3]])))
+    if key[1]:
+        tiny.add((np.array([[0.0, 0, 0], [0.5, 0, 0], [0, 0.5, 0]]), np.array([[0, 1, 2]])), dynamic=True)
+    with vlfgl.VisibilityField(tiny, level=1, resolution=4, backend=backend) as f:
+        f.update()
+        f.cast_rays(np.array([[0.2, 0.2, -1.0]]), np.array([[0.0, 0.0, 1.0]]))
+        f.occluded(np.array([[0.2, 0.2, -1.0]]), np.array([[0.0, 0.0, 1.0]]))
+    _compiled.add(key)
+
+
 class VlfglEngine(Engine):
     def __init__(self, backend="gl", level=3, resolution=64):
         self.backend, self.level, self.resolution = backend, level, resolution
@@ -64,6 +87,7 @@ class VlfglEngine(Engine):
             scene.add(merged(meshes))
         else:
             scene = bench_scene.scene
+        _compile_once(self.backend, scene)
         t0 = time.perf_counter()
         self.field = vlfgl.VisibilityField(scene, level=self.level, resolution=self.resolution,
                                            backend=self.backend)
