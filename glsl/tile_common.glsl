@@ -20,6 +20,13 @@ vec2 to_tile(DirectionFrame f, vec3 p) {
     return (vec2(dot(f.e1.xyz, p), dot(f.e2.xyz, p)) - f.grid.xy) * f.grid.zw;
 }
 
+// The tiles of the triangle's bounding box widened by slack, clamped to the grid: corners lo and
+// hi (inclusive, whole numbers).
+void tile_box(vec2 a, vec2 b, vec2 c, vec2 slack, out vec2 lo, out vec2 hi) {
+    lo = clamp(floor(min(min(a, b), c) - slack), 0.0, float(n - 1));
+    hi = clamp(floor(max(max(a, b), c) + slack), 0.0, float(n - 1));
+}
+
 ivec2 atlas_offset(int local_dir) {
     return ivec2(local_dir % atlas_cols, local_dir / atlas_cols) * n;
 }
@@ -55,4 +62,12 @@ bool overlaps(ivec2 tile, vec2 a, vec2 b, vec2 c, vec2 slack) {
 void append(int dir, ivec2 tile, uint tri) {
     uint slot = atomicAdd(appended, 1u);
     if (slot < capacity) pairs[slot] = uvec2(uint((dir * n + tile.y) * n + tile.x), tri);
+}
+
+// Append every tile of the box [lo, hi] (from tile_box) that the triangle overlaps: what the
+// vertex stage does for a footprint small enough to test there.
+void append_overlapped(int dir, vec2 lo, vec2 hi, vec2 a, vec2 b, vec2 c, vec2 slack, uint tri) {
+    for (int y = int(lo.y); y <= int(hi.y); ++y)
+        for (int x = int(lo.x); x <= int(hi.x); ++x)
+            if (overlaps(ivec2(x, y), a, b, c, slack)) append(dir, ivec2(x, y), tri);
 }

@@ -33,11 +33,9 @@ void main() {
         vec2 pb = to_tile(f, w1);
         vec2 pc = to_tile(f, w2);
         vec2 slack = f.slack.xy;
-        vec2 lo = clamp(floor(min(min(pa, pb), pc) - slack), 0.0, float(n - 1));
-        vec2 hi = clamp(floor(max(max(pa, pb), pc) + slack), 0.0, float(n - 1));
-        for (int y = int(lo.y); y <= int(hi.y); ++y)
-            for (int x = int(lo.x); x <= int(hi.x); ++x)
-                if (overlaps(ivec2(x, y), pa, pb, pc, slack)) append(dir_base + k, ivec2(x, y), t);
+        vec2 lo, hi;
+        tile_box(pa, pb, pc, slack, lo, hi);
+        append_overlapped(dir_base + k, lo, hi, pa, pb, pc, slack, t);
     }
     gl_Position = vec4(2.0, 2.0, 2.0, 1.0);   // no primitive is wanted (and none is rasterised)
     gl_PointSize = 1.0;

@@ -41,13 +41,11 @@ void main() {
     pc = to_tile(f, (pose * vec4(corner2, 1.0)).xyz);
     slack = frame_slack;
     tri_id = t;
-    vec2 lo = clamp(floor(min(min(pa, pb), pc) - slack), 0.0, float(n - 1));
-    vec2 hi = clamp(floor(max(max(pa, pb), pc) + slack), 0.0, float(n - 1));
+    vec2 lo, hi;
+    tile_box(pa, pb, pc, slack, lo, hi);
     float side = max(hi.x - lo.x, hi.y - lo.y) + 1.0;
     if (side <= float(vertex_tiles)) {
-        for (int y = int(lo.y); y <= int(hi.y); ++y)
-            for (int x = int(lo.x); x <= int(hi.x); ++x)
-                if (overlaps(ivec2(x, y), pa, pb, pc, slack)) append(dir, ivec2(x, y), t);
+        append_overlapped(dir, lo, hi, pa, pb, pc, slack, t);
         gl_Position = vec4(2.0, 2.0, 2.0, 1.0);   // outside the clip volume: no fragments
         gl_PointSize = 1.0;
         return;

@@ -35,8 +35,8 @@ void main() {
     pc = to_tile(f, corner(t, 2));
     slack = f.slack.xy;
     tri_id = t;
-    vec2 lo = clamp(floor(min(min(pa, pb), pc) - slack), 0.0, float(n - 1));
-    vec2 hi = clamp(floor(max(max(pa, pb), pc) + slack), 0.0, float(n - 1));
+    vec2 lo, hi;
+    tile_box(pa, pb, pc, slack, lo, hi);
     vec2 legs = 2.0 * (hi - lo + 1.0);
     vec2 p = vec2(atlas_offset(local_dir)) + lo;
     if (which == 1) p.x += legs.x;
