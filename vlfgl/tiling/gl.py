@@ -134,7 +134,9 @@ def _sort_segments(offsets, ids):
 
 def _pairs_to_csr(pairs, n_tiles, offsets, ids):
     """(key, triangle) pairs -> CSR lists (offsets, ids), ids ascending within a tile."""
-    chunks = max(1, min(nb.get_num_threads(), CSR_CHUNKS, len(pairs) // 65536))
+    # a chunk's per-tile cursors cost 8 bytes a tile: more chunks only where the pairs outnumber
+    # the tiles, so that the cursors never outweigh the pairs themselves (a sparse, huge grid)
+    chunks = max(1, min(nb.get_num_threads(), CSR_CHUNKS, len(pairs) // 65536, len(pairs) // max(n_tiles, 1)))
     _bucket_pairs(pairs, n_tiles, chunks, offsets, ids)
     _sort_segments(offsets, ids)
 
