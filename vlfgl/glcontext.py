@@ -167,7 +167,9 @@ def describe(path: str | None = None) -> dict:
         "capabilities_used": ["SSBO", "atomicAdd in vertex and fragment shaders",
                               "per-instance vertex attributes with a base instance (indirect draw)",
                               "vertex pulling (covering triangles)", "instancing over directions",
-                              "framebuffer without attachments", "program point size"],
+                              "framebuffer without attachments", "program point size",
+                              "uniform block of direction frames and rasterizer discard (looped "
+                              "vertex-stage pass)"],
     }
 
 
