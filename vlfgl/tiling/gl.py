@@ -36,7 +36,6 @@ MAX_ATLAS = 16384
 F32_ERROR = 2.0 ** -24
 SLACK_MIN = 1e-3           # tile units: float32 rounding of the projection stays far below this
 DIRECTIONS_PER_DRAW = 128  # draws are split so that long builds can show progress
-BATCH_DIRECTIONS = 128     # directions of one looped vertex-stage draw (its uniform block's size)
 FRAME_BYTES = 64           # one DirectionFrame (4 vec4), the same in std430 and std140
 GL_RASTERIZER_DISCARD = 0x8C89
 # footprints of up to this many tiles a side are resolved in the vertex stage: 8 made llvmpipe's
@@ -198,6 +197,9 @@ class GLTiler:
         self.renderer = self.ctx.info.get("GL_RENDERER")
         with self.ctx:       # another GL user may have made its own context current since
             self.programs = _programs_for(self.ctx)
+        # directions per looped vertex-stage draw: the size of its uniform block of frames, read
+        # from the linked program so that the shader's BATCH_DIRECTIONS is the only definition
+        self.batch_directions = self.programs["in_vertex"]["BatchFrames"].size // FRAME_BYTES
         self.max_point_side = int(max_point_side or min(255, int(self.ctx.info.get("GL_POINT_SIZE_RANGE", (1, 255))[1])))
         self.initial_capacity = initial_capacity
         # footprints up to this many tiles a side are resolved in the vertex stage (0: never)
@@ -333,7 +335,7 @@ class GLTiler:
         guess = max(1.2 * expected, 1.1 * pool.last_appended)
         capacity = int(self.initial_capacity or max(1 << 16, guess))
         # padded by a batch, so that every batch's uniform range is a whole block
-        frames_buf = pool.buffer("frames", block.tobytes() + bytes(BATCH_DIRECTIONS * FRAME_BYTES))
+        frames_buf = pool.buffer("frames", block.tobytes() + bytes(self.batch_directions * FRAME_BYTES))
         poses_buf = pool.buffer("poses", poses32.tobytes())
         sel_p = pool.buffer("points", sel_points.tobytes())
         sel_t = pool.buffer("triangles", sel_tris.tobytes())
@@ -417,10 +419,11 @@ class GLTiler:
         program = self.programs["in_vertex"]
         self.ctx.enable_direct(GL_RASTERIZER_DISCARD)
         try:
-            for first in range(base, base + count, BATCH_DIRECTIONS):
-                _set_uniforms(program, dir_base=first, dir_count=min(BATCH_DIRECTIONS, base + count - first))
+            step = self.batch_directions
+            for first in range(base, base + count, step):
+                _set_uniforms(program, dir_base=first, dir_count=min(step, base + count - first))
                 frames_buf.bind_to_uniform_block(0, offset=first * FRAME_BYTES,
-                                                 size=BATCH_DIRECTIONS * FRAME_BYTES)
+                                                 size=step * FRAME_BYTES)
                 vao.render(moderngl.POINTS, vertices=n_triangles)
         finally:
             self.ctx.disable_direct(GL_RASTERIZER_DISCARD)
