@@ -196,6 +196,27 @@ def test_scale_and_shear_poses(backend):
         _check(field, scene, rng, f"affine pose {k}", (ball, crate))
 
 
+def test_hull_points_span_the_posed_corners_along_every_axis():
+    # the dynamic grids are fitted to each mover's cached hull vertices, posed; their extent
+    # along any direction must be the posed corners' (the hull of an affine image is the image
+    # of the hull), whatever the pose, including faces that leave vertices unused
+    rng = np.random.default_rng(21)
+    mesh = tc.icosphere(2)
+    v = np.concatenate([mesh.vertices, [[40.0, 40.0, 40.0]]])   # an unused, far vertex
+    scene = vlfgl.Scene()
+    mid = scene.add((v, mesh.faces), dynamic=True)
+    shear = np.eye(4)
+    shear[0, 1], shear[2, 0], shear[:3, 3] = 0.8, -0.5, (4.0, 1.0, 0.5)
+    dirs = random_directions(rng, 200)
+    for m in [np.eye(4), shear, pose((1, 0, 0), 0.3, (4.0, 0.0, 0.5), scale=(2.0, 0.5, 1e-3))]:
+        scene.set_pose(mid, m)
+        corners = scene.mesh(mid).world_triangles().reshape(-1, 3)
+        hull = scene.dynamic_hull_points()
+        assert len(hull) < len(corners)
+        want, got = (corners @ dirs.T).max(axis=0), (hull @ dirs.T).max(axis=0)
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * np.abs(corners).max())
+
+
 def test_zero_scale_pose_makes_the_mover_unhittable(backend):
     scene, ball, crate = _static_plus_movers()
     field = vlfgl.VisibilityField(scene, level=LEVEL, resolution=RES, backend=backend)

@@ -39,22 +39,24 @@ def direction_bases(vectors: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(np.stack([e1, e2, v], axis=1))
 
 
-def _extreme_points(points: np.ndarray) -> np.ndarray:
-    """The points that can be extreme along some axis: the convex hull's vertices.
+def extreme_points(points: np.ndarray, indices: bool = False) -> np.ndarray:
+    """The points that can be extreme along some axis: the convex hull's vertices (or, with
+    ``indices``, their row numbers).
 
     Every direction's cuboid is the extent of the points along its three axes, which only hull
     vertices can attain; projecting those alone makes fitting cheap enough to redo at every
     dynamic update. Flat or tiny sets (no 3D hull) are used whole.
     """
     pts = np.asarray(points, dtype=np.float64)
-    if len(pts) <= 64:
-        return pts
-    from scipy.spatial import ConvexHull, QhullError
+    rows = np.arange(len(pts))
+    if len(pts) > 64:
+        from scipy.spatial import ConvexHull, QhullError
 
-    try:
-        return pts[ConvexHull(pts).vertices]
-    except (QhullError, ValueError):
-        return pts
+        try:
+            rows = ConvexHull(pts).vertices
+        except (QhullError, ValueError):
+            pass
+    return rows if indices else pts[rows]
 
 
 @dataclass
@@ -81,7 +83,7 @@ class GridFrames:
         if len(points) == 0:
             origin = np.zeros((L, 2))
             return cls(basis, centre, origin, np.ones((L, 2)), np.zeros((L, 2)), n)
-        rel = _extreme_points(points) - centre
+        rel = extreme_points(points) - centre
         # (P, L, 3): one product with the L bases stacked (12-30x faster than the einsum it
         # replaced for hundreds to thousands of hull points; refitted at every dynamic update)
         proj = (rel @ basis.reshape(-1, 3).T).reshape(len(rel), L, 3)

@@ -25,6 +25,7 @@ class MeshRecord:
     name: str
     source: object = None         # the trimesh.Trimesh it came from, if any (visuals for shading)
     world_cache: tuple = dc_field(default=None, repr=False)
+    hull_cache: np.ndarray = dc_field(default=None, repr=False)
 
     def world_triangles(self) -> np.ndarray:
         """(F, 3, 3) float64 corners of every face at the current pose."""
@@ -34,6 +35,18 @@ class MeshRecord:
         tris = np.ascontiguousarray(v[self.faces])
         self.world_cache = (self.pose, tris)
         return tris
+
+    def world_hull_points(self) -> np.ndarray:
+        """(H, 3) world positions, at the current pose, of the vertices on the convex hull of
+        the face corners: every extent of the mesh along any axis is attained at one of them.
+        A pose is affine, so the hull of the posed corners is the posed hull: the hull is found
+        once per mesh, and a moving mesh's grid is refitted from H points, not 3F corners."""
+        if self.hull_cache is None:
+            from .frames import extreme_points
+
+            used = np.unique(self.faces)
+            self.hull_cache = used[extreme_points(self.vertices[used], indices=True)]
+        return transform_rows(self.vertices[self.hull_cache], self.pose[:3, :3]) + self.pose[:3, 3]
 
 
 class Scene:
@@ -99,6 +112,12 @@ class Scene:
         mesh_of = np.concatenate([np.full(len(self._meshes[i].faces), i, np.int64) for i in ids])
         prim_of = np.concatenate([np.arange(len(self._meshes[i].faces), dtype=np.int64) for i in ids])
         return np.ascontiguousarray(tris), mesh_of, prim_of
+
+    def dynamic_hull_points(self) -> np.ndarray:
+        """(P, 3) world points whose extents along any axis are those of the dynamic meshes at
+        their current poses (their hull vertices; see MeshRecord.world_hull_points)."""
+        pts = [m.world_hull_points() for m in self._meshes if m.dynamic and len(m.faces)]
+        return np.concatenate(pts) if pts else np.zeros((0, 3))
 
     def static_triangles(self):
         """(tris (T,3,3) world float64, mesh id per tri, face index per tri) of the static meshes."""
