@@ -118,7 +118,7 @@ class VisibilityField:
         self._tri_mesh = np.concatenate([self._s_mesh, mesh_of]).astype(np.int64)
         self._tri_prim = np.concatenate([self._s_prim, prim_of]).astype(np.int64)
         frames = GridFrames.fit(self._basis, self._centre, scene.dynamic_hull_points(),
-                                dynamic_resolution(len(tris), self.resolution), self._scale)
+                                dynamic_resolution(len(tris), self.resolution), self._scale, hull_points=True)
         self._dynamic_frames = frames
         self._dynamic_version = scene.dynamic_version
         if len(tris):

@@ -59,6 +59,9 @@ def extreme_points(points: np.ndarray, indices: bool = False) -> np.ndarray:
     return rows if indices else pts[rows]
 
 
+FIT_CHUNK = 4096   # points projected at a time by GridFrames.fit
+
+
 @dataclass
 class GridFrames:
     """The n x n tile grids of all L directions over one set of triangles."""
@@ -72,23 +75,29 @@ class GridFrames:
 
     @classmethod
     def fit(cls, basis: np.ndarray, centre: np.ndarray, points: np.ndarray, n: int,
-            scale: float) -> "GridFrames":
+            scale: float, hull_points: bool = False) -> "GridFrames":
         """Grids whose cuboids hold ``points`` (world, (P, 3)) for every direction.
 
         ``scale`` is a length of the scene (its diagonal); the cuboid is padded by a tiny part
         of it so that no vertex lies on the outer boundary, and a flat extent (a planar scene
-        seen edge-on) still gets tiles of a positive size.
+        seen edge-on) still gets tiles of a positive size. ``hull_points``: the points are
+        already hull vertices (Scene.dynamic_hull_points), so no hull is taken again.
         """
         L = len(basis)
         if len(points) == 0:
             origin = np.zeros((L, 2))
             return cls(basis, centre, origin, np.ones((L, 2)), np.zeros((L, 2)), n)
-        rel = extreme_points(points) - centre
-        # (P, L, 3): one product with the L bases stacked (12-30x faster than the einsum it
-        # replaced for hundreds to thousands of hull points; refitted at every dynamic update)
-        proj = (rel @ basis.reshape(-1, 3).T).reshape(len(rel), L, 3)
-        lo = proj.min(axis=0)
-        hi = proj.max(axis=0)
+        rel = (np.asarray(points, np.float64) if hull_points else extreme_points(points)) - centre
+        # (P, L, 3) per chunk of points: one product with the L bases stacked (12-30x faster
+        # than the einsum it replaced; refitted at every dynamic update), in chunks so that the
+        # hulls of many movers never make a temporary of hundreds of MiB
+        stacked = basis.reshape(-1, 3).T
+        lo = np.full((L, 3), np.inf)
+        hi = np.full((L, 3), -np.inf)
+        for a in range(0, len(rel), FIT_CHUNK):
+            proj = (rel[a:a + FIT_CHUNK] @ stacked).reshape(-1, L, 3)
+            np.minimum(lo, proj.min(axis=0), out=lo)
+            np.maximum(hi, proj.max(axis=0), out=hi)
         pad = 1e-7 * scale + 1e-300
         lo -= pad
         hi += pad

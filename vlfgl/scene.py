@@ -42,7 +42,7 @@ class MeshRecord:
         A pose is affine, so the hull of the posed corners is the posed hull: the hull is found
         once per mesh, and a moving mesh's grid is refitted from H points, not 3F corners."""
         if self.hull_cache is None:
-            from .frames import extreme_points
+            from .frames import extreme_points     # here: frames loads numba, scene stays light
 
             used = np.unique(self.faces)
             self.hull_cache = used[extreme_points(self.vertices[used], indices=True)]
