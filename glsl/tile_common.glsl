@@ -20,11 +20,11 @@ vec2 to_tile(DirectionFrame f, vec3 p) {
     return (vec2(dot(f.e1.xyz, p), dot(f.e2.xyz, p)) - f.grid.xy) * f.grid.zw;
 }
 
-// The tiles of the triangle's bounding box widened by slack, clamped to the grid: corners lo and
-// hi (inclusive, whole numbers).
+// The tiles of the triangle's bounding box widened by slack, cut to the grid: corners lo and hi
+// (inclusive, whole numbers); lo > hi along an axis where the triangle lies beside the grid.
 void tile_box(vec2 a, vec2 b, vec2 c, vec2 slack, out vec2 lo, out vec2 hi) {
-    lo = clamp(floor(min(min(a, b), c) - slack), 0.0, float(n - 1));
-    hi = clamp(floor(max(max(a, b), c) + slack), 0.0, float(n - 1));
+    lo = max(floor(min(min(a, b), c) - slack), 0.0);
+    hi = min(floor(max(max(a, b), c) + slack), float(n - 1));
 }
 
 ivec2 atlas_offset(int local_dir) {
@@ -59,15 +59,64 @@ bool overlaps(ivec2 tile, vec2 a, vec2 b, vec2 c, vec2 slack) {
 
 // The append never writes past `capacity`, but the counter still counts: the host sees the
 // overflow and re-runs the pass with room, so nothing is ever truncated.
+void write_pair(uint slot, uint key, uint tri) {
+    if (slot < capacity) pairs[slot] = uvec2(key, tri);
+}
+
 void append(int dir, ivec2 tile, uint tri) {
-    uint slot = atomicAdd(appended, 1u);
-    if (slot < capacity) pairs[slot] = uvec2(uint((dir * n + tile.y) * n + tile.x), tri);
+    write_pair(atomicAdd(appended, 1u), uint((dir * n + tile.y) * n + tile.x), tri);
+}
+
+// A footprint one tile wide or one tile high needs no test: the triangle lies inside that widened
+// column (row) and, being connected, reaches every tile of its box along it, so the exact test
+// would keep them all. Most footprints of a dense mesh are such. (The box before it is cut to the
+// grid: a cut box may be one tile wide while the triangle is not.)
+bool footprint_is_a_line(vec2 a, vec2 b, vec2 c, vec2 slack) {
+    bvec2 one = equal(floor(min(min(a, b), c) - slack), floor(max(max(a, b), c) + slack));
+    return one.x || one.y;
 }
 
 // Append every tile of the box [lo, hi] (from tile_box) that the triangle overlaps: what the
 // vertex stage does for a footprint small enough to test there.
 void append_overlapped(int dir, vec2 lo, vec2 hi, vec2 a, vec2 b, vec2 c, vec2 slack, uint tri) {
+    bool every = footprint_is_a_line(a, b, c, slack);
     for (int y = int(lo.y); y <= int(hi.y); ++y)
         for (int x = int(lo.x); x <= int(hi.x); ++x)
-            if (overlaps(ivec2(x, y), a, b, c, slack)) append(dir, ivec2(x, y), tri);
+            if (every || overlaps(ivec2(x, y), a, b, c, slack)) append(dir, ivec2(x, y), tri);
+}
+
+// The tiles of a box at most MASK_SIDE x MASK_SIDE that the triangle overlaps, as 64 bits:
+// bit MASK_SIDE * (y - lo.y) + (x - lo.x), rows 0-3 in .x, rows 4-7 in .y.
+const int MASK_SIDE = 8;
+uvec2 overlap_mask(vec2 lo, vec2 hi, vec2 a, vec2 b, vec2 c, vec2 slack) {
+    if (any(lessThan(hi, lo))) return uvec2(0u);      // beside the grid
+    ivec2 first = ivec2(lo);
+    ivec2 size = ivec2(hi) - first + 1;
+    uint row = (1u << uint(size.x)) - 1u;
+    bool every = footprint_is_a_line(a, b, c, slack);
+    uvec2 mask = uvec2(0u);
+    for (int y = 0; y < size.y; ++y) {
+        uint bits = row;
+        if (!every) {
+            bits = 0u;
+            for (int x = 0; x < size.x; ++x)
+                if (overlaps(first + ivec2(x, y), a, b, c, slack)) bits |= 1u << uint(x);
+        }
+        if (y < 4) mask.x |= bits << uint(MASK_SIDE * y);
+        else mask.y |= bits << uint(MASK_SIDE * (y - 4));
+    }
+    return mask;
+}
+
+// Write the mask's tiles (key: that of the box's first tile) from `slot` on; returns the next slot.
+uint write_mask(uvec2 mask, uint key, uint tri, uint slot) {
+    for (int word = 0; word < 2; ++word) {
+        uint bits = word == 0 ? mask.x : mask.y;
+        while (bits != 0u) {
+            int bit = findLSB(bits) + 32 * word;
+            bits &= bits - 1u;
+            write_pair(slot++, key + uint((bit / MASK_SIDE) * n + bit % MASK_SIDE), tri);
+        }
+    }
+    return slot;
 }

@@ -44,7 +44,7 @@ void main() {
     vec2 lo, hi;
     tile_box(pa, pb, pc, slack, lo, hi);
     float side = max(hi.x - lo.x, hi.y - lo.y) + 1.0;
-    if (side <= float(vertex_tiles)) {
+    if (side <= float(vertex_tiles) || any(lessThan(hi, lo))) {   // (an empty box: beside the grid)
         append_overlapped(dir, lo, hi, pa, pb, pc, slack, t);
         gl_Position = vec4(2.0, 2.0, 2.0, 1.0);   // outside the clip volume: no fragments
         gl_PointSize = 1.0;

@@ -37,7 +37,7 @@ void main() {
     tri_id = t;
     vec2 lo, hi;
     tile_box(pa, pb, pc, slack, lo, hi);
-    vec2 legs = 2.0 * (hi - lo + 1.0);
+    vec2 legs = max(2.0 * (hi - lo + 1.0), 0.0);   // 0: beside the grid, nothing to cover
     vec2 p = vec2(atlas_offset(local_dir)) + lo;
     if (which == 1) p.x += legs.x;
     if (which == 2) p.y += legs.y;

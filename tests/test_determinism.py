@@ -131,3 +131,30 @@ def test_rays_through_mesh_vertices_are_watertight_and_stable(backend):
         assert np.all(np.isfinite(h.t)), "a ray through a vertex or edge of a closed mesh slipped through"
         ids.append(h.prim_id)
     assert np.array_equal(ids[0], ids[1])
+
+
+@pytest.mark.parametrize("n", [4, 32])
+def test_static_lists_do_not_depend_on_the_order_entries_arrive_in(n):
+    """The GL tiler hands the static lists over in append order (its compute threads interleave):
+    lists.order_static_lists must give the same tiles, ids and words whatever order each tile's
+    raw ids come in. n=4 makes crowded tiles (over 128 entries: the argsort path), n=32 short ones."""
+    from vlfgl.frames import GridFrames, direction_bases
+    from vlfgl.lists import order_static_lists
+    from vlfgl.tiling.cpu import tile_cpu
+
+    tris = np.concatenate([v[f] for v, f in (soup(400, 71), soup(300, 72, scale=0.1))])
+    basis = direction_bases(vlfgl.DirectionSet(2).vectors)
+    lo, hi = tris.reshape(-1, 3).min(0), tris.reshape(-1, 3).max(0)
+    frames = GridFrames.fit(basis, 0.5 * (lo + hi), tris.reshape(-1, 3), n, float(np.linalg.norm(hi - lo)))
+    offsets, ids = tile_cpu(tris, frames)
+    assert np.diff(offsets).max() > (128 if n == 4 else 8)
+    reference = order_static_lists(tris, frames, offsets, ids)
+    rng = np.random.default_rng(3)
+    for trial in range(3):
+        shuffled = ids.copy()
+        for t in range(len(offsets) - 1):
+            a, b = offsets[t], offsets[t + 1]
+            shuffled[a:b] = shuffled[a:b][rng.permutation(b - a)] if trial else shuffled[a:b][::-1]
+        got = order_static_lists(tris, frames, offsets, shuffled)
+        for name, x, y in zip(("tiles", "ids", "words"), reference, got):
+            assert np.array_equal(x, y), f"{name} differ after shuffling each tile's raw ids (trial {trial})"

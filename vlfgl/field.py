@@ -98,7 +98,8 @@ class VisibilityField:
         t1 = time.perf_counter()
         # a progress bar for long builds (None: when there are millions of triangle-directions)
         progress = self.progress if self.progress is not None else len(tris) * len(self._basis) > 5e6
-        offsets, ids = self._tiler.tile(tris, frames, what="static", progress=progress)
+        # any order within a tile: order_static_lists sorts each tile by (near depth, id) itself
+        offsets, ids = self._tiler.tile(tris, frames, what="static", progress=progress, ascending=False)
         t2 = time.perf_counter()
         self._s_tiles, self._s_ids, self._s_words = order_static_lists(tris, frames, offsets, ids)
         self._static_frames = frames

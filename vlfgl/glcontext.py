@@ -164,12 +164,12 @@ def describe(path: str | None = None) -> dict:
         "max_point_size": ctx.info.get("GL_POINT_SIZE_RANGE"),
         "conservative_coverage": coverage_strategy(ctx),
         "GL_NV_conservative_raster": "GL_NV_conservative_raster" in ext,
-        "capabilities_used": ["SSBO", "atomicAdd in vertex and fragment shaders",
+        "capabilities_used": ["SSBO", "atomicAdd in compute, vertex and fragment shaders",
                               "per-instance vertex attributes with a base instance (indirect draw)",
                               "vertex pulling (covering triangles)", "instancing over directions",
                               "framebuffer without attachments", "program point size",
-                              "uniform block of direction frames and rasterizer discard (looped "
-                              "vertex-stage pass)"],
+                              "compute shader with a uniform block of direction frames "
+                              "(triangles small in every direction)"],
     }
 
 

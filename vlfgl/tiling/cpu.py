@@ -99,8 +99,8 @@ class CpuTiler:
     renderer = None
     context_path = None
 
-    def tile(self, tris, frames, what="static", progress=False):
-        return tile_cpu(tris, frames)
+    def tile(self, tris, frames, what="static", progress=False, ascending=True):
+        return tile_cpu(tris, frames)       # ascending by construction, whatever is asked
 
     def tile_dynamic(self, scene, frames, world=None):
         """``world``: the dynamic meshes' world triangles, if the caller has them already."""

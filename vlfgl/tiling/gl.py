@@ -7,10 +7,10 @@ frames per instance; the rare covering triangles pull theirs from SSBOs). A foot
 8x8 tiles (VERTEX_TILES) is tested there directly; a larger one is covered by a point sprite
 (or, when wider than the largest point, a covering triangle) and the fragment stage keeps the
 tiles the triangle really overlaps. A triangle whose footprint is that small in *every* direction
-(most triangles of a dense mesh) skips the per-direction vertices altogether: one invocation of
-tile_in_vertex.vert places its corners once and loops over a batch of directions, with nothing
-rasterised. All three append (tile, triangle) pairs with atomics into a
-buffer sized from the expected pair count. The host reads the pairs back, re-runs the pass with
+(most triangles of a dense mesh) skips the per-direction vertices altogether: one compute
+invocation of tile_in_compute.comp places its corners once and loops over a batch of
+directions, reserving room for all its entries with one atomic. All of them append (tile,
+triangle) pairs into a buffer sized from the expected pair count. The host reads the pairs back, re-runs the pass with
 a larger buffer if it overflowed, and buckets them into CSR lists.
 
 Buffers are created per pass and released at its end, except the dynamic state (corners of the
@@ -37,10 +37,12 @@ F32_ERROR = 2.0 ** -24
 SLACK_MIN = 1e-3           # tile units: float32 rounding of the projection stays far below this
 DIRECTIONS_PER_DRAW = 128  # draws are split so that long builds can show progress
 FRAME_BYTES = 64           # one DirectionFrame (4 vec4), the same in std430 and std140
-GL_RASTERIZER_DISCARD = 0x8C89
-# footprints of up to this many tiles a side are resolved in the vertex stage: 8 made llvmpipe's
+# footprints of up to this many tiles a side are resolved without rasterising: 8 made llvmpipe's
 # static pass 4-22% faster than 4 on the bench scenes (beyond 8, no further gain was measured)
 VERTEX_TILES = 8
+MASK_SIDE = 8              # tile_common.glsl: a compute invocation keeps a box's tiles in 64 bits
+COMPUTE_GROUP = 64         # tile_in_compute.comp's local size
+MAX_GROUPS = 65535         # work groups along one dimension of a dispatch (the GL minimum)
 
 
 def _glsl_dir() -> Path:
@@ -63,9 +65,10 @@ def load_shader(name: str) -> str:
 def coverage_strategy(ctx, vertex_tiles: int | None = None) -> str:
     nv = "GL_NV_conservative_raster" in ctx.extensions
     k = VERTEX_TILES if vertex_tiles is None else vertex_tiles
-    return (f"built by hand: footprints of up to {k}x{k} tiles tested exactly in the vertex stage "
-            "(one looped invocation per triangle over a batch of directions where the triangle is "
-            "that small in all of them); "
+    return (f"built by hand: footprints of up to {k}x{k} tiles tested exactly without rasterising "
+            f"(one compute invocation per triangle over a batch of directions where the triangle "
+            f"is at most {min(k, MASK_SIDE)}x{min(k, MASK_SIDE)} in all of them, else in the vertex "
+            "stage); "
             "larger ones rasterised as point sprites (or covering triangles) over the tile box, "
             "each fragment kept by an exact triangle/square overlap test"
             + (" (GL_NV_conservative_raster present, not needed)" if nv else ""))
@@ -81,8 +84,7 @@ def _programs_for(ctx):
         _programs[key] = {
             "points": ctx.program(vertex_shader=load_shader("tile_points.vert"), fragment_shader=frag),
             "triangles": ctx.program(vertex_shader=load_shader("tile_triangles.vert"), fragment_shader=frag),
-            # vertex stage only: its draws are rasterizer-discarded
-            "in_vertex": ctx.program(vertex_shader=load_shader("tile_in_vertex.vert")),
+            "in_compute": ctx.compute_shader(load_shader("tile_in_compute.comp")),
         }
     return _programs[key]
 
@@ -116,12 +118,21 @@ def _bucket_pairs(pairs, n_tiles, chunks, offsets, ids):
             cursor[c, key] += 1
 
 
+INSERTION_MAX = 16   # segments up to this long are insertion-sorted, longer ones quicksorted
+
+
 @nb.njit(parallel=True, cache=True)
 def _sort_segments(offsets, ids):
-    """Ids ascending within each tile (atomics append in any order; results must not depend on it)."""
+    """Ids ascending within each tile (atomics append in any order; results must not depend on it).
+    The compute pass's threads interleave their appends, so a long segment arrives as several
+    ascending runs: an insertion sort would take quadratic time there (1 s of a 261k-triangle
+    build), a quicksort takes m log m."""
     for t in nb.prange(offsets.shape[0] - 1):
         a = offsets[t]
         b = offsets[t + 1]
+        if b - a > INSERTION_MAX:
+            ids[a:b].sort()
+            continue
         for x in range(a + 1, b):
             v = ids[x]
             y = x
@@ -131,13 +142,14 @@ def _sort_segments(offsets, ids):
             ids[y] = v
 
 
-def _pairs_to_csr(pairs, n_tiles, offsets, ids):
-    """(key, triangle) pairs -> CSR lists (offsets, ids), ids ascending within a tile."""
+def _pairs_to_csr(pairs, n_tiles, offsets, ids, ascending=True):
+    """(key, triangle) pairs -> CSR lists (offsets, ids), ids ascending within a tile if asked."""
     # a chunk's per-tile cursors cost 8 bytes a tile: more chunks only where the pairs outnumber
     # the tiles, so that the cursors never outweigh the pairs themselves (a sparse, huge grid)
     chunks = max(1, min(nb.get_num_threads(), CSR_CHUNKS, len(pairs) // 65536, len(pairs) // max(n_tiles, 1)))
     _bucket_pairs(pairs, n_tiles, chunks, offsets, ids)
-    _sort_segments(offsets, ids)
+    if ascending:
+        _sort_segments(offsets, ids)
 
 
 @nb.njit(cache=True)
@@ -197,12 +209,12 @@ class GLTiler:
         self.renderer = self.ctx.info.get("GL_RENDERER")
         with self.ctx:       # another GL user may have made its own context current since
             self.programs = _programs_for(self.ctx)
-        # directions per looped vertex-stage draw: the size of its uniform block of frames, read
-        # from the linked program so that the shader's BATCH_DIRECTIONS is the only definition
-        self.batch_directions = self.programs["in_vertex"]["BatchFrames"].size // FRAME_BYTES
+        # directions per compute dispatch: the size of its uniform block of frames, read from the
+        # linked program so that the shader's BATCH_DIRECTIONS is the only definition
+        self.batch_directions = self.programs["in_compute"]["BatchFrames"].size // FRAME_BYTES
         self.max_point_side = int(max_point_side or min(255, int(self.ctx.info.get("GL_POINT_SIZE_RANGE", (1, 255))[1])))
         self.initial_capacity = initial_capacity
-        # footprints up to this many tiles a side are resolved in the vertex stage (0: never)
+        # footprints up to this many tiles a side are resolved without rasterising (0: never)
         self.vertex_tiles = int(vertex_tiles)
         self.reruns = 0
         self.last = {}
@@ -210,7 +222,11 @@ class GLTiler:
 
     # -- public interface (same as CpuTiler) ---------------------------------------------------
     @_with_context_current
-    def tile(self, tris, frames: GridFrames, what="static", progress=False):
+    def tile(self, tris, frames: GridFrames, what="static", progress=False, ascending=True):
+        """CSR lists (offsets, ids) of the triangles over every direction's tiles. ascending=False
+        leaves the ids of a tile in the order they were appended (any order), for a caller that
+        orders each tile itself: the compute pass's threads interleave their appends, so sorting
+        them back costs a sizeable part of a build."""
         rel = np.ascontiguousarray(tris.reshape(-1, 9) - np.tile(frames.centre, 3), np.float32)
         pose_of = np.zeros(len(tris), np.uint32)
         poses = np.eye(4, dtype=np.float32)[None]
@@ -219,7 +235,7 @@ class GLTiler:
         buffers = self._upload(rel, pose_of)
         try:
             return self._tile_pass(buffers, poses, frames, diam, radius, progress, what,
-                                   expected_pairs(tris, frames))
+                                   expected_pairs(tris, frames), ascending=ascending)
         finally:
             for b in buffers.values():
                 b.release()
@@ -295,18 +311,20 @@ class GLTiler:
         block.view(np.int32)[:, 3, 2] = np.arange(L)      # the direction's index, an int attribute
         return block
 
-    def _tile_pass(self, buffers, poses32, frames, diam, radius, progress, what, expected, pool=None):
+    def _tile_pass(self, buffers, poses32, frames, diam, radius, progress, what, expected, pool=None,
+                   ascending=True):
         """One tiling pass; ``pool`` keeps its GL objects for the next pass (dynamic updates),
         without one they are released at the end."""
         own = pool is None
         pool = _Pool(self.ctx) if own else pool
         try:
-            return self._tile_pass_in(pool, buffers, poses32, frames, diam, radius, progress, what, expected)
+            return self._tile_pass_in(pool, buffers, poses32, frames, diam, radius, progress, what, expected,
+                                      ascending)
         finally:
             if own:
                 pool.release()
 
-    def _tile_pass_in(self, pool, buffers, poses32, frames, diam, radius, progress, what, expected):
+    def _tile_pass_in(self, pool, buffers, poses32, frames, diam, radius, progress, what, expected, ascending):
         ctx = self.ctx
         n = frames.n
         L = len(frames.basis)
@@ -318,11 +336,12 @@ class GLTiler:
         block = self._frames_block(frames, radius)
         # widest footprint of each triangle over all directions, in tiles
         side = diam * float(frames.inv_size.max()) + 2.0 * float(block[:, 3, :2].max()) + 2.0
-        in_vertex = side <= self.vertex_tiles      # small in every direction: the looped draw
-        small = (side <= self.max_point_side) & ~in_vertex
-        sel_vertex = np.flatnonzero(in_vertex).astype(np.uint32)
+        # small in every direction: the compute dispatch (its masks hold at most 8x8 tiles)
+        in_compute = side <= min(self.vertex_tiles, MASK_SIDE)
+        small = (side <= self.max_point_side) & ~in_compute
+        sel_compute = np.flatnonzero(in_compute).astype(np.uint32)
         sel_points = np.flatnonzero(small).astype(np.uint32)
-        sel_tris = np.flatnonzero(~small & ~in_vertex).astype(np.uint32)
+        sel_tris = np.flatnonzero(~small & ~in_compute).astype(np.uint32)
 
         cols = max(1, min(L, MAX_ATLAS // n))
         rows = max(1, min(-(-L // cols), MAX_ATLAS // n))
@@ -339,10 +358,10 @@ class GLTiler:
         poses_buf = pool.buffer("poses", poses32.tobytes())
         sel_p = pool.buffer("points", sel_points.tobytes())
         sel_t = pool.buffer("triangles", sel_tris.tobytes())
-        sel_v = pool.buffer("in_vertex", sel_vertex.tobytes())
+        sel_c = pool.buffer("in_compute", sel_compute.tobytes())
         counter = pool.buffer("counter", reserve=4)
         fbo = pool.framebuffer(atlas)
-        vaos = pool.vertex_arrays(self.programs, buffers["corners"], buffers["pose_of"], frames_buf, sel_p, sel_v)
+        vaos = pool.vertex_arrays(self.programs, buffers["corners"], buffers["pose_of"], frames_buf, sel_p)
         # one indexed, instanced draw of the points per batch of directions (base instance: the
         # batch's first direction, so the per-instance frames start there)
         batches = [(base, min(per_draw, L - base)) for base in range(0, L, per_draw)]
@@ -370,8 +389,8 @@ class GLTiler:
                     _set_uniforms(p, n=n, atlas_cols=cols, atlas_px=atlas, capacity=capacity,
                                   vertex_tiles=self.vertex_tiles)
                 for batch, (base, count) in enumerate(batches):
-                    if len(sel_vertex):
-                        self._draw_in_vertex(vaos["in_vertex"], len(sel_vertex), frames_buf, base, count)
+                    if len(sel_compute):
+                        self._dispatch_in_compute(sel_c, len(sel_compute), frames_buf, base, count)
                     for p in self.programs.values():
                         _set_uniforms(p, dir_base=base)
                     if len(sel_points):
@@ -397,7 +416,7 @@ class GLTiler:
             t_read = time.perf_counter()
             offsets = np.empty(n_tiles + 1, np.int64)
             ids = np.empty(appended, np.int32)
-            _pairs_to_csr(raw, n_tiles, offsets, ids)
+            _pairs_to_csr(raw, n_tiles, offsets, ids, ascending)
             t2 = time.perf_counter()
         finally:
             if bar is not None:
@@ -405,28 +424,27 @@ class GLTiler:
         pool.last_appended = appended
         self.last = {"what": what, "triangles": T, "directions": L, "entries": appended,
                      "vertex_tiles": self.vertex_tiles,
-                     "vertex_triangles": int(len(sel_vertex)), "point_triangles": int(len(sel_points)),
+                     "compute_triangles": int(len(sel_compute)), "point_triangles": int(len(sel_points)),
                      "covering_triangles": int(len(sel_tris)),
                      "raster_seconds": t1 - t0, "readback_seconds": t_read - t1, "csr_seconds": t2 - t_read,
                      "tri_dirs_per_second": T * L / (t1 - t0) if t1 > t0 else None,
                      "capacity": capacity}
         return offsets, ids
 
-    def _draw_in_vertex(self, vao, n_triangles, frames_buf, base, count):
-        """The looped vertex-stage draw of the first n_triangles indices (the pooled index buffer
-        may be longer) over directions base .. base + count, a uniform block of frames at a
-        time; nothing is rasterised."""
-        program = self.programs["in_vertex"]
-        self.ctx.enable_direct(GL_RASTERIZER_DISCARD)
-        try:
-            step = self.batch_directions
-            for first in range(base, base + count, step):
-                _set_uniforms(program, dir_base=first, dir_count=min(step, base + count - first))
-                frames_buf.bind_to_uniform_block(0, offset=first * FRAME_BYTES,
-                                                 size=step * FRAME_BYTES)
-                vao.render(moderngl.POINTS, vertices=n_triangles)
-        finally:
-            self.ctx.disable_direct(GL_RASTERIZER_DISCARD)
+    def _dispatch_in_compute(self, selected, n_triangles, frames_buf, base, count):
+        """The compute pass over the first n_triangles of ``selected`` (the pooled buffer may be
+        longer) for directions base .. base + count, a uniform block of frames at a time."""
+        program = self.programs["in_compute"]
+        selected.bind_to_storage_buffer(4)
+        groups = -(-n_triangles // COMPUTE_GROUP)
+        gx = min(groups, MAX_GROUPS)
+        gy = -(-groups // gx)
+        step = self.batch_directions
+        for first in range(base, base + count, step):
+            _set_uniforms(program, dir_base=first, dir_count=min(step, base + count - first),
+                          selected_count=n_triangles)
+            frames_buf.bind_to_uniform_block(0, offset=first * FRAME_BYTES, size=step * FRAME_BYTES)
+            program.run(gx, gy, 1)
 
 
 class _Pool:
@@ -461,10 +479,10 @@ class _Pool:
             self.fbo = self.ctx.empty_framebuffer(size)
         return self.fbo
 
-    def vertex_arrays(self, programs, corners, pose_of, frames, selected, selected_in_vertex):
-        """The points' and the looped draw's vertex arrays read these buffers (rebuilt when one
-        of them was replaced); the covering triangles' pulls everything from SSBOs."""
-        key = (corners, pose_of, frames, selected, selected_in_vertex)   # objects: GL names are reused
+    def vertex_arrays(self, programs, corners, pose_of, frames, selected):
+        """The points' vertex array reads these buffers (rebuilt when one of them was replaced);
+        the covering triangles' pulls everything from SSBOs."""
+        key = (corners, pose_of, frames, selected)   # objects: GL names are reused
         if self.vaos is None or any(a is not b for a, b in zip(self.vaos_key, key)):
             self.release_vertex_arrays()
             self.vaos = {
@@ -475,10 +493,6 @@ class _Pool:
                      (frames, "4f 4f 4f 2f 1i 4x/i", "frame_e1", "frame_e2", "frame_grid", "frame_slack",
                       "frame_dir")],
                     index_buffer=selected, index_element_size=4),
-                "in_vertex": self.ctx.vertex_array(
-                    programs["in_vertex"],
-                    [(corners, "3f 3f 3f", "corner0", "corner1", "corner2"), (pose_of, "1u", "pose_index")],
-                    index_buffer=selected_in_vertex, index_element_size=4),
                 "triangles": self.ctx.vertex_array(programs["triangles"], []),
             }
             self.vaos_key = key
