@@ -1,9 +1,10 @@
 """CPU traversal of the visibility field: numba, parallel over rays, float64 throughout.
 
 Per ray: the nearest stored direction v (O(1) lookup), the ray in that direction's tile frame, the
-window [t_min, t_max] clipped to the cuboid, and a conservative walk over every tile the projected
-segment crosses (tile rows in ray order, then the columns of each row, every range widened by
-WALK_EPS tile units so that rounding can only add a tile, never skip one). A static tile whose
+window [t_min, t_max] clipped to the cuboid, and a 2D DDA over every tile the projected segment
+crosses, in ray order, each tile's window widened by WALK_EPS tile units (the windows chain over
+the whole segment, and every point of a window lies within WALK_EPS of its tile, far inside the
+CPU_EPS the lists were built with: rounding can never lose a hit). A static tile whose
 occupancy bins miss the ray's depth window there is passed over on that word alone; in the others
 the static entries are searched through their depth order (see lists.py). The dynamic entries are
 searched, when their stamp equals the field's generation, linearly; in a crowded tile a static
@@ -46,17 +47,6 @@ def world_box(tris: np.ndarray) -> np.ndarray:
 
 
 @nb.njit(cache=True, inline="always")
-def _slab_inv(p0, inv_dp, lo, hi, ta, tb):
-    """Clip [ta, tb] to lo <= p0 + t dp <= hi, given inv_dp = 1/dp (dp != 0). A product
-    instead of a division: they differ by an ulp, far inside the walk's widening."""
-    t0 = (lo - p0) * inv_dp
-    t1 = (hi - p0) * inv_dp
-    if t0 > t1:
-        t0, t1 = t1, t0
-    return max(ta, t0), min(tb, t1)
-
-
-@nb.njit(cache=True, inline="always")
 def _slab(p0, dp, lo, hi, ta, tb):
     """Clip [ta, tb] to lo <= p0 + t dp <= hi."""
     if dp == 0.0:
@@ -68,27 +58,6 @@ def _slab(p0, dp, lo, hi, ta, tb):
     if t0 > t1:
         t0, t1 = t1, t0
     return max(ta, t0), min(tb, t1)
-
-
-@nb.njit(cache=True, inline="always")
-def _cell_window(p0, dp, inv_dp, k, eps, ta, tb):
-    """The part of [ta, tb] where p0 + t dp lies in row (or column) k, widened by eps."""
-    if dp == 0.0:
-        return ta, tb
-    return _slab_inv(p0, inv_dp, k - eps, k + 1.0 + eps, ta, tb)
-
-
-@nb.njit(cache=True, inline="always")
-def _cells_crossed(pa, pb, dp, eps, n):
-    """(first, step, count) of the rows (or columns) a coordinate moving from pa to pb crosses,
-    in the order it crosses them, each widened by eps and clamped to [0, n)."""
-    if dp >= 0.0:
-        first = max(int(np.floor(pa - eps)), 0)
-        last = min(int(np.floor(pb + eps)), n - 1)
-        return first, 1, last - first + 1
-    first = min(int(np.floor(pa + eps)), n - 1)
-    last = max(int(np.floor(pb - eps)), 0)
-    return first, -1, first - last + 1
 
 
 @nb.njit(cache=True, inline="always")
@@ -163,112 +132,131 @@ def _walk(o, d, shear, l, basis, centre, origin, inv_size, depth, n,
     q_slope = dsd * qscale
     inv_dx = 1.0 / dx if dx != 0.0 else 0.0
     inv_dy = 1.0 / dy if dy != 0.0 else 0.0
-    j_first, j_step, n_rows = _cells_crossed(y0 + ta * dy, y0 + tb * dy, dy, eps, n)
-    for jr in range(n_rows):
-        j = j_first + jr * j_step
-        r0, r1 = _cell_window(y0, dy, inv_dy, j, eps, ta, min(tb, best_t))
-        if r0 > best_t:
-            break
-        if not r0 <= r1:
-            continue
-        i_first, i_step, n_cols = _cells_crossed(x0 + r0 * dx, x0 + r1 * dx, dx, eps, n)
-        for ic in range(n_cols):
-            i = i_first + ic * i_step
-            c0, c1 = _cell_window(x0, dx, inv_dx, i, eps, r0, min(r1, best_t))
-            if c0 > best_t:
+    # a 2D DDA over the tiles in the order the ray crosses them. Each tile's window runs from
+    # where the ray enters it to where it leaves, widened by eps tile units (pad_t in t): the
+    # windows chain over [ta, tb], and the points of each lie within eps of its tile, far inside
+    # the CPU_EPS every list was built with, so a hit is found in whichever tile holds it even
+    # where rounding steps a corner the other way
+    pad_t = eps / max(abs(dx), abs(dy)) if (dx != 0.0 or dy != 0.0) else 0.0
+    i = min(max(int(np.floor(x0 + ta * dx)), 0), n - 1)
+    j = min(max(int(np.floor(y0 + ta * dy)), 0), n - 1)
+    step_i = 1 if dx > 0.0 else -1
+    step_j = 1 if dy > 0.0 else -1
+    t_cur = ta
+    t_x = np.inf
+    t_y = np.inf
+    for step in range(2 * n + 2):
+        if step > 0:
+            # on to the next tile: across the nearer of the column and row borders
+            t_next = min(t_x, t_y)
+            if t_next >= tb or t_next - pad_t > best_t:
                 break
-            if not c0 <= c1:
-                continue
-            tile = (l * n + j) * n + i
-            if ordered:
-                # the ray's depth window in the tile, as quantised depth (s rises with t when
-                # dsd > 0, falls when dsd < 0)
-                q_enter = q_origin + c0 * q_slope
-                q_exit = q_origin + c1 * q_slope
-                # no entry's depth interval meets the window: skip the tile from its occupancy
-                # word alone (a room's beams hold walls at both ends and air between; an
-                # empty tile has no bit set)
-                if tiles[tile, 1] & occupancy_bins(min(q_enter, q_exit), max(q_enter, q_exit)) == 0:
-                    continue
-                rec = tiles[tile, 0]
-                a = np.int64(rec & TILE_START_MASK)
-                b = np.int64(tiles[tile + 1, 0] & TILE_START_MASK)
-                tile_near = np.float64(np.uint16(rec >> TILE_NEAR_SHIFT))
-                tile_far = np.float64(np.uint16(rec >> TILE_FAR_SHIFT))
-                # the same window on the entries' 8-bit scale over the tile's own depth range;
-                # e_exit shrinks to the best hit as hits are found
-                e_scale = ENTRY_Q_MAX / max(tile_far - tile_near, 1.0)
-                e_enter = (q_enter - tile_near) * e_scale
-                e_exit = (q_exit - tile_near) * e_scale
-                ray_cover = 0xFFFF     # every sub-cell: test every candidate
-                crowded = b - a > COVER_MIN_ENTRIES
-                if dsd > 0.0:
-                    # skip entries wholly before the entry depth: running max far < e_enter
-                    lo = a
-                    hi = b
-                    while lo < hi:
-                        mid = (lo + hi) >> 1
-                        if (words[mid] >> ENTRY_FAR_SHIFT) & ENTRY_Q_MAX < e_enter:
-                            lo = mid + 1
-                        else:
-                            hi = mid
-                    if crowded and lo < b:
-                        # sorted by near: no candidate starts nearer than entry lo, so the path
-                        # before that depth (one entry unit earlier) meets none and stays out of
-                        # the ray's cover
-                        ca = _t_at_entry_depth(np.float64(words[lo] & ENTRY_Q_MAX) - 1.0, tile_near, e_scale,
-                                               q_origin, q_slope, c0, c1)
-                        ray_cover = _path_cover(x0, y0, dx, dy, ca, c1, i, j)
-                    for k in range(lo, b):
-                        word = words[k]
-                        if word & ENTRY_Q_MAX > e_exit:
-                            break
-                        if (word >> COVER_SHIFT) & ray_cover == 0:
-                            continue
-                        t, u, v = intersect_sheared(o, kx, ky, kz, sx, sy, sz, tris, ids[k], t_lo, best_t)
-                        if t < np.inf:
-                            best_t, best_i, best_u, best_v, found = t, tri_base + ids[k], u, v, True
-                            if any_hit:
-                                return best_t, best_i, best_u, best_v, found
-                            e_exit = min(e_exit, (q_origin + t * q_slope - tile_near) * e_scale)
-                else:
-                    # moving against v: skip entries starting beyond the entry depth, walk back
-                    lo = a
-                    hi = b
-                    while lo < hi:
-                        mid = (lo + hi) >> 1
-                        if words[mid] & ENTRY_Q_MAX <= e_enter:
-                            lo = mid + 1
-                        else:
-                            hi = mid
-                    if crowded and lo > a:
-                        # no candidate reaches farther than the running maximum at lo - 1: the
-                        # path before (above) that depth meets none
-                        ca = _t_at_entry_depth(np.float64((words[lo - 1] >> ENTRY_FAR_SHIFT) & ENTRY_Q_MAX) + 1.0,
-                                               tile_near, e_scale, q_origin, q_slope, c0, c1)
-                        ray_cover = _path_cover(x0, y0, dx, dy, ca, c1, i, j)
-                    for k in range(lo - 1, a - 1, -1):
-                        word = words[k]
-                        if (word >> ENTRY_FAR_SHIFT) & ENTRY_Q_MAX < e_exit:
-                            break
-                        if (word >> COVER_SHIFT) & ray_cover == 0:
-                            continue
-                        t, u, v = intersect_sheared(o, kx, ky, kz, sx, sy, sz, tris, ids[k], t_lo, best_t)
-                        if t < np.inf:
-                            best_t, best_i, best_u, best_v, found = t, tri_base + ids[k], u, v, True
-                            if any_hit:
-                                return best_t, best_i, best_u, best_v, found
-                            e_exit = max(e_exit, (q_origin + t * q_slope - tile_near) * e_scale)
+            if t_x <= t_y:
+                i += step_i
+                if i < 0 or i >= n:
+                    break
             else:
-                if stamps[tile] != generation:
-                    continue          # written by an older generation: stale, never visited again
-                a = offsets[tile]
-                for k in range(a, a + counts[tile]):
+                j += step_j
+                if j < 0 or j >= n:
+                    break
+            t_cur = t_next
+        # where the ray leaves column i and row j (never, moving parallel to them)
+        t_x = (i + (dx > 0.0) - x0) * inv_dx if dx != 0.0 else np.inf
+        t_y = (j + (dy > 0.0) - y0) * inv_dy if dy != 0.0 else np.inf
+        c0 = max(ta, t_cur - pad_t)
+        c1 = min(min(tb, best_t), min(t_x, t_y) + pad_t)
+        if not c0 <= c1:
+            continue
+        tile = (l * n + j) * n + i
+        if ordered:
+            # the ray's depth window in the tile, as quantised depth (s rises with t when
+            # dsd > 0, falls when dsd < 0)
+            q_enter = q_origin + c0 * q_slope
+            q_exit = q_origin + c1 * q_slope
+            # no entry's depth interval meets the window: skip the tile from its occupancy
+            # word alone (a room's beams hold walls at both ends and air between; an
+            # empty tile has no bit set)
+            if tiles[tile, 1] & occupancy_bins(min(q_enter, q_exit), max(q_enter, q_exit)) == 0:
+                continue
+            rec = tiles[tile, 0]
+            a = np.int64(rec & TILE_START_MASK)
+            b = np.int64(tiles[tile + 1, 0] & TILE_START_MASK)
+            tile_near = np.float64(np.uint16(rec >> TILE_NEAR_SHIFT))
+            tile_far = np.float64(np.uint16(rec >> TILE_FAR_SHIFT))
+            # the same window on the entries' 8-bit scale over the tile's own depth range;
+            # e_exit shrinks to the best hit as hits are found
+            e_scale = ENTRY_Q_MAX / max(tile_far - tile_near, 1.0)
+            e_enter = (q_enter - tile_near) * e_scale
+            e_exit = (q_exit - tile_near) * e_scale
+            ray_cover = 0xFFFF     # every sub-cell: test every candidate
+            crowded = b - a > COVER_MIN_ENTRIES
+            if dsd > 0.0:
+                # skip entries wholly before the entry depth: running max far < e_enter
+                lo = a
+                hi = b
+                while lo < hi:
+                    mid = (lo + hi) >> 1
+                    if (words[mid] >> ENTRY_FAR_SHIFT) & ENTRY_Q_MAX < e_enter:
+                        lo = mid + 1
+                    else:
+                        hi = mid
+                if crowded and lo < b:
+                    # sorted by near: no candidate starts nearer than entry lo, so the path
+                    # before that depth (one entry unit earlier) meets none and stays out of
+                    # the ray's cover
+                    ca = _t_at_entry_depth(np.float64(words[lo] & ENTRY_Q_MAX) - 1.0, tile_near, e_scale,
+                                           q_origin, q_slope, c0, c1)
+                    ray_cover = _path_cover(x0, y0, dx, dy, ca, c1, i, j)
+                for k in range(lo, b):
+                    word = words[k]
+                    if word & ENTRY_Q_MAX > e_exit:
+                        break
+                    if (word >> COVER_SHIFT) & ray_cover == 0:
+                        continue
                     t, u, v = intersect_sheared(o, kx, ky, kz, sx, sy, sz, tris, ids[k], t_lo, best_t)
                     if t < np.inf:
                         best_t, best_i, best_u, best_v, found = t, tri_base + ids[k], u, v, True
                         if any_hit:
                             return best_t, best_i, best_u, best_v, found
+                        e_exit = min(e_exit, (q_origin + t * q_slope - tile_near) * e_scale)
+            else:
+                # moving against v: skip entries starting beyond the entry depth, walk back
+                lo = a
+                hi = b
+                while lo < hi:
+                    mid = (lo + hi) >> 1
+                    if words[mid] & ENTRY_Q_MAX <= e_enter:
+                        lo = mid + 1
+                    else:
+                        hi = mid
+                if crowded and lo > a:
+                    # no candidate reaches farther than the running maximum at lo - 1: the
+                    # path before (above) that depth meets none
+                    ca = _t_at_entry_depth(np.float64((words[lo - 1] >> ENTRY_FAR_SHIFT) & ENTRY_Q_MAX) + 1.0,
+                                           tile_near, e_scale, q_origin, q_slope, c0, c1)
+                    ray_cover = _path_cover(x0, y0, dx, dy, ca, c1, i, j)
+                for k in range(lo - 1, a - 1, -1):
+                    word = words[k]
+                    if (word >> ENTRY_FAR_SHIFT) & ENTRY_Q_MAX < e_exit:
+                        break
+                    if (word >> COVER_SHIFT) & ray_cover == 0:
+                        continue
+                    t, u, v = intersect_sheared(o, kx, ky, kz, sx, sy, sz, tris, ids[k], t_lo, best_t)
+                    if t < np.inf:
+                        best_t, best_i, best_u, best_v, found = t, tri_base + ids[k], u, v, True
+                        if any_hit:
+                            return best_t, best_i, best_u, best_v, found
+                        e_exit = max(e_exit, (q_origin + t * q_slope - tile_near) * e_scale)
+        else:
+            if stamps[tile] != generation:
+                continue          # written by an older generation: stale, never visited again
+            a = offsets[tile]
+            for k in range(a, a + counts[tile]):
+                t, u, v = intersect_sheared(o, kx, ky, kz, sx, sy, sz, tris, ids[k], t_lo, best_t)
+                if t < np.inf:
+                    best_t, best_i, best_u, best_v, found = t, tri_base + ids[k], u, v, True
+                    if any_hit:
+                        return best_t, best_i, best_u, best_v, found
     return best_t, best_i, best_u, best_v, found
 
 
