@@ -32,9 +32,14 @@ ivec2 atlas_offset(int local_dir) {
 }
 
 // ---- the exact overlap test and the append, shared by the vertex and fragment stages ----
-uniform uint capacity;
-layout(std430, binding = 5) coherent buffer Counter { uint appended; };
-layout(std430, binding = 6) writeonly buffer Pairs { uvec2 pairs[]; };   // (tile key, triangle)
+// The entries go out as one stream of 32-bit words: a triangle's header (ENTRY_TRIANGLE | its
+// id) followed by the tile keys, (direction * n + row) * n + column, of the entries that follow
+// it. Keys are below 2^31 (the host refuses bigger grids), so the top bit tells the two apart.
+// One header a run of keys, where (key, triangle) pairs took two words an entry.
+uniform uint capacity;    // words
+layout(std430, binding = 5) coherent buffer Counter { uint appended; };   // words
+layout(std430, binding = 6) writeonly buffer Entries { uint entry_words[]; };
+const uint ENTRY_TRIANGLE = 0x80000000u;
 
 // Is the triangle (a, b, c) apart from the box (centre, half_size) along the normal of `edge`?
 // Orientation-free, so slivers and degenerate triangles are handled like any other.
@@ -59,12 +64,15 @@ bool overlaps(ivec2 tile, vec2 a, vec2 b, vec2 c, vec2 slack) {
 
 // The append never writes past `capacity`, but the counter still counts: the host sees the
 // overflow and re-runs the pass with room, so nothing is ever truncated.
-void write_pair(uint slot, uint key, uint tri) {
-    if (slot < capacity) pairs[slot] = uvec2(key, tri);
+void write_word(uint slot, uint word) {
+    if (slot < capacity) entry_words[slot] = word;
 }
 
+// one entry on its own: a header and a key
 void append(int dir, ivec2 tile, uint tri) {
-    write_pair(atomicAdd(appended, 1u), uint((dir * n + tile.y) * n + tile.x), tri);
+    uint slot = atomicAdd(appended, 2u);
+    write_word(slot, ENTRY_TRIANGLE | tri);
+    write_word(slot + 1u, uint((dir * n + tile.y) * n + tile.x));
 }
 
 // A footprint one tile wide or one tile high needs no test: the triangle lies inside that widened
@@ -108,14 +116,15 @@ uvec2 overlap_mask(vec2 lo, vec2 hi, vec2 a, vec2 b, vec2 c, vec2 slack) {
     return mask;
 }
 
-// Write the mask's tiles (key: that of the box's first tile) from `slot` on; returns the next slot.
-uint write_mask(uvec2 mask, uint key, uint tri, uint slot) {
+// Write the keys of the mask's tiles (key: that of the box's first tile) from `slot` on; returns
+// the next slot.
+uint write_mask(uvec2 mask, uint key, uint slot) {
     for (int word = 0; word < 2; ++word) {
         uint bits = word == 0 ? mask.x : mask.y;
         while (bits != 0u) {
             int bit = findLSB(bits) + 32 * word;
             bits &= bits - 1u;
-            write_pair(slot++, key + uint((bit / MASK_SIDE) * n + bit % MASK_SIDE), tri);
+            write_word(slot++, key + uint((bit / MASK_SIDE) * n + bit % MASK_SIDE));
         }
     }
     return slot;

@@ -2,7 +2,8 @@
 // One invocation per triangle whose footprint is small in every direction (the host selects them
 // from a bound on their size): it places the corners once, then loops over a batch of directions,
 // testing each tile of the footprint's box exactly; one atomic reserves room for all the
-// triangle's entries of the batch, which are then written. Nothing is rasterised.
+// triangle's entries of the batch, written after one header (tile_common.glsl). Nothing is
+// rasterised.
 //
 // Why a compute dispatch: on a software rasteriser (llvmpipe) every vertex of a draw pays for
 // fetch, clipping and primitive assembly, and the vertex stage runs on one thread, while compute
@@ -59,10 +60,14 @@ void main() {
         box_corner[k] = uint(lo.x) | (uint(lo.y) << 16);
         total += uint(bitCount(masks[k].x) + bitCount(masks[k].y));
     }
-    uint slot = atomicAdd(appended, total);
-    for (int k = 0; k < dir_count; ++k) {
-        uint key = uint(((dir_base + k) * n + int(box_corner[k] >> 16)) * n + int(box_corner[k] & 0xFFFFu));
-        slot = write_mask(masks[k], key, t, slot);
+    if (total > 0u) {
+        // the batch's entries of this triangle: its header, then their keys
+        uint slot = atomicAdd(appended, total + 1u);
+        write_word(slot++, ENTRY_TRIANGLE | t);
+        for (int k = 0; k < dir_count; ++k) {
+            uint key = uint(((dir_base + k) * n + int(box_corner[k] >> 16)) * n + int(box_corner[k] & 0xFFFFu));
+            slot = write_mask(masks[k], key, slot);
+        }
     }
     if (any_wide) {
         for (int k = 0; k < dir_count; ++k) {

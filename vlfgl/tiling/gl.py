@@ -9,13 +9,15 @@ frames per instance; the rare covering triangles pull theirs from SSBOs). A foot
 tiles the triangle really overlaps. A triangle whose footprint is that small in *every* direction
 (most triangles of a dense mesh) skips the per-direction vertices altogether: one compute
 invocation of tile_in_compute.comp places its corners once and loops over a batch of
-directions, reserving room for all its entries with one atomic. All of them append (tile,
-triangle) pairs into a buffer sized from the expected pair count. The host reads the pairs back, re-runs the pass with
-a larger buffer if it overflowed, and buckets them into CSR lists.
+directions, reserving room for all its entries with one atomic. All of them append to one
+stream of 32-bit words, a triangle's header followed by the tile keys of its entries (one
+header a compute invocation's batch, one an entry from a fragment), in a buffer sized from the
+expected entry count. The host reads the stream back, re-runs the pass with a larger buffer if
+it overflowed, and buckets it into CSR lists.
 
 Buffers are created per pass and released at its end, except the dynamic state (corners of the
-dynamic meshes, uploaded once; poses, rewritten per update; the pair buffer, reused), which lives
-until the field is closed.
+dynamic meshes, uploaded once; poses, rewritten per update; the entry buffer, reused), which
+lives until the field is closed.
 """
 from __future__ import annotations
 
@@ -89,20 +91,49 @@ def _programs_for(ctx):
     return _programs[key]
 
 
-CSR_CHUNKS = 4   # at most this many threads bucket the pairs (each keeps a count per tile)
+CSR_CHUNKS = 4   # at most this many threads bucket the entries (each keeps a count per tile)
+ENTRY_TRIANGLE = np.uint32(0x80000000)   # tile_common.glsl: a header word, the triangle's id below
+TRIANGLE_MASK = np.uint32(0x7FFFFFFF)
 
 
 @nb.njit(parallel=True, cache=True)
-def _bucket_pairs(pairs, n_tiles, chunks, offsets, ids):
-    """Bucket (key, triangle) pairs by key: a counting sort, each of a few chunks of the pairs
-    counted and scattered by its own thread (a chunk's slots in a tile follow the earlier
-    chunks'), since on llvmpipe this pass took a third of a build."""
-    E = pairs.shape[0]
-    step = -(-E // chunks)
-    cursor = np.zeros((chunks, n_tiles), np.int64)
+def _count_stream(words, n_tiles, chunks, cursor, chunk_tri):
+    """First pass over the entry stream (headers and keys, tile_common.glsl), in a few chunks,
+    each counted by its own thread: per chunk, the entries of every tile and the triangle its
+    first keys belong to (the last header before it). Returns the number of entries, or -1 if a
+    key lies outside the grid or the stream does not start with a header."""
+    W = words.shape[0]
+    step = -(-W // chunks)
+    bad = 0
+    headers = 0
     for c in nb.prange(chunks):
-        for k in range(c * step, min(E, (c + 1) * step)):
-            cursor[c, pairs[k, 0]] += 1
+        a = c * step
+        b = min(W, (c + 1) * step)
+        k = a
+        while k > 0 and words[k] & ENTRY_TRIANGLE == 0:
+            k -= 1
+        chunk_tri[c] = np.int64(words[k] & TRIANGLE_MASK)
+        if words[k] & ENTRY_TRIANGLE == 0:
+            bad += 1
+        for k in range(a, b):
+            w = words[k]
+            if w & ENTRY_TRIANGLE:
+                headers += 1
+            elif w < n_tiles:
+                cursor[c, w] += 1
+            else:
+                bad += 1
+    if bad:
+        return -1
+    return W - headers
+
+
+@nb.njit(parallel=True, cache=True)
+def _scatter_stream(words, n_tiles, chunks, cursor, chunk_tri, offsets, ids):
+    """Second pass: a counting sort of the entries by tile (a chunk's slots in a tile follow the
+    earlier chunks'), each id the triangle of the last header before its key."""
+    W = words.shape[0]
+    step = -(-W // chunks)
     offsets[0] = 0
     for t in range(n_tiles):
         at = offsets[t]
@@ -112,10 +143,14 @@ def _bucket_pairs(pairs, n_tiles, chunks, offsets, ids):
             at += m
         offsets[t + 1] = at
     for c in nb.prange(chunks):
-        for k in range(c * step, min(E, (c + 1) * step)):
-            key = pairs[k, 0]
-            ids[cursor[c, key]] = pairs[k, 1]
-            cursor[c, key] += 1
+        tri = chunk_tri[c]
+        for k in range(c * step, min(W, (c + 1) * step)):
+            w = words[k]
+            if w & ENTRY_TRIANGLE:
+                tri = np.int64(w & TRIANGLE_MASK)
+            else:
+                ids[cursor[c, w]] = tri
+                cursor[c, w] += 1
 
 
 INSERTION_MAX = 16   # segments up to this long are insertion-sorted, longer ones quicksorted
@@ -142,24 +177,36 @@ def _sort_segments(offsets, ids):
             ids[y] = v
 
 
-def _pairs_to_csr(pairs, n_tiles, offsets, ids, ascending=True):
-    """(key, triangle) pairs -> CSR lists (offsets, ids), ids ascending within a tile if asked."""
-    # a chunk's per-tile cursors cost 8 bytes a tile: more chunks only where the pairs outnumber
-    # the tiles, so that the cursors never outweigh the pairs themselves (a sparse, huge grid)
-    chunks = max(1, min(nb.get_num_threads(), CSR_CHUNKS, len(pairs) // 65536, len(pairs) // max(n_tiles, 1)))
-    _bucket_pairs(pairs, n_tiles, chunks, offsets, ids)
+def stream_to_csr(words: np.ndarray, n_tiles: int, ascending: bool = True):
+    """The tiler's entry stream (uint32 headers and keys) -> CSR lists (offsets, ids), ids
+    ascending within a tile if asked (else in the stream's order)."""
+    # a chunk's per-tile counts cost 8 bytes a tile: more chunks only where the entries outnumber
+    # the tiles, so that the counts never outweigh the entries themselves (a sparse, huge grid)
+    chunks = max(1, min(nb.get_num_threads(), CSR_CHUNKS, len(words) // 65536, len(words) // max(n_tiles, 1)))
+    offsets = np.zeros(n_tiles + 1, np.int64)
+    if len(words) == 0:
+        return offsets, np.zeros(0, np.int32)
+    cursor = np.zeros((chunks, n_tiles), np.int64)
+    chunk_tri = np.empty(chunks, np.int64)
+    entries = _count_stream(words, n_tiles, chunks, cursor, chunk_tri)
+    if entries < 0:
+        raise RuntimeError("the GL tiler's entry stream is malformed (a key outside the grid, or no "
+                           "leading triangle header)")
+    ids = np.empty(entries, np.int32)
+    _scatter_stream(words, n_tiles, chunks, cursor, chunk_tri, offsets, ids)
     if ascending:
         _sort_segments(offsets, ids)
+    return offsets, ids
 
 
 @nb.njit(cache=True)
-def _expected_pairs_in(tris, basis, centre, origin, inv_size, n, dirs):
-    """Mean over the directions ``dirs`` of the expected number of tiles the triangles touch:
-    a convex shape dropped at a random offset on a grid of unit squares touches on average the
-    area of its Minkowski sum with a square, area + x-width + y-width + 1 (tile units)."""
-    total = 0.0
+def _expected_entries_in(tris, basis, centre, origin, inv_size, n, dirs, out):
+    """out[t]: the mean over the directions ``dirs`` of the expected number of tiles triangle t
+    touches: a convex shape dropped at a random offset on a grid of unit squares touches on
+    average the area of its Minkowski sum with a square, area + x-width + y-width + 1 (tiles)."""
     xs = np.empty(3)
     ys = np.empty(3)
+    out[:] = 0.0
     for l in dirs:
         for t in range(tris.shape[0]):
             for k in range(3):
@@ -167,19 +214,20 @@ def _expected_pairs_in(tris, basis, centre, origin, inv_size, n, dirs):
             area = 0.5 * abs((xs[1] - xs[0]) * (ys[2] - ys[0]) - (xs[2] - xs[0]) * (ys[1] - ys[0]))
             wx = max(xs[0], max(xs[1], xs[2])) - min(xs[0], min(xs[1], xs[2]))
             wy = max(ys[0], max(ys[1], ys[2])) - min(ys[0], min(ys[1], ys[2]))
-            total += min(area + wx + wy + 1.0, float(n * n))
-    return total / len(dirs)
+            out[t] += min(area + wx + wy + 1.0, float(n * n))
+    out /= len(dirs)
 
 
-def expected_pairs(tris: np.ndarray, frames: GridFrames, samples: int = 8) -> float:
-    """Expected (tile, triangle) pairs of a pass over all directions, from a few of them: within
-    a few percent on the bench scenes, so the pair buffer is sized once instead of guessed."""
+def expected_entries(tris: np.ndarray, frames: GridFrames, samples: int = 8) -> np.ndarray:
+    """(T,) expected entries of each triangle over all directions, from a few of them: within a
+    few percent on the bench scenes, so the entry buffer is sized once instead of guessed."""
     L = len(frames.basis)
+    out = np.zeros(len(tris))
     if len(tris) == 0:
-        return 0.0
+        return out
     dirs = np.unique(np.linspace(0, L - 1, min(samples, L)).astype(np.int64))
-    return L * _expected_pairs_in(tris, frames.basis, frames.centre, frames.origin, frames.inv_size,
-                                  frames.n, dirs)
+    _expected_entries_in(tris, frames.basis, frames.centre, frames.origin, frames.inv_size, frames.n, dirs, out)
+    return L * out
 
 
 def _with_context_current(method):
@@ -235,7 +283,7 @@ class GLTiler:
         buffers = self._upload(rel, pose_of)
         try:
             return self._tile_pass(buffers, poses, frames, diam, radius, progress, what,
-                                   expected_pairs(tris, frames), ascending=ascending)
+                                   expected_entries(tris, frames), ascending=ascending)
         finally:
             for b in buffers.values():
                 b.release()
@@ -269,7 +317,7 @@ class GLTiler:
         # sized afresh each update: movers that spread out need more room than the last pass had
         # (sizing from the last count alone re-ran about one update in eight of 8 random movers)
         return self._tile_pass(dyn["buffers"], poses32, frames, diam, radius, False, "dynamic",
-                               expected_pairs(world, frames), pool=dyn["pool"])
+                               expected_entries(world, frames), pool=dyn["pool"])
 
     @_with_context_current
     def release_dynamic(self):
@@ -349,9 +397,15 @@ class GLTiler:
         rows_used = -(-min(per_draw, L) // cols)
         atlas = (cols * n, rows_used * n)
 
-        # room for the pairs: the expected count with a margin for the slack, and at least the last
-        # pass's count in this pool; an overflow is still caught and re-run below
-        guess = max(1.2 * expected, 1.1 * pool.last_appended)
+        # room for the entry stream, in words: the expected entries with a margin for the slack,
+        # plus their headers (one per compute triangle and dispatch, one per entry of the
+        # rasterised triangles), and at least the last pass's count in this pool; an overflow is
+        # still caught and re-run below
+        batches = [(base, min(per_draw, L - base)) for base in range(0, L, per_draw)]
+        dispatches = sum(-(-count // self.batch_directions) for _, count in batches)
+        guess = (1.2 * float(expected.sum()) + len(sel_compute) * dispatches
+                 + 1.2 * float(expected[~in_compute].sum()))
+        guess = max(guess, 1.1 * pool.last_appended)
         capacity = int(self.initial_capacity or max(1 << 16, guess))
         # padded by a batch, so that every batch's uniform range is a whole block
         frames_buf = pool.buffer("frames", block.tobytes() + bytes(self.batch_directions * FRAME_BYTES))
@@ -364,7 +418,6 @@ class GLTiler:
         vaos = pool.vertex_arrays(self.programs, buffers["corners"], buffers["pose_of"], frames_buf, sel_p)
         # one indexed, instanced draw of the points per batch of directions (base instance: the
         # batch's first direction, so the per-instance frames start there)
-        batches = [(base, min(per_draw, L - base)) for base in range(0, L, per_draw)]
         commands = pool.buffer("commands", np.array([[len(sel_points), count, 0, 0, base] for base, count in batches],
                                                     np.uint32).tobytes())
         bar = None
@@ -374,14 +427,14 @@ class GLTiler:
 
                 bar = tqdm(total=L, desc=f"gl tiling ({what})", unit="dir", leave=False)
             while True:
-                pairs_buf = pool.buffer("pairs", reserve=capacity * 8)
+                entries_buf = pool.buffer("entries", reserve=capacity * 4)
                 counter.write(np.zeros(1, np.uint32).tobytes())
                 buffers["corners"].bind_to_storage_buffer(0)
                 frames_buf.bind_to_storage_buffer(1)
                 poses_buf.bind_to_storage_buffer(2)
                 buffers["pose_of"].bind_to_storage_buffer(3)
                 counter.bind_to_storage_buffer(5)
-                pairs_buf.bind_to_storage_buffer(6)
+                entries_buf.bind_to_storage_buffer(6)
                 fbo.use()
                 ctx.viewport = (0, 0) + atlas
                 ctx.enable_only(moderngl.PROGRAM_POINT_SIZE)   # the vertex stage sizes points
@@ -411,24 +464,24 @@ class GLTiler:
                 if bar is not None:
                     bar.reset()
             t1 = time.perf_counter()
-            raw = np.empty((appended, 2), np.uint32)
-            pairs_buf.read_into(raw, size=appended * 8)
+            words = np.empty(appended, np.uint32)
+            entries_buf.read_into(words, size=appended * 4)
             t_read = time.perf_counter()
-            offsets = np.empty(n_tiles + 1, np.int64)
-            ids = np.empty(appended, np.int32)
-            _pairs_to_csr(raw, n_tiles, offsets, ids, ascending)
+            offsets, ids = stream_to_csr(words, n_tiles, ascending)
+            del words
             t2 = time.perf_counter()
         finally:
             if bar is not None:
                 bar.close()
         pool.last_appended = appended
-        self.last = {"what": what, "triangles": T, "directions": L, "entries": appended,
+        self.last = {"what": what, "triangles": T, "directions": L, "entries": int(len(ids)),
+                     "stream_words": appended,
                      "vertex_tiles": self.vertex_tiles,
                      "compute_triangles": int(len(sel_compute)), "point_triangles": int(len(sel_points)),
                      "covering_triangles": int(len(sel_tris)),
                      "raster_seconds": t1 - t0, "readback_seconds": t_read - t1, "csr_seconds": t2 - t_read,
                      "tri_dirs_per_second": T * L / (t1 - t0) if t1 > t0 else None,
-                     "capacity": capacity}
+                     "capacity_words": capacity}
         return offsets, ids
 
     def _dispatch_in_compute(self, selected, n_triangles, frames_buf, base, count):
