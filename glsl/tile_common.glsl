@@ -9,12 +9,20 @@ struct DirectionFrame {
     vec4 slack;   // x, y: widening of every tile in tile units, covering float32 error;
                   // z: the direction's index (int bits; read as an attribute by tile_points.vert)
 };
+layout(std430, binding = 0) readonly buffer Corners { float corners[]; };   // 9 per triangle
 layout(std430, binding = 2) readonly buffer Poses { mat4 poses[]; };
+layout(std430, binding = 3) readonly buffer PoseOf { uint pose_of[]; };
 
 uniform int n;            // tiles per side
 uniform int dir_base;     // first direction of this draw: direction d owns atlas cell d - dir_base
 uniform int atlas_cols;   // directions per atlas row
 uniform vec2 atlas_px;    // atlas size in pixels (one pixel per tile)
+
+// corner k of triangle t, placed by its mesh's pose (poses[pose_of[t]])
+vec3 placed_corner(uint t, int k, mat4 pose) {
+    uint b = 9u * t + 3u * uint(k);
+    return (pose * vec4(corners[b], corners[b + 1u], corners[b + 2u], 1.0)).xyz;
+}
 
 vec2 to_tile(DirectionFrame f, vec3 p) {
     return (vec2(dot(f.e1.xyz, p), dot(f.e2.xyz, p)) - f.grid.xy) * f.grid.zw;

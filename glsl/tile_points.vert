@@ -1,26 +1,16 @@
 #version 450
-// One point sprite per (triangle, direction): a square of whole tiles that holds the projected
-// triangle's widened bounding box; footprints wider than the largest point go to
-// tile_triangles.vert instead (the host sorts triangles between the two).
-// Footprints of at most `vertex_tiles` x `vertex_tiles` tiles are resolved here instead, with the
-// same exact test and append as the fragment stage, and the point is dropped: on a software
-// rasteriser (llvmpipe) setting up a point costs far more than testing a few tiles. 0 disables
-// this, sending every footprint through the rasteriser.
-//
-// The triangle (one vertex of an indexed draw: gl_VertexID is its id) and the direction (one
-// instance) arrive as vertex attributes rather than pulled from storage buffers: llvmpipe fetches
-// attributes in bulk, while every storage-buffer read is a per-lane gather (the pass ran ~25% faster).
+// One point sprite per (triangle, direction) that tile_in_compute.comp listed as too wide for a
+// mask: a square of whole tiles that holds the projected triangle's widened bounding box, drawn
+// by the batch's indirect command whose count the compute pass wrote. Footprints of at most
+// `vertex_tiles` x `vertex_tiles` tiles are resolved here instead, with the same exact test and
+// append as the fragment stage, and the point is dropped: on a software rasteriser (llvmpipe)
+// setting up a point costs far more than testing a few tiles. 0 disables this, sending every
+// footprint through the rasteriser.
 #pragma include "tile_common.glsl"
 
-in vec3 corner0;      // the triangle's corners in its mesh's frame
-in vec3 corner1;
-in vec3 corner2;
-in uint pose_index;   // its mesh's pose
-in vec4 frame_e1;     // the direction's DirectionFrame, one per instance
-in vec4 frame_e2;
-in vec4 frame_grid;
-in vec2 frame_slack;
-in int frame_dir;
+layout(std430, binding = 1) readonly buffer Frames { DirectionFrame frames[]; };
+layout(std430, binding = 8) readonly buffer Wide { uvec2 wide[]; };   // (triangle, direction)
+uniform uint wide_capacity;   // items past it were never written (the host re-runs the pass)
 
 flat out vec2 pa;
 flat out vec2 pb;
@@ -31,23 +21,32 @@ flat out int dir;
 
 uniform int vertex_tiles;
 
+void drop() {
+    gl_Position = vec4(2.0, 2.0, 2.0, 1.0);   // outside the clip volume: no fragments
+    gl_PointSize = 1.0;
+}
+
 void main() {
-    uint t = uint(gl_VertexID);
-    dir = frame_dir;
-    DirectionFrame f = DirectionFrame(frame_e1, frame_e2, frame_grid, vec4(frame_slack, 0.0, 0.0));
-    mat4 pose = poses[pose_index];
-    pa = to_tile(f, (pose * vec4(corner0, 1.0)).xyz);
-    pb = to_tile(f, (pose * vec4(corner1, 1.0)).xyz);
-    pc = to_tile(f, (pose * vec4(corner2, 1.0)).xyz);
-    slack = frame_slack;
+    if (uint(gl_VertexID) >= wide_capacity) {
+        drop();
+        return;
+    }
+    uvec2 item = wide[gl_VertexID];
+    uint t = item.x;
+    dir = int(item.y);
+    DirectionFrame f = frames[dir];
+    mat4 pose = poses[pose_of[t]];
+    pa = to_tile(f, placed_corner(t, 0, pose));
+    pb = to_tile(f, placed_corner(t, 1, pose));
+    pc = to_tile(f, placed_corner(t, 2, pose));
+    slack = f.slack.xy;
     tri_id = t;
     vec2 lo, hi;
     tile_box(pa, pb, pc, slack, lo, hi);
     float side = max(hi.x - lo.x, hi.y - lo.y) + 1.0;
     if (side <= float(vertex_tiles) || any(lessThan(hi, lo))) {   // (an empty box: beside the grid)
         append_overlapped(dir, lo, hi, pa, pb, pc, slack, t);
-        gl_Position = vec4(2.0, 2.0, 2.0, 1.0);   // outside the clip volume: no fragments
-        gl_PointSize = 1.0;
+        drop();
         return;
     }
     // keep the square inside the direction's n x n cell of the atlas: a point is clipped by its

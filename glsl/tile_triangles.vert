@@ -6,16 +6,8 @@
 #pragma include "tile_common.glsl"
 
 // vertex pulling: the three vertices of a covering triangle each need all three corners
-layout(std430, binding = 0) readonly buffer Corners { float corners[]; };   // 9 per triangle
 layout(std430, binding = 1) readonly buffer Frames { DirectionFrame frames[]; };
-layout(std430, binding = 3) readonly buffer PoseOf { uint pose_of[]; };
 layout(std430, binding = 4) readonly buffer Selected { uint selected[]; };
-
-vec3 corner(uint t, int k) {
-    uint b = 9u * t + 3u * uint(k);
-    vec4 p = vec4(corners[b], corners[b + 1u], corners[b + 2u], 1.0);
-    return (poses[pose_of[t]] * p).xyz;
-}
 
 flat out vec2 pa;
 flat out vec2 pb;
@@ -30,9 +22,10 @@ void main() {
     int local_dir = gl_InstanceID;
     dir = dir_base + local_dir;
     DirectionFrame f = frames[dir];
-    pa = to_tile(f, corner(t, 0));
-    pb = to_tile(f, corner(t, 1));
-    pc = to_tile(f, corner(t, 2));
+    mat4 pose = poses[pose_of[t]];
+    pa = to_tile(f, placed_corner(t, 0, pose));
+    pb = to_tile(f, placed_corner(t, 1, pose));
+    pc = to_tile(f, placed_corner(t, 2, pose));
     slack = f.slack.xy;
     tri_id = t;
     vec2 lo, hi;

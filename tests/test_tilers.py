@@ -333,6 +333,23 @@ def test_covering_triangle_path_gives_identical_lists():
     _assert_same_static(cpu, gl, "max_point_side=2")
 
 
+def test_wide_footprint_list_overflow_reruns_with_identical_lists(monkeypatch):
+    """Footprints too wide for the compute pass's masks are listed for the point draw; a list
+    that starts too short (4 items) must be caught and the pass re-run, never truncated."""
+    skip_unless_gl()
+    from vlfgl.tiling import gl as gl_tiling
+
+    monkeypatch.setattr(gl_tiling, "WIDE_MAX", 4)
+    scene = _field_scene("procedural")
+    scene.add(soup(30, 28, size=0.5, scale=3.0))     # big triangles: wide footprints
+    cpu = vlfgl.VisibilityField(scene, level=2, resolution=32, backend="cpu")
+    gl = vlfgl.VisibilityField(scene, level=2, resolution=32, backend="gl")
+    last = gl._tiler.last
+    assert last["point_footprints"] > 4, f"too few wide footprints to overflow the list: {last}"
+    assert gl._tiler.reruns >= 1, "a 4-item list of wide footprints must overflow and re-run"
+    _assert_same_static(cpu, gl, "WIDE_MAX=4")
+
+
 @pytest.mark.parametrize("backend", ["cpu", "gl"])
 def test_entry_cover_holds_every_point_of_its_triangle(backend):
     """Each static entry's 4 x 4 sub-cell cover (lists.py) must contain the sub-cell of every

@@ -165,8 +165,8 @@ def describe(path: str | None = None) -> dict:
         "conservative_coverage": coverage_strategy(ctx),
         "GL_NV_conservative_raster": "GL_NV_conservative_raster" in ext,
         "capabilities_used": ["SSBO", "atomicAdd in compute, vertex and fragment shaders",
-                              "per-instance vertex attributes with a base instance (indirect draw)",
-                              "vertex pulling (covering triangles)", "instancing over directions",
+                              "indirect draw whose count a compute shader writes (wide footprints)",
+                              "vertex pulling", "instancing over directions (covering triangles)",
                               "framebuffer without attachments", "program point size",
                               "compute shader with a uniform block of direction frames "
                               "(triangles small in every direction)"],

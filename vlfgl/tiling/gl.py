@@ -1,15 +1,15 @@
 """Backend "gl": tile lists by GPU rasterisation (moderngl, headless EGL or OSMesa).
 
 Every direction owns an n x n cell of one atlas framebuffer without attachments (one pixel a
-tile); a draw instanced over directions projects each triangle's corners in the vertex stage
-(fed as vertex attributes: an indexed draw over the selected triangles, with the direction
-frames per instance; the rare covering triangles pull theirs from SSBOs). A footprint of at most
-8x8 tiles (VERTEX_TILES) is tested there directly; a larger one is covered by a point sprite
-(or, when wider than the largest point, a covering triangle) and the fragment stage keeps the
-tiles the triangle really overlaps. A triangle whose footprint is that small in *every* direction
-(most triangles of a dense mesh) skips the per-direction vertices altogether: one compute
-invocation of tile_in_compute.comp places its corners once and loops over a batch of
-directions, reserving room for all its entries with one atomic. All of them append to one
+tile). Every triangle a point sprite can cover in every direction (nearly all of them) goes
+through one compute invocation of tile_in_compute.comp per batch of directions: it places its
+corners once and loops over the batch; a footprint of at most 8x8 tiles (VERTEX_TILES, the
+masks' limit) is tested there tile by tile and its entries written after one atomic, while a
+wider one is listed for the rasteriser. The listed (triangle, direction) footprints are drawn as
+point sprites by an indirect draw whose count the compute pass wrote (tile_points.vert, which
+still resolves footprints up to vertex_tiles itself), and the fragment stage keeps the tiles the
+triangle really overlaps; triangles too large for a point get one covering triangle per
+direction (tile_triangles.vert). All of them append to one
 stream of 32-bit words, a triangle's header followed by the tile keys of its entries (one
 header a compute invocation's batch, one an entry from a fragment), in a buffer sized from the
 expected entry count. The host reads the stream back, re-runs the pass with a larger buffer if
@@ -45,6 +45,8 @@ VERTEX_TILES = 8
 MASK_SIDE = 8              # tile_common.glsl: a compute invocation keeps a box's tiles in 64 bits
 COMPUTE_GROUP = 64         # tile_in_compute.comp's local size
 MAX_GROUPS = 65535         # work groups along one dimension of a dispatch (the GL minimum)
+WIDE_MAX = 1 << 24         # (triangle, direction) items the list of wide footprints starts with at most
+WIDE_COMMAND_STRIDE = 256  # bytes between batches' indirect commands (a storage-buffer offset alignment)
 
 
 def _glsl_dir() -> Path:
@@ -67,12 +69,11 @@ def load_shader(name: str) -> str:
 def coverage_strategy(ctx, vertex_tiles: int | None = None) -> str:
     nv = "GL_NV_conservative_raster" in ctx.extensions
     k = VERTEX_TILES if vertex_tiles is None else vertex_tiles
-    return (f"built by hand: footprints of up to {k}x{k} tiles tested exactly without rasterising "
-            f"(one compute invocation per triangle over a batch of directions where the triangle "
-            f"is at most {min(k, MASK_SIDE)}x{min(k, MASK_SIDE)} in all of them, else in the vertex "
-            "stage); "
-            "larger ones rasterised as point sprites (or covering triangles) over the tile box, "
-            "each fragment kept by an exact triangle/square overlap test"
+    m = min(k, MASK_SIDE)
+    return (f"built by hand: a compute pass places each triangle's corners once per batch of "
+            f"directions and tests footprints of up to {m}x{m} tiles exactly; wider ones are "
+            "listed and drawn as point sprites (or covering triangles, when wider than the largest "
+            "point) over the tile box, each fragment kept by an exact triangle/square overlap test"
             + (" (GL_NV_conservative_raster present, not needed)" if nv else ""))
 
 
@@ -384,12 +385,14 @@ class GLTiler:
         block = self._frames_block(frames, radius)
         # widest footprint of each triangle over all directions, in tiles
         side = diam * float(frames.inv_size.max()) + 2.0 * float(block[:, 3, :2].max()) + 2.0
-        # small in every direction: the compute dispatch (its masks hold at most 8x8 tiles)
-        in_compute = side <= min(self.vertex_tiles, MASK_SIDE)
-        small = (side <= self.max_point_side) & ~in_compute
+        # a point sprite can cover it in every direction: the compute dispatch, which resolves
+        # the footprints of up to mask_tiles a side (its masks hold at most 8x8) and lists the
+        # wider ones for the points' draw; the others (huge triangles) get covering triangles
+        mask_tiles = min(self.vertex_tiles, MASK_SIDE)
+        in_compute = side <= self.max_point_side
+        may_list = in_compute & (side > mask_tiles)      # may have a footprint too wide for a mask
         sel_compute = np.flatnonzero(in_compute).astype(np.uint32)
-        sel_points = np.flatnonzero(small).astype(np.uint32)
-        sel_tris = np.flatnonzero(~small & ~in_compute).astype(np.uint32)
+        sel_tris = np.flatnonzero(~in_compute).astype(np.uint32)
 
         cols = max(1, min(L, MAX_ATLAS // n))
         rows = max(1, min(-(-L // cols), MAX_ATLAS // n))
@@ -404,22 +407,26 @@ class GLTiler:
         batches = [(base, min(per_draw, L - base)) for base in range(0, L, per_draw)]
         dispatches = sum(-(-count // self.batch_directions) for _, count in batches)
         guess = (1.2 * float(expected.sum()) + len(sel_compute) * dispatches
-                 + 1.2 * float(expected[~in_compute].sum()))
+                 + 1.2 * float(expected[may_list | ~in_compute].sum()))
         guess = max(guess, 1.1 * pool.last_appended)
         capacity = int(self.initial_capacity or max(1 << 16, guess))
         # padded by a batch, so that every batch's uniform range is a whole block
         frames_buf = pool.buffer("frames", block.tobytes() + bytes(self.batch_directions * FRAME_BYTES))
         poses_buf = pool.buffer("poses", poses32.tobytes())
-        sel_p = pool.buffer("points", sel_points.tobytes())
         sel_t = pool.buffer("triangles", sel_tris.tobytes())
         sel_c = pool.buffer("in_compute", sel_compute.tobytes())
         counter = pool.buffer("counter", reserve=4)
         fbo = pool.framebuffer(atlas)
-        vaos = pool.vertex_arrays(self.programs, buffers["corners"], buffers["pose_of"], frames_buf, sel_p)
-        # one indexed, instanced draw of the points per batch of directions (base instance: the
-        # batch's first direction, so the per-instance frames start there)
-        commands = pool.buffer("commands", np.array([[len(sel_points), count, 0, 0, base] for base, count in batches],
-                                                    np.uint32).tobytes())
+        vaos = pool.vertex_arrays(self.programs)
+        # the list of wide footprints holds one batch's at a time: at most every listable
+        # triangle in every direction of the batch (capped; an overflow re-runs with room)
+        listed_max = int(np.count_nonzero(may_list)) * min(per_draw, L)
+        wide_capacity = max(1, min(listed_max, WIDE_MAX))
+        # per batch an indirect draw command (count, instances, first, base instance) whose count
+        # the compute pass raises; one per WIDE_COMMAND_STRIDE bytes (storage-buffer offsets
+        # must be aligned)
+        commands_init = np.zeros((len(batches), WIDE_COMMAND_STRIDE // 4), np.uint32)
+        commands_init[:, 1] = 1
         bar = None
         try:
             if progress:
@@ -428,6 +435,8 @@ class GLTiler:
                 bar = tqdm(total=L, desc=f"gl tiling ({what})", unit="dir", leave=False)
             while True:
                 entries_buf = pool.buffer("entries", reserve=capacity * 4)
+                wide_buf = pool.buffer("wide", reserve=wide_capacity * 8)
+                commands = pool.buffer("commands", commands_init.tobytes())
                 counter.write(np.zeros(1, np.uint32).tobytes())
                 buffers["corners"].bind_to_storage_buffer(0)
                 frames_buf.bind_to_storage_buffer(1)
@@ -435,19 +444,25 @@ class GLTiler:
                 buffers["pose_of"].bind_to_storage_buffer(3)
                 counter.bind_to_storage_buffer(5)
                 entries_buf.bind_to_storage_buffer(6)
+                wide_buf.bind_to_storage_buffer(8)
                 fbo.use()
                 ctx.viewport = (0, 0) + atlas
                 ctx.enable_only(moderngl.PROGRAM_POINT_SIZE)   # the vertex stage sizes points
                 for p in self.programs.values():
                     _set_uniforms(p, n=n, atlas_cols=cols, atlas_px=atlas, capacity=capacity,
-                                  vertex_tiles=self.vertex_tiles)
+                                  vertex_tiles=self.vertex_tiles, mask_tiles=mask_tiles,
+                                  wide_capacity=wide_capacity)
                 for batch, (base, count) in enumerate(batches):
                     if len(sel_compute):
+                        commands.bind_to_storage_buffer(7, offset=batch * WIDE_COMMAND_STRIDE, size=16)
                         self._dispatch_in_compute(sel_c, len(sel_compute), frames_buf, base, count)
                     for p in self.programs.values():
                         _set_uniforms(p, dir_base=base)
-                    if len(sel_points):
-                        vaos["points"].render_indirect(commands, moderngl.POINTS, count=1, first=batch)
+                    if may_list.any():
+                        # the list and its count, written by the dispatch, feed this draw
+                        ctx.memory_barrier()
+                        vaos["points"].render_indirect(commands, moderngl.POINTS, count=1,
+                                                       first=batch * WIDE_COMMAND_STRIDE // 16)
                     if len(sel_tris):
                         sel_t.bind_to_storage_buffer(4)
                         vaos["triangles"].render(moderngl.TRIANGLES, vertices=3 * len(sel_tris), instances=count)
@@ -456,11 +471,13 @@ class GLTiler:
                         bar.update(count)
                 ctx.memory_barrier()
                 appended = int(np.frombuffer(counter.read(), np.uint32)[0])
-                if appended <= capacity:
+                listed = int(np.frombuffer(commands.read(), np.uint32).reshape(len(batches), -1)[:, 0].max())
+                if appended <= capacity and listed <= wide_capacity:
                     break
-                # overflow: the counter kept counting past the end; re-run with room for all
+                # overflow: the counters kept counting past the ends; re-run with room for all
                 self.reruns += 1
-                capacity = int(appended * 1.05) + 1024
+                capacity = max(capacity, int(appended * 1.05) + 1024)
+                wide_capacity = max(wide_capacity, int(listed * 1.05) + 1024)
                 if bar is not None:
                     bar.reset()
             t1 = time.perf_counter()
@@ -477,7 +494,7 @@ class GLTiler:
         self.last = {"what": what, "triangles": T, "directions": L, "entries": int(len(ids)),
                      "stream_words": appended,
                      "vertex_tiles": self.vertex_tiles,
-                     "compute_triangles": int(len(sel_compute)), "point_triangles": int(len(sel_points)),
+                     "compute_triangles": int(len(sel_compute)), "point_footprints": listed,
                      "covering_triangles": int(len(sel_tris)),
                      "raster_seconds": t1 - t0, "readback_seconds": t_read - t1, "csr_seconds": t2 - t_read,
                      "tri_dirs_per_second": T * L / (t1 - t0) if t1 > t0 else None,
@@ -509,7 +526,6 @@ class _Pool:
         self.buffers = {}
         self.fbo = None
         self.vaos = None
-        self.vaos_key = ()
         self.last_appended = 0
 
     def buffer(self, name, data: bytes | None = None, reserve: int = 0):
@@ -532,30 +548,17 @@ class _Pool:
             self.fbo = self.ctx.empty_framebuffer(size)
         return self.fbo
 
-    def vertex_arrays(self, programs, corners, pose_of, frames, selected):
-        """The points' vertex array reads these buffers (rebuilt when one of them was replaced);
-        the covering triangles' pulls everything from SSBOs."""
-        key = (corners, pose_of, frames, selected)   # objects: GL names are reused
-        if self.vaos is None or any(a is not b for a, b in zip(self.vaos_key, key)):
-            self.release_vertex_arrays()
-            self.vaos = {
-                "points": self.ctx.vertex_array(
-                    programs["points"],
-                    [(corners, "3f 3f 3f", "corner0", "corner1", "corner2"),
-                     (pose_of, "1u", "pose_index"),
-                     (frames, "4f 4f 4f 2f 1i 4x/i", "frame_e1", "frame_e2", "frame_grid", "frame_slack",
-                      "frame_dir")],
-                    index_buffer=selected, index_element_size=4),
-                "triangles": self.ctx.vertex_array(programs["triangles"], []),
-            }
-            self.vaos_key = key
+    def vertex_arrays(self, programs):
+        """Both draws pull everything from storage buffers: vertex arrays without attributes."""
+        if self.vaos is None:
+            self.vaos = {"points": self.ctx.vertex_array(programs["points"], []),
+                         "triangles": self.ctx.vertex_array(programs["triangles"], [])}
         return self.vaos
 
     def release_vertex_arrays(self):
         for v in (self.vaos or {}).values():
             v.release()
         self.vaos = None
-        self.vaos_key = ()
 
     def release(self):
         for b in self.buffers.values():
