@@ -6,8 +6,7 @@ struct DirectionFrame {
     vec4 e1;      // xyz: first axis of the direction's tile plane
     vec4 e2;      // xyz: second axis
     vec4 grid;    // u0, w0 (corner of tile (0,0)), tiles per world unit along e1, e2
-    vec4 slack;   // x, y: widening of every tile in tile units, covering float32 error;
-                  // z: the direction's index (int bits; read as an attribute by tile_points.vert)
+    vec4 slack;   // x, y: widening of every tile in tile units, covering float32 error
 };
 layout(std430, binding = 0) readonly buffer Corners { float corners[]; };   // 9 per triangle
 layout(std430, binding = 2) readonly buffer Poses { mat4 poses[]; };

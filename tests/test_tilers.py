@@ -333,6 +333,45 @@ def test_covering_triangle_path_gives_identical_lists():
     _assert_same_static(cpu, gl, "max_point_side=2")
 
 
+def test_entry_stream_to_csr():
+    """The GL tiler's stream: a triangle's header (top bit | id), then its tile keys. Keys are
+    bucketed by tile, each with the triangle of the last header before it (also across the
+    chunks the parse splits the stream into); a stream with a key outside the grid or without a
+    leading header is refused."""
+    from vlfgl.tiling.gl import ENTRY_TRIANGLE, stream_to_csr
+
+    rng = np.random.default_rng(5)
+    n_tiles = 50
+    words, pairs = [], []
+    # long runs first, so that every split into 2-4 chunks cuts one: a chunk then starts with
+    # keys whose triangle only the last header before the cut names
+    for tri, run in ((60001, 50000), (60002, 90000), (60003, 30000), (60004, 70000)):
+        keys = rng.integers(0, n_tiles, run)
+        words += [int(ENTRY_TRIANGLE) | tri] + [int(k) for k in keys]
+        pairs += [(int(k), tri) for k in keys]
+    for tri in rng.permutation(50000)[:40000]:
+        keys = rng.choice(n_tiles, rng.integers(1, 6), replace=False)
+        words += [int(ENTRY_TRIANGLE) | int(tri)] + [int(k) for k in keys]
+        pairs += [(int(k), int(tri)) for k in keys]
+    words = np.array(words, np.uint32)      # > 2 x 65536 words: parsed in chunks by two threads
+    assert len(words) > 2 * 65536
+    for chunks in (2, 3, 4):
+        assert not words[-(-len(words) // chunks)] & ENTRY_TRIANGLE, "a chunk would start at a header"
+    offsets, ids = stream_to_csr(words, n_tiles, ascending=True)
+    want = sorted(pairs)
+    assert offsets[-1] == len(want) == len(ids)
+    got = [(t, int(i)) for t in range(n_tiles) for i in ids[offsets[t]:offsets[t + 1]]]
+    assert got == want
+    unsorted_offsets, unsorted_ids = stream_to_csr(words, n_tiles, ascending=False)
+    assert np.array_equal(unsorted_offsets, offsets)
+    for t in range(n_tiles):
+        assert sorted(unsorted_ids[offsets[t]:offsets[t + 1]]) == list(ids[offsets[t]:offsets[t + 1]])
+    with pytest.raises(RuntimeError, match="malformed"):
+        stream_to_csr(np.array([int(ENTRY_TRIANGLE) | 1, 3, n_tiles], np.uint32), n_tiles)
+    with pytest.raises(RuntimeError, match="malformed"):
+        stream_to_csr(np.array([3, int(ENTRY_TRIANGLE) | 1, 4], np.uint32), n_tiles)
+
+
 def test_wide_footprint_list_overflow_reruns_with_identical_lists(monkeypatch):
     """Footprints too wide for the compute pass's masks are listed for the point draw; a list
     that starts too short (4 items) must be caught and the pass re-run, never truncated."""

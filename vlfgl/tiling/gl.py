@@ -357,7 +357,6 @@ class GLTiler:
         # as the scene's radius, scaled by tiles per world unit
         slack = SLACK_MIN + 64.0 * F32_ERROR * (radius + np.abs(frames.origin)) * frames.inv_size
         block[:, 3, :2] = slack
-        block.view(np.int32)[:, 3, 2] = np.arange(L)      # the direction's index, an int attribute
         return block
 
     def _tile_pass(self, buffers, poses32, frames, diam, radius, progress, what, expected, pool=None,
