@@ -61,6 +61,16 @@ def _slab(p0, dp, lo, hi, ta, tb):
 
 
 @nb.njit(cache=True, inline="always")
+def _border_t(border, p0, dp, inv_dp):
+    """The t at which p0 + t dp reaches ``border``: inf when dp is 0, and 0 when p0 is on it
+    already (not 0 x inf = NaN, for a subnormal dp whose reciprocal overflows)."""
+    if dp == 0.0:
+        return np.inf
+    gap = border - p0
+    return gap * inv_dp if gap != 0.0 else 0.0
+
+
+@nb.njit(cache=True, inline="always")
 def _box_window(o, d, inv_d, box, ta, tb):
     """Does o + t d, t in [ta, tb], meet the box? (Slabs with 1/d; a zero component tests the
     origin against that slab; t may round by an ulp or so, hence the T_SLACK margin.)
@@ -161,8 +171,8 @@ def _walk(o, d, shear, l, basis, centre, origin, inv_size, depth, n,
                     break
             t_cur = t_next
         # where the ray leaves column i and row j (never, moving parallel to them)
-        t_x = (i + (dx > 0.0) - x0) * inv_dx if dx != 0.0 else np.inf
-        t_y = (j + (dy > 0.0) - y0) * inv_dy if dy != 0.0 else np.inf
+        t_x = _border_t(i + (dx > 0.0), x0, dx, inv_dx)
+        t_y = _border_t(j + (dy > 0.0), y0, dy, inv_dy)
         c0 = max(ta, t_cur - pad_t)
         c1 = min(min(tb, best_t), min(t_x, t_y) + pad_t)
         if not c0 <= c1:
