@@ -9,6 +9,7 @@ struct DirectionFrame {
     vec4 slack;   // x, y: widening of every tile in tile units, covering float32 error
 };
 layout(std430, binding = 0) readonly buffer Corners { float corners[]; };   // 9 per triangle
+layout(std430, binding = 1) readonly buffer Frames { DirectionFrame frames[]; };
 layout(std430, binding = 2) readonly buffer Poses { mat4 poses[]; };
 layout(std430, binding = 3) readonly buffer PoseOf { uint pose_of[]; };
 
@@ -25,6 +26,14 @@ vec3 placed_corner(uint t, int k, mat4 pose) {
 
 vec2 to_tile(DirectionFrame f, vec3 p) {
     return (vec2(dot(f.e1.xyz, p), dot(f.e2.xyz, p)) - f.grid.xy) * f.grid.zw;
+}
+
+// triangle t's corners in the tile coordinates of frame f (the per-vertex draws' placement)
+void project_triangle(uint t, DirectionFrame f, out vec2 a, out vec2 b, out vec2 c) {
+    mat4 pose = poses[pose_of[t]];
+    a = to_tile(f, placed_corner(t, 0, pose));
+    b = to_tile(f, placed_corner(t, 1, pose));
+    c = to_tile(f, placed_corner(t, 2, pose));
 }
 
 // The tiles of the triangle's bounding box widened by slack, cut to the grid: corners lo and hi

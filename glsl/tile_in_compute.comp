@@ -45,6 +45,7 @@ void main() {
     uvec2 masks[BATCH_DIRECTIONS];
     uint box_corner[BATCH_DIRECTIONS];
     uint total = 0u;
+    int mask_limit = min(mask_tiles, MASK_SIDE);   // a mask never holds more than 8x8 tiles
     for (int k = 0; k < dir_count; ++k) {
         DirectionFrame f = batch_frames[k];
         vec2 pa = to_tile(f, w0);
@@ -52,7 +53,7 @@ void main() {
         vec2 pc = to_tile(f, w2);
         vec2 lo, hi;
         tile_box(pa, pb, pc, f.slack.xy, lo, hi);
-        if (any(greaterThanEqual(hi - lo, vec2(mask_tiles))) && all(lessThanEqual(lo, hi))) {
+        if (any(greaterThanEqual(hi - lo, vec2(mask_limit))) && all(lessThanEqual(lo, hi))) {
             // too wide for a mask here: listed for the rasteriser
             uint w = atomicAdd(wide_count, 1u);
             if (w < wide_capacity) wide[w] = uvec2(t, uint(dir_base + k));

@@ -8,7 +8,6 @@
 // footprint through the rasteriser.
 #pragma include "tile_common.glsl"
 
-layout(std430, binding = 1) readonly buffer Frames { DirectionFrame frames[]; };
 layout(std430, binding = 8) readonly buffer Wide { uvec2 wide[]; };   // (triangle, direction)
 uniform uint wide_capacity;   // items past it were never written (the host re-runs the pass)
 
@@ -35,10 +34,7 @@ void main() {
     uint t = item.x;
     dir = int(item.y);
     DirectionFrame f = frames[dir];
-    mat4 pose = poses[pose_of[t]];
-    pa = to_tile(f, placed_corner(t, 0, pose));
-    pb = to_tile(f, placed_corner(t, 1, pose));
-    pc = to_tile(f, placed_corner(t, 2, pose));
+    project_triangle(t, f, pa, pb, pc);
     slack = f.slack.xy;
     tri_id = t;
     vec2 lo, hi;

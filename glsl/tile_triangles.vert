@@ -6,7 +6,6 @@
 #pragma include "tile_common.glsl"
 
 // vertex pulling: the three vertices of a covering triangle each need all three corners
-layout(std430, binding = 1) readonly buffer Frames { DirectionFrame frames[]; };
 layout(std430, binding = 4) readonly buffer Selected { uint selected[]; };
 
 flat out vec2 pa;
@@ -22,10 +21,7 @@ void main() {
     int local_dir = gl_InstanceID;
     dir = dir_base + local_dir;
     DirectionFrame f = frames[dir];
-    mat4 pose = poses[pose_of[t]];
-    pa = to_tile(f, placed_corner(t, 0, pose));
-    pb = to_tile(f, placed_corner(t, 1, pose));
-    pc = to_tile(f, placed_corner(t, 2, pose));
+    project_triangle(t, f, pa, pb, pc);
     slack = f.slack.xy;
     tri_id = t;
     vec2 lo, hi;

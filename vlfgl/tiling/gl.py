@@ -390,6 +390,7 @@ class GLTiler:
         mask_tiles = min(self.vertex_tiles, MASK_SIDE)
         in_compute = side <= self.max_point_side
         may_list = in_compute & (side > mask_tiles)      # may have a footprint too wide for a mask
+        draw_listed = bool(may_list.any())
         sel_compute = np.flatnonzero(in_compute).astype(np.uint32)
         sel_tris = np.flatnonzero(~in_compute).astype(np.uint32)
 
@@ -457,7 +458,7 @@ class GLTiler:
                         self._dispatch_in_compute(sel_c, len(sel_compute), frames_buf, base, count)
                     for p in self.programs.values():
                         _set_uniforms(p, dir_base=base)
-                    if may_list.any():
+                    if draw_listed:
                         # the list and its count, written by the dispatch, feed this draw
                         ctx.memory_barrier()
                         vaos["points"].render_indirect(commands, moderngl.POINTS, count=1,
