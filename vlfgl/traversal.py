@@ -22,7 +22,7 @@ import numba as nb
 import numpy as np
 
 from .directions import nearest_direction
-from .frames import project_point
+from .frames import project_point_in
 from .geometry import barycentric, intersect_sheared, ray_shear, unit_normal
 from .lists import (COVER_SHIFT, ENTRY_FAR_SHIFT, ENTRY_Q_MAX, Q_MAX, TILE_FAR_SHIFT, TILE_NEAR_SHIFT,
                     TILE_START_MASK, occupancy_bins, sub_cover)
@@ -112,33 +112,39 @@ def _t_at_entry_depth(e, tile_near, e_scale, q_origin, q_slope, c0, c1):
 
 
 @nb.njit(cache=True, inline="always")
-def _walk(o, d, shear, l, basis, centre, origin, inv_size, depth, n,
-          tiles, offsets, counts, ids, words, stamps, generation, tris, tri_base,
+def _walk(o, d, shear, l, basis, centre, frame, ordered,
+          tiles, words, s_ids, s_tris, offsets, counts, stamps, d_ids, d_tris, generation,
           t_lo, best_t, best_i, best_u, best_v, any_hit):
-    """Search one grid (static: ordered; dynamic: stamps/linear) for hits closer than best_t.
+    """Search one grid for hits closer than best_t: the static one (ordered) through its ordered
+    lists, the dynamic one through its stamped linear lists. ``frame`` holds the grid's numbers
+    for direction l: (u0, w0, inv_du, inv_dw, s_lo, s_hi, n, index of its first triangle).
+
+    Both grids' arrays come in and each branch reads its own: handing one grid's arrays to a
+    shared set of variables per ray costs a reference-count update of each (measured: ~80 ns a
+    ray on the room, a sixth of a shadow ray), and a second inlined copy of this function would
+    cost numba half a minute more to compile.
 
     Returns the updated (best_t, best_i, best_u, best_v, found). With any_hit, returns at the
     first hit in [t_lo, best_t].
     """
     # (at most 30 arguments: more would make CPython pass them as *args, which numba cannot inline)
     kx, ky, kz, sx, sy, sz = shear
-    ordered = stamps.shape[0] == 0
+    u0, w0, inv_du, inv_dw, s_lo, s_hi, n, tri_base = frame
     found = False
-    x0, y0, s0 = project_point(basis, centre, origin, inv_size, l, o)   # as the lists were built
-    dx = (basis[l, 0, 0] * d[0] + basis[l, 0, 1] * d[1] + basis[l, 0, 2] * d[2]) * inv_size[l, 0]
-    dy = (basis[l, 1, 0] * d[0] + basis[l, 1, 1] * d[1] + basis[l, 1, 2] * d[2]) * inv_size[l, 1]
+    x0, y0, s0 = project_point_in(basis, centre, u0, w0, inv_du, inv_dw, l, o)   # as the lists were built
+    dx = (basis[l, 0, 0] * d[0] + basis[l, 0, 1] * d[1] + basis[l, 0, 2] * d[2]) * inv_du
+    dy = (basis[l, 1, 0] * d[0] + basis[l, 1, 1] * d[1] + basis[l, 1, 2] * d[2]) * inv_dw
     dsd = basis[l, 2, 0] * d[0] + basis[l, 2, 1] * d[1] + basis[l, 2, 2] * d[2]
     eps = WALK_EPS
-    span = depth[l, 1] - depth[l, 0]
+    span = s_hi - s_lo
     pad_s = 1e-9 * span + 1e-300
     ta, tb = _slab(x0, dx, -eps, n + eps, t_lo, best_t)
     ta, tb = _slab(y0, dy, -eps, n + eps, ta, tb)
-    ta, tb = _slab(s0, dsd, depth[l, 0] - pad_s, depth[l, 1] + pad_s, ta, tb)
+    ta, tb = _slab(s0, dsd, s_lo - pad_s, s_hi + pad_s, ta, tb)
     if not ta <= tb:
         return best_t, best_i, best_u, best_v, found
     qscale = Q_MAX / span if span > 0.0 else 0.0
-    s_ref = depth[l, 0]
-    q_origin = (s0 - s_ref) * qscale     # quantised depth along the ray: q_origin + t q_slope
+    q_origin = (s0 - s_lo) * qscale     # quantised depth along the ray: q_origin + t q_slope
     q_slope = dsd * qscale
     inv_dx = 1.0 / dx if dx != 0.0 else 0.0
     inv_dy = 1.0 / dy if dy != 0.0 else 0.0
@@ -223,9 +229,9 @@ def _walk(o, d, shear, l, basis, centre, origin, inv_size, depth, n,
                         break
                     if (word >> COVER_SHIFT) & ray_cover == 0:
                         continue
-                    t, u, v = intersect_sheared(o, kx, ky, kz, sx, sy, sz, tris, ids[k], t_lo, best_t)
+                    t, u, v = intersect_sheared(o, kx, ky, kz, sx, sy, sz, s_tris, s_ids[k], t_lo, best_t)
                     if t < np.inf:
-                        best_t, best_i, best_u, best_v, found = t, tri_base + ids[k], u, v, True
+                        best_t, best_i, best_u, best_v, found = t, tri_base + s_ids[k], u, v, True
                         if any_hit:
                             return best_t, best_i, best_u, best_v, found
                         e_exit = min(e_exit, (q_origin + t * q_slope - tile_near) * e_scale)
@@ -251,9 +257,9 @@ def _walk(o, d, shear, l, basis, centre, origin, inv_size, depth, n,
                         break
                     if (word >> COVER_SHIFT) & ray_cover == 0:
                         continue
-                    t, u, v = intersect_sheared(o, kx, ky, kz, sx, sy, sz, tris, ids[k], t_lo, best_t)
+                    t, u, v = intersect_sheared(o, kx, ky, kz, sx, sy, sz, s_tris, s_ids[k], t_lo, best_t)
                     if t < np.inf:
-                        best_t, best_i, best_u, best_v, found = t, tri_base + ids[k], u, v, True
+                        best_t, best_i, best_u, best_v, found = t, tri_base + s_ids[k], u, v, True
                         if any_hit:
                             return best_t, best_i, best_u, best_v, found
                         e_exit = max(e_exit, (q_origin + t * q_slope - tile_near) * e_scale)
@@ -262,9 +268,9 @@ def _walk(o, d, shear, l, basis, centre, origin, inv_size, depth, n,
                 continue          # written by an older generation: stale, never visited again
             a = offsets[tile]
             for k in range(a, a + counts[tile]):
-                t, u, v = intersect_sheared(o, kx, ky, kz, sx, sy, sz, tris, ids[k], t_lo, best_t)
+                t, u, v = intersect_sheared(o, kx, ky, kz, sx, sy, sz, d_tris, d_ids[k], t_lo, best_t)
                 if t < np.inf:
-                    best_t, best_i, best_u, best_v, found = t, tri_base + ids[k], u, v, True
+                    best_t, best_i, best_u, best_v, found = t, tri_base + d_ids[k], u, v, True
                     if any_hit:
                         return best_t, best_i, best_u, best_v, found
     return best_t, best_i, best_u, best_v, found
@@ -277,10 +283,6 @@ def trace(origins, dirs, t_min, t_max, any_hit,
           d_box, d_n, d_origin, d_inv, d_depth, d_offsets, d_counts, d_ids, d_stamps, generation, d_tris,
           out_t, out_tri, out_uv, out_normal, out_occluded):
     """Closest hit (any_hit=False) or occlusion (any_hit=True) for every ray."""
-    no_i64 = np.empty(0, np.int64)
-    no_i32 = np.empty(0, np.int32)
-    no_u32 = np.empty(0, np.uint32)
-    no_tiles = np.empty((0, 2), np.uint64)
     n_static = s_tris.shape[0]
     for r in nb.prange(origins.shape[0]):
         o = origins[r]
@@ -301,20 +303,18 @@ def trace(origins, dirs, t_min, t_max, any_hit,
             if g == 0:
                 if n_static == 0 or not _box_window(o, d, inv_d, s_box, t_lo, best_t):
                     continue
-                g_origin, g_inv, g_depth, g_n, g_base = s_origin, s_inv, s_depth, n, 0
-                g_tiles, g_offsets, g_counts, g_stamps = s_tiles, no_i64, no_i32, no_i32
-                g_ids, g_words, g_tris = s_ids, s_words, s_tris
+                frame = (s_origin[l, 0], s_origin[l, 1], s_inv[l, 0], s_inv[l, 1], s_depth[l, 0], s_depth[l, 1],
+                         n, 0)
             else:
                 if (d_tris.shape[0] == 0 or (any_hit and hit)
                         or not _box_window(o, d, inv_d, d_box, t_lo, best_t)):
                     break
-                g_origin, g_inv, g_depth, g_n, g_base = d_origin, d_inv, d_depth, d_n, n_static
-                g_tiles, g_offsets, g_counts, g_stamps = no_tiles, d_offsets, d_counts, d_stamps
-                g_ids, g_words, g_tris = d_ids, no_u32, d_tris
+                frame = (d_origin[l, 0], d_origin[l, 1], d_inv[l, 0], d_inv[l, 1], d_depth[l, 0], d_depth[l, 1],
+                         d_n, n_static)
             best_t, best_i, best_u, best_v, found = _walk(
-                o, d, shear, l, basis, centre, g_origin, g_inv, g_depth, g_n,
-                g_tiles, g_offsets, g_counts, g_ids, g_words, g_stamps, generation, g_tris,
-                g_base, t_lo, best_t, best_i, best_u, best_v, any_hit)
+                o, d, shear, l, basis, centre, frame, g == 0,
+                s_tiles, s_words, s_ids, s_tris, d_offsets, d_counts, d_stamps, d_ids, d_tris, generation,
+                t_lo, best_t, best_i, best_u, best_v, any_hit)
             hit = hit or found
         if any_hit:
             out_occluded[r] = hit
