@@ -4,7 +4,7 @@ import pytest
 import trimesh.creation as tc
 
 import vlfgl
-from helpers import (Snapshot, aimed_targets, aimed_rays, edge_points, random_rays, skip_unless_gl,
+from helpers import (Snapshot, aimed_targets, aimed_rays, brute, edge_points, random_rays, skip_unless_gl,
                      soup, translate)
 
 
@@ -158,3 +158,41 @@ def test_static_lists_do_not_depend_on_the_order_entries_arrive_in(n):
         got = order_static_lists(tris, frames, offsets, shuffled)
         for name, x, y in zip(("tiles", "ids", "words"), reference, got):
             assert np.array_equal(x, y), f"{name} differ after shuffling each tile's raw ids (trial {trial})"
+
+
+def test_dynamic_answers_do_not_depend_on_the_order_of_a_tiles_entries(backend):
+    """The GL tiler hands the dynamic lists over in append order, and the dynamic search is
+    linear: a tie (a ray through a shared edge or vertex, a triangle listed twice) must go to
+    the same triangle, the lowest index as in brute force, whatever order a tile lists them in."""
+    scene = vlfgl.Scene()
+    scene.add(soup(60, 73))
+    sphere = tc.icosphere(subdivisions=2, radius=0.4)
+    scene.add(sphere, pose=translate((0.5, 0.5, 0.5)), dynamic=True)
+    # the same sphere again, on top of the first: every hit on it is an exact tie
+    scene.add(sphere, pose=translate((0.5, 0.5, 0.5)), dynamic=True)
+    rng = np.random.default_rng(5)
+    tris = scene.mesh(1).world_triangles()
+    targets = aimed_targets(tris, rng, 300)
+    pts = np.concatenate([targets["vertices"], targets["edges"], tris.mean(axis=1)])
+    out = pts - (0.5, 0.5, 0.5)
+    o = pts + 2.0 * out / np.linalg.norm(out, axis=1)[:, None] + rng.normal(0, 0.3, pts.shape)
+    d = pts - o
+    field = vlfgl.VisibilityField(scene, level=2, resolution=16, backend=backend)
+    field.update()
+    reference = _answers(field, o, d)
+    h = field.cast_rays(o, d)
+    on_sphere = np.isin(h.mesh_id, (1, 2))
+    assert on_sphere.sum() > 0.6 * len(o)
+    assert np.all(h.mesh_id[on_sphere] == 1), "a tie between the copies went to the later mesh"
+    bf_t, bf_mesh, bf_prim = brute(scene, o, d)
+    assert np.array_equal(h.t, bf_t) and np.array_equal(h.mesh_id, bf_mesh) and np.array_equal(h.prim_id, bf_prim)
+    live = np.flatnonzero((field._dyn_stamps == field.generation) & (field._dyn_counts > 1))
+    assert len(live) > 100
+    original = field._dyn_ids.copy()
+    for trial in range(2):
+        shuffled = original.copy()
+        for t in live:
+            a, b = field._dyn_offsets[t], field._dyn_offsets[t] + field._dyn_counts[t]
+            shuffled[a:b] = shuffled[a:b][::-1] if trial == 0 else shuffled[a:b][rng.permutation(b - a)]
+        field._dyn_ids = shuffled
+        _same(reference, _answers(field, o, d), f"each tile's dynamic ids reordered (trial {trial})")

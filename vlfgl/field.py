@@ -133,7 +133,8 @@ class VisibilityField:
                 self._dyn_counts = np.zeros(tiles, np.int32)
                 self.generation %= STAMP_LIMIT
             t1 = time.perf_counter()
-            offsets, ids = self._tiler.tile_dynamic(scene, frames, tris)
+            # any order within a tile: the dynamic search is linear and breaks ties by index
+            offsets, ids = self._tiler.tile_dynamic(scene, frames, tris, ascending=False)
             self._timing["dynamic_tile_seconds"] = time.perf_counter() - t1
             counts = np.diff(offsets)
             touched = np.flatnonzero(counts)

@@ -7,7 +7,8 @@ the whole segment, and every point of a window lies within WALK_EPS of its tile,
 CPU_EPS the lists were built with: rounding can never lose a hit). A static tile whose
 occupancy bins miss the ray's depth window there is passed over on that word alone; in the others
 the static entries are searched through their depth order (see lists.py). The dynamic entries are
-searched, when their stamp equals the field's generation, linearly; in a crowded tile a static
+searched, when their stamp equals the field's generation, linearly (in any order: a tie goes to
+the lower triangle index); in a crowded tile a static
 entry is tested only if the ray's path through the tile touches a sub-cell its triangle covers
 (the path from the depth where the first candidate begins: before it the ray meets no entry, and
 its sub-cells there would only let more candidates through). The walk stops once the next tile
@@ -269,7 +270,10 @@ def _walk(o, d, shear, l, basis, centre, frame, ordered,
             a = offsets[tile]
             for k in range(a, a + counts[tile]):
                 t, u, v = intersect_sheared(o, kx, ky, kz, sx, sy, sz, d_tris, d_ids[k], t_lo, best_t)
-                if t < np.inf:
+                # a tie goes to the lowest triangle index, as in brute force: the GPU appends a
+                # tile's ids in any order, and the answer must not depend on it
+                # (a hit has t <= best_t, the window's end)
+                if t < np.inf and (t < best_t or best_i < 0 or tri_base + d_ids[k] < best_i):
                     best_t, best_i, best_u, best_v, found = t, tri_base + d_ids[k], u, v, True
                     if any_hit:
                         return best_t, best_i, best_u, best_v, found

@@ -102,8 +102,9 @@ class CpuTiler:
     def tile(self, tris, frames, what="static", progress=False, ascending=True):
         return tile_cpu(tris, frames)       # ascending by construction, whatever is asked
 
-    def tile_dynamic(self, scene, frames, world=None):
-        """``world``: the dynamic meshes' world triangles, if the caller has them already."""
+    def tile_dynamic(self, scene, frames, world=None, ascending=True):
+        """``world``: the dynamic meshes' world triangles, if the caller has them already
+        (ascending by construction, whatever is asked)."""
         return tile_cpu(scene.dynamic_triangles()[0] if world is None else world, frames)
 
     def stats(self) -> dict:

@@ -290,8 +290,9 @@ class GLTiler:
                 b.release()
 
     @_with_context_current
-    def tile_dynamic(self, scene, frames: GridFrames, world=None):
-        """Dynamic meshes: corners uploaded once, only poses change between updates."""
+    def tile_dynamic(self, scene, frames: GridFrames, world=None, ascending=True):
+        """Dynamic meshes: corners uploaded once, only poses change between updates.
+        ascending=False: a tile's ids in append order (see tile)."""
         recs = [(i, m) for i, m in enumerate(scene.meshes) if m.dynamic]
         layout = tuple((i, id(m.vertices), id(m.faces)) for i, m in recs)
         if self._dyn is None or self._dyn["layout"] != layout:
@@ -318,7 +319,7 @@ class GLTiler:
         # sized afresh each update: movers that spread out need more room than the last pass had
         # (sizing from the last count alone re-ran about one update in eight of 8 random movers)
         return self._tile_pass(dyn["buffers"], poses32, frames, diam, radius, False, "dynamic",
-                               expected_entries(world, frames), pool=dyn["pool"])
+                               expected_entries(world, frames), pool=dyn["pool"], ascending=ascending)
 
     @_with_context_current
     def release_dynamic(self):
