@@ -95,7 +95,8 @@ def _call(engine, wl, sub):
 
 def bench_scene(name: str, cfg, results: dict) -> dict:
     """Build every engine, then time the workloads round-robin (repeat r of every engine, then
-    repeat r + 1, ...) so that load from other processes falls on all engines alike."""
+    repeat r + 1, ..., each round starting one engine later) so that load from other processes,
+    and the wake of the engine before, fall on all engines alike."""
     log(f"scene {name}: building geometry and workloads")
     bs = make_scene(name, cfg)
     wls, ref_name, tris = prepare(bs, cfg)
@@ -149,7 +150,12 @@ def bench_scene(name: str, cfg, results: dict) -> dict:
                     log(f"  {e.name}: FAILED {info['engines'][e.name]['error']}")
                     times.pop(e.name)
             for r in range(cfg.repeats):
-                for e in live:
+                # each round starts one engine later: the first engine of a round runs right
+                # after the previous round's slow peers (pure-Python intersectors) and had paid
+                # for it in every run (vlfgl-gl, always first, spread 18-38% where the identical
+                # CPU-built field spread 4-15%)
+                shift = r % len(live)
+                for e in live[shift:] + live[:shift]:
                     if e.name not in times or (e.max_rays is not None and r >= 3):
                         continue
                     t0 = time.perf_counter()
