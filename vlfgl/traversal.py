@@ -4,18 +4,19 @@ Per ray: the nearest stored direction v (O(1) lookup), the ray in that direction
 window [t_min, t_max] clipped to the cuboid, and a 2D DDA over every tile the projected segment
 crosses, in ray order, each tile's window widened by WALK_EPS tile units (the windows chain over
 the whole segment, and every point of a window lies within WALK_EPS of its tile, far inside the
-CPU_EPS the lists were built with: rounding can never lose a hit). A static tile whose
-occupancy bins miss the ray's depth window there is passed over on that word alone; in the others
-the static entries are searched through their depth order (see lists.py). The dynamic entries are
-searched, when their stamp equals the field's generation, linearly (in any order: a tie goes to
-the lower triangle index); in a crowded tile a static
-entry is tested only if the ray's path through the tile touches a sub-cell its triangle covers
-(the path from the depth where the first candidate begins: before it the ray meets no entry, and
-its sub-cells there would only let more candidates through). The walk stops once the next tile
-starts beyond the best hit. Before either grid is walked, the ray's window is clipped to that
-grid's world-space bounding box (padded): most rays miss a small dynamic object, and rays from
-outside miss most of a scene, at the cost of three slabs instead of a grid walk. This module knows
-nothing of OpenGL.
+CPU_EPS the lists were built with: rounding cannot lose a hit while the projected origin's own
+rounding, about |x0| 2^-52 tile units, stays below that margin, i.e. for origins within some
+4e8 tile units of the grid). A static tile whose occupancy bins miss the ray's depth window
+there is passed over on that word alone; in the others the static entries are searched through
+their depth order (see lists.py). The dynamic entries are searched, when their stamp equals the
+field's generation, linearly (in any order: a tie goes to the lower triangle index); in a
+crowded tile a static entry is tested only if the ray's path through the tile touches a sub-cell
+its triangle covers (the path from the depth where the first candidate begins: before it the ray
+meets no entry, and its sub-cells there would only let more candidates through). The walk stops
+once the next tile starts beyond the best hit. Before either grid is walked, the ray's window is
+clipped to that grid's world-space bounding box (padded): most rays miss a small dynamic object,
+and rays from outside miss most of a scene, at the cost of three slabs instead of a grid walk.
+This module knows nothing of OpenGL.
 """
 from __future__ import annotations
 
