@@ -67,6 +67,12 @@ def _point(bs, prim, level, res, backend, repeats, trace=True, o3d=None):
 def level_resolution(cfg) -> dict:
     defaults = vlfgl_defaults()
     bs = scenes.room(width=cfg.width, height=cfg.height)
+    if defaults["resolution"] == "auto":
+        # the n that resolution="auto" picks for this scene marks the default point
+        from vlfgl.field import auto_resolution
+
+        n_static = sum(len(m.faces) for m in bs.scene.meshes if not m.dynamic)
+        defaults = {**defaults, "resolution": auto_resolution(n_static), "resolution_rule": "auto"}
     prim = workloads.primary(bs.camera)
     dl, dr = defaults["level"], defaults["resolution"]
     if cfg.curve_full_grid:

@@ -73,7 +73,7 @@ def _compile_once(backend: str, scene) -> None:
 
 
 class VlfglEngine(Engine):
-    def __init__(self, backend="gl", level=3, resolution=64):
+    def __init__(self, backend="gl", level=3, resolution="auto"):
         self.backend, self.level, self.resolution = backend, level, resolution
         self.name = f"vlfgl-{backend}"
         self.field = None

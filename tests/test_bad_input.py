@@ -196,7 +196,7 @@ def test_nonsense_level(scene, level):
     _raises(lambda: vlfgl.VisibilityField(scene, level=level, resolution=8, backend="cpu"), "level")
 
 
-@pytest.mark.parametrize("resolution", [0, -3, 1.5, "8", None, True, 10 ** 9])
+@pytest.mark.parametrize("resolution", [0, -3, 1.5, "8", "Auto", "", None, True, 10 ** 9])
 def test_nonsense_resolution(scene, resolution):
     _raises(lambda: vlfgl.VisibilityField(scene, level=1, resolution=resolution, backend="cpu"),
             "resolution")
@@ -215,6 +215,21 @@ def test_not_a_scene_or_direction_set(scene):
 def test_numpy_integer_level_and_resolution_are_fine(scene):
     f = vlfgl.VisibilityField(scene, level=np.int64(1), resolution=np.int32(4), backend="cpu")
     assert f.resolution == 4 and len(f.directions) == 7
+
+
+def test_auto_resolution_is_the_default_and_grows_with_the_static_triangles(scene):
+    from vlfgl.field import auto_resolution
+
+    f = vlfgl.VisibilityField(scene, level=1, backend="cpu")
+    assert f.resolution == 64 and f.stats()["resolution"] == 64       # a small scene keeps 64
+    picks = [auto_resolution(t) for t in (0, 1, 20_000, 65_536, 82_000, 100_000, 150_000, 260_816, 10 ** 7)]
+    assert picks == [64, 64, 64, 64, 64, 80, 96, 128, 128]
+    assert picks == sorted(picks) and all(p % 16 == 0 for p in picks)
+    # dynamic triangles do not count: they have grids of their own
+    s = vlfgl.Scene()
+    s.add(tc.icosphere(subdivisions=7), dynamic=True)     # 327,680 triangles
+    s.add(tc.box())
+    assert vlfgl.VisibilityField(s, level=0, backend="cpu").resolution == 64
 
 
 # -- odd but valid input --------------------------------------------------------------------------------

@@ -114,7 +114,7 @@ def side_by_side(color, ref_color, depth, ref_depth, disagree=None) -> np.ndarra
     return np.concatenate([color, ref_color, d], axis=1)
 
 
-def compare(scene, cam, field=None, *, lights=None, out=None, level=3, resolution=64,
+def compare(scene, cam, field=None, *, lights=None, out=None, level=3, resolution="auto",
             backend="gl", shadows=False, background=(0.0, 0.0, 0.0), materials=None,
             msaa=False, verbose=True) -> dict:
     """Render ``scene`` through ``cam`` with vlfgl and with pyrender; return the metrics.

@@ -43,7 +43,7 @@ def _check(args):
         raise ValueError(f"fps: expected a positive number, got {args.fps}")
 
 
-def run_demo(out="vlfgl-demo", width=320, height=240, frames=24, fps=12.0, level=3, resolution=64,
+def run_demo(out="vlfgl-demo", width=320, height=240, frames=24, fps=12.0, level=3, resolution="auto",
              backend="gl", shadows=True, reflections=2, ao=8, detail=1, progress=True) -> dict:
     """Everything `vlfgl demo` does; returns the timings dict it writes to timings.json."""
     import imageio.v3 as iio
@@ -91,7 +91,7 @@ def run_demo(out="vlfgl-demo", width=320, height=240, frames=24, fps=12.0, level
 
     summary = {
         "width": width, "height": height, "frames": frames, "backend": backend, "level": level,
-        "resolution": resolution, "shadows": shadows, "reflections": reflections, "still_ao": ao,
+        "resolution": field.resolution, "shadows": shadows, "reflections": reflections, "still_ao": ao,
         "triangles": int(sum(len(m.faces) for m in scene.meshes)),
         "dynamic_triangles": int(sum(len(scene.mesh(i).faces) for i in dyn)),
         "scene_seconds": t_scene, "build_seconds": t_build,

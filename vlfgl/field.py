@@ -33,18 +33,27 @@ MAX_RESOLUTION = 4096
 RAY_CHUNK = 1 << 20          # rays per traversal call: bounds the temporaries of huge batches
 STAMP_LIMIT = 2 ** 31 - 1    # dynamic tile stamps are int32
 MAX_TILES = 2 ** 31          # tile keys are 32-bit on the GPU
+# resolution="auto" (see auto_resolution): n = 64 sqrt(T / 65536) for T static triangles, in [64, 128]
+AUTO_BASE_RESOLUTION = 64
+AUTO_BASE_TRIANGLES = 65536
+AUTO_MAX_RESOLUTION = 128
 
 
 class VisibilityField:
     """Exact ray queries against a Scene through per-direction tile lists."""
 
-    def __init__(self, scene: Scene, level: int = 3, resolution: int = 64, backend: str = "gl",
+    def __init__(self, scene: Scene, level: int = 3, resolution: int | str = "auto", backend: str = "gl",
                  directions: DirectionSet | None = None, progress: bool | None = None, gl_options=None):
         if not isinstance(scene, Scene):
             raise ValueError(f"scene: expected a vlfgl.Scene, got {type(scene).__name__}")
         if backend not in BACKENDS:
             raise ValueError(f"backend: expected one of {BACKENDS}, got {backend!r}")
         self.scene = scene
+        if isinstance(resolution, str):
+            if resolution != "auto":
+                raise ValueError(f"resolution: expected an integer in [1, {MAX_RESOLUTION}] or 'auto', "
+                                 f"got {resolution!r}")
+            resolution = auto_resolution(sum(len(m.faces) for m in scene.meshes if not m.dynamic))
         self.resolution = as_int_in_range("resolution", resolution, 1, MAX_RESOLUTION)
         if directions is None:
             directions = DirectionSet(level)
@@ -241,6 +250,19 @@ class VisibilityField:
         out["static_tiler_tri_dirs_per_second"] = (n_static * L / st) if st > 0 else None
         out.update(self._tiler.stats())
         return out
+
+
+def auto_resolution(n_static_triangles: int) -> int:
+    """Tiles a side for ``resolution="auto"``: 64 up to ~80k static triangles, then growing as
+    their square root (a tile's list grows as triangles / n^2, and its length is what a ray pays
+    for), in steps of 16, up to 128.
+
+    Measured here (one thread, bench rays): the 261k-triangle bunny traces shadow rays in 520,
+    464, 430, 414, 405 ns at n = 64, 96, 128, 160, 192 and primary rays in 186, 172, 165, 166,
+    165 ns, for 352, 418, 491 MiB at 64, 96, 128; the 23k-triangle room is fastest at 32 to 64
+    and slower at 128 (bench curves), where its lists are short already."""
+    n = AUTO_BASE_RESOLUTION * np.sqrt(max(n_static_triangles, 1) / AUTO_BASE_TRIANGLES)
+    return int(min(AUTO_MAX_RESOLUTION, max(AUTO_BASE_RESOLUTION, 16 * round(n / 16))))
 
 
 def dynamic_resolution(n_triangles: int, resolution: int) -> int:

@@ -71,10 +71,16 @@ def add_camera_arguments(parser, width=640, height=480) -> None:
                    help="up direction (default 0 1 0)")
 
 
+def _resolution_arg(text: str):
+    """--resolution: an integer, or "auto" (VisibilityField picks it from the triangle count)."""
+    return text if text == "auto" else int(text)
+
+
 def add_field_arguments(parser) -> None:
     g = parser.add_argument_group("visibility field")
     g.add_argument("--level", type=int, default=3, help="direction-set level (default 3)")
-    g.add_argument("--resolution", type=int, default=64, help="tiles per side per direction (default 64)")
+    g.add_argument("--resolution", type=_resolution_arg, default="auto",
+                   help="tiles per side per direction, or auto (default: 64, more for >80k triangles)")
     g.add_argument("--backend", choices=("gl", "cpu"), default="gl",
                    help="tiling backend: gl (rasterised, default) or cpu (scan-line)")
 
