@@ -88,6 +88,13 @@ class Config:
         return asdict(self)
 
 
+# idle seconds before every timed workload call in the round-robin. Some peers leave worker
+# threads spinning after they return (measured here: right after trimesh+embreex, vlfgl's primary
+# rays on the 261k bunny took 45-78 ms instead of 31, Open3D's 25-31 ms instead of 20-24; after
+# a 0.2 s pause neither was slowed), and whichever engine came next paid for it
+QUIET_S = 0.3
+
+
 def timed(fn, repeats: int):
     """Run fn() ``repeats`` times; (last result, dict of seconds: median/min/max/all)."""
     times, res = [], None

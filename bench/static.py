@@ -7,7 +7,7 @@ import time
 import numpy as np
 
 from . import peers, scenes, workloads
-from .common import log, rate, seconds_summary, timed
+from .common import QUIET_S, log, rate, seconds_summary, timed
 
 REL_TOL = 1e-4
 
@@ -95,8 +95,9 @@ def _call(engine, wl, sub):
 
 def bench_scene(name: str, cfg, results: dict) -> dict:
     """Build every engine, then time the workloads round-robin (repeat r of every engine, then
-    repeat r + 1, ..., each round starting one engine later) so that load from other processes,
-    and the wake of the engine before, fall on all engines alike."""
+    repeat r + 1, ..., each round starting one engine later) so that load from other processes
+    falls on all engines alike, with QUIET_S idle before every call so that none runs in the
+    wake of the one before (threads some peers leave spinning)."""
     log(f"scene {name}: building geometry and workloads")
     bs = make_scene(name, cfg)
     wls, ref_name, tris = prepare(bs, cfg)
@@ -158,6 +159,7 @@ def bench_scene(name: str, cfg, results: dict) -> dict:
                 for e in live[shift:] + live[:shift]:
                     if e.name not in times or (e.max_rays is not None and r >= 3):
                         continue
+                    time.sleep(QUIET_S)      # let the previous engine's threads go idle
                     t0 = time.perf_counter()
                     res = _call(e, wl, subs[e.name])
                     times[e.name].append(time.perf_counter() - t0)
