@@ -386,3 +386,32 @@ def test_rays_at_the_bounding_box(distance, backend):
     lo, hi = box.bounds
     o, d = _box_boundary_rays(lo, hi, np.random.default_rng(int(np.log10(distance * 10))), 700, distance)
     assert_exact(field, snap, o, d, label=f"box faces/edges/corners from {distance}")
+
+
+def test_incoherent_batches_are_traced_by_direction_with_the_same_answers(backend):
+    """A batch whose rays hop between stored directions (random, like AO rays) is traced a
+    direction at a time and its answers put back in place; a batch already grouped by direction
+    is traced as it comes. Both give the same answers, bit for bit, and agree with brute force."""
+    from vlfgl.traversal import direction_order
+
+    name = "procedural_torus"
+    scene = get_scene(name)
+    field = get_field(name, backend)
+    snap = Snapshot(scene)
+    rng = np.random.default_rng(21)
+    o, d = random_rays(snap.tris, 4000, rng, outside=0.3)
+    ds = field.directions
+    ray_dir = ds.nearest(d)
+    grouped = np.argsort(ray_dir, kind="stable")
+    order = np.empty(len(d), np.int64)
+    assert direction_order(ray_dir, len(ds), order), "random rays should count as incoherent"
+    assert np.array_equal(order, grouped)
+    assert not direction_order(ray_dir[grouped], len(ds), order), "grouped rays are coherent"
+    t_max = rng.uniform(0.1, 3.0, len(d))
+    a = field.cast_rays(o, d, t_max=t_max)
+    b = field.cast_rays(o[grouped], d[grouped], t_max=t_max[grouped])
+    for key in ("t", "mesh_id", "prim_id", "uv", "normal"):
+        assert np.array_equal(getattr(a, key)[grouped], getattr(b, key)), key
+    assert np.array_equal(field.occluded(o, d, t_max)[grouped], field.occluded(o[grouped], d[grouped], t_max[grouped]))
+    assert np.array_equal(field.occluded(o, d, t_max), np.isfinite(a.t))
+    assert_exact(field, snap, o, d, t_max=t_max, label="incoherent batch")

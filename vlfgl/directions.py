@@ -159,7 +159,7 @@ class DirectionSet:
         if zero.any():
             raise ValueError(f"d: row {int(np.flatnonzero(zero)[0])} has zero length")
         out = np.empty(len(d), np.int64)
-        _nearest_many(d, self._grid, self._cell_offsets, self._cell_items, self.vectors, out)
+        nearest_many(d, self._grid, self._cell_offsets, self._cell_items, self.vectors, out)
         return out
 
 
@@ -193,6 +193,7 @@ def nearest_direction(dx, dy, dz, grid, cell_offsets, cell_items, vectors):
 
 
 @nb.njit(parallel=True, cache=True)
-def _nearest_many(d, grid, cell_offsets, cell_items, vectors, out):
+def nearest_many(d, grid, cell_offsets, cell_items, vectors, out):
+    """out[r] = nearest_direction of row r of d, for every row (in parallel)."""
     for r in nb.prange(d.shape[0]):
         out[r] = nearest_direction(d[r, 0], d[r, 1], d[r, 2], grid, cell_offsets, cell_items, vectors)

@@ -19,13 +19,13 @@ import time
 import numpy as np
 
 from ._validate import RayBatch, as_int_in_range
-from .directions import DirectionSet
+from .directions import DirectionSet, nearest_many
 from .frames import GridFrames, direction_bases
 from .hits import RayHits
 from .lists import TILE_START_MASK, order_static_lists
 from .scene import Scene
 from .tiling import BACKENDS
-from .traversal import hit_ids, trace, world_box
+from .traversal import direction_order, gather_rays, hit_ids, trace, world_box
 
 log = logging.getLogger("vlfgl")
 
@@ -192,14 +192,29 @@ class VisibilityField:
         for a in range(0, n, RAY_CHUNK):
             b = min(n, a + RAY_CHUNK)
             o, d, lo, hi = rays.chunk(a, b)
-            trace(o, d, lo, hi, any_hit,
-                  ds._grid, ds._cell_offsets, ds._cell_items, ds.vectors, self._basis, self._centre,
+            ray_dir = np.empty(b - a, np.int64)
+            nearest_many(d, ds._grid, ds._cell_offsets, ds._cell_items, ds.vectors, ray_dir)
+            order = np.empty(b - a, np.int64)
+            sort = direction_order(ray_dir, len(ds), order)
+            if sort:
+                # an incoherent batch: traced a direction at a time, answers put back after
+                o, d, lo, hi, ray_dir = _gathered(order, o, d, lo, hi, ray_dir)
+                res = (np.empty(b - a), np.empty(b - a, np.int64), np.empty((b - a, 2)), np.empty((b - a, 3)),
+                       np.zeros(b - a, np.bool_))
+            else:
+                res = (out_t[a:b], out_tri[a:b], out_uv[a:b], out_normal[a:b], out_occ[a:b])
+            trace(o, d, lo, hi, any_hit, ray_dir, self._basis, self._centre,
                   self.resolution,
                   self._s_box, sf.origin, sf.inv_size, sf.depth, self._s_tiles, self._s_ids, self._s_words,
                   self._s_tris,
                   self._d_box, df.n, df.origin, df.inv_size, df.depth, self._dyn_offsets, self._dyn_counts, self._dyn_ids,
-                  self._dyn_stamps, self.generation, self._d_tris,
-                  out_t[a:b], out_tri[a:b], out_uv[a:b], out_normal[a:b], out_occ[a:b])
+                  self._dyn_stamps, self.generation, self._d_tris, *res)
+            if sort:
+                rows = order + a
+                if any_hit:
+                    out_occ[rows] = res[4]
+                else:
+                    out_t[rows], out_tri[rows], out_uv[rows], out_normal[rows] = res[:4]
         return out_t, out_tri, out_uv, out_normal, out_occ
 
     def cast_rays(self, origins, directions, t_min=0.0, t_max=np.inf) -> RayHits:
@@ -250,6 +265,13 @@ class VisibilityField:
         out["static_tiler_tri_dirs_per_second"] = (n_static * L / st) if st > 0 else None
         out.update(self._tiler.stats())
         return out
+
+
+def _gathered(order, o, d, lo, hi, ray_dir):
+    out = (np.empty_like(o), np.empty_like(d), np.empty(len(order)), np.empty(len(order)),
+           np.empty_like(ray_dir))
+    gather_rays(order, o, d, lo, hi, ray_dir, *out)
+    return out
 
 
 def auto_resolution(n_static_triangles: int) -> int:

@@ -23,7 +23,6 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from .directions import nearest_direction
 from .frames import project_point_in
 from .geometry import barycentric, intersect_sheared, ray_shear, unit_normal
 from .lists import (COVER_SHIFT, ENTRY_FAR_SHIFT, ENTRY_Q_MAX, Q_MAX, TILE_FAR_SHIFT, TILE_NEAR_SHIFT,
@@ -35,6 +34,9 @@ T_SLACK = 1e-12   # relative: the box slabs' t rounds by a few ulps; accept with
 # a tile with more entries than this filters them by sub-cell cover (lists.py); in sparser tiles
 # working out the ray's own cover costs more than the few tests it would save (room: measured)
 COVER_MIN_ENTRIES = 8
+# direction_order: a batch in which more than this fraction of consecutive rays change stored
+# direction is traced a direction at a time (AO rays: ~0.9; camera and shadow rays: < 0.01)
+INCOHERENT_FRACTION = 0.25
 
 
 def world_box(tris: np.ndarray) -> np.ndarray:
@@ -281,18 +283,62 @@ def _walk(o, d, shear, l, basis, centre, frame, ordered,
     return best_t, best_i, best_u, best_v, found
 
 
+@nb.njit(cache=True)
+def direction_order(ray_dir, n_directions, order):
+    """Fill ``order`` with the rays sorted by stored direction (stable: within a direction they
+    keep their own order) and return True, when the batch is incoherent: when more than
+    INCOHERENT_FRACTION of consecutive rays change direction. Else return False (keep the order).
+
+    Each direction's lists are a region of their own, so a batch that hops between directions
+    from ray to ray (ambient occlusion: 8 random rays a hit) misses the caches on every ray;
+    traced a direction at a time it touches one region after the other. Measured here, the 261k
+    bunny's AO rays: 406 -> 313 ns a ray on two threads (789 -> 624 on one); camera and shadow
+    rays change direction every few hundred rays and are traced as they come."""
+    m = ray_dir.shape[0]
+    changes = 0
+    for r in range(1, m):
+        changes += ray_dir[r] != ray_dir[r - 1]
+    if changes <= INCOHERENT_FRACTION * m:
+        return False
+    start = np.zeros(n_directions + 1, np.int64)
+    for r in range(m):
+        start[ray_dir[r] + 1] += 1
+    for l in range(n_directions):
+        start[l + 1] += start[l]
+    for r in range(m):
+        order[start[ray_dir[r]]] = r
+        start[ray_dir[r]] += 1
+    return True
+
+
 @nb.njit(parallel=True, cache=True)
-def trace(origins, dirs, t_min, t_max, any_hit,
-          grid, cell_offsets, cell_items, vectors, basis, centre, n,
+def gather_rays(order, o, d, lo, hi, ray_dir, o_out, d_out, lo_out, hi_out, ray_dir_out):
+    """Row k of each output = row order[k] of its input: the rays laid out in the order they
+    are traced (reading them through ``order`` inside the trace, one cache miss per array per
+    ray, cost as much as the order saved)."""
+    for k in nb.prange(order.shape[0]):
+        r = order[k]
+        for c in range(3):
+            o_out[k, c] = o[r, c]
+            d_out[k, c] = d[r, c]
+        lo_out[k] = lo[r]
+        hi_out[k] = hi[r]
+        ray_dir_out[k] = ray_dir[r]
+
+
+@nb.njit(parallel=True, cache=True)
+def trace(origins, dirs, t_min, t_max, any_hit, ray_dir,
+          basis, centre, n,
           s_box, s_origin, s_inv, s_depth, s_tiles, s_ids, s_words, s_tris,
           d_box, d_n, d_origin, d_inv, d_depth, d_offsets, d_counts, d_ids, d_stamps, generation, d_tris,
           out_t, out_tri, out_uv, out_normal, out_occluded):
-    """Closest hit (any_hit=False) or occlusion (any_hit=True) for every ray."""
+    """Closest hit (any_hit=False) or occlusion (any_hit=True) for every ray; ray_dir[r] is ray
+    r's stored direction (nearest_many)."""
     n_static = s_tris.shape[0]
     for r in nb.prange(origins.shape[0]):
         o = origins[r]
         d = dirs[r]
-        l = nearest_direction(d[0], d[1], d[2], grid, cell_offsets, cell_items, vectors)
+        l = ray_dir[r]
         shear = ray_shear(d[0], d[1], d[2])
         inv_d = (1.0 / d[0] if d[0] != 0.0 else 0.0, 1.0 / d[1] if d[1] != 0.0 else 0.0,
                  1.0 / d[2] if d[2] != 0.0 else 0.0)
