@@ -389,10 +389,11 @@ def test_rays_at_the_bounding_box(distance, backend):
 
 
 def test_incoherent_batches_are_traced_by_direction_with_the_same_answers(backend):
-    """A batch whose rays hop between stored directions (random, like AO rays) is traced a
-    direction at a time and its answers put back in place; a batch already grouped by direction
-    is traced as it comes. Both give the same answers, bit for bit, and agree with brute force."""
-    from vlfgl.traversal import direction_order
+    """A batch whose rays hop between stored directions (random, like AO rays) is traced sorted
+    by direction and origin cell, its answers put back in place; a batch already grouped by
+    direction is traced as it comes. Both give the same answers, bit for bit, and agree with
+    brute force."""
+    from vlfgl.traversal import counting_order, incoherent, origin_cells
 
     name = "procedural_torus"
     scene = get_scene(name)
@@ -402,11 +403,16 @@ def test_incoherent_batches_are_traced_by_direction_with_the_same_answers(backen
     o, d = random_rays(snap.tris, 4000, rng, outside=0.3)
     ds = field.directions
     ray_dir = ds.nearest(d)
-    grouped = np.argsort(ray_dir, kind="stable")
+    assert incoherent(ray_dir), "random rays should count as incoherent"
+    keys = np.empty(len(d), np.int64)
+    sf = field._static_frames
+    n_keys = origin_cells(o, ray_dir, field._basis, field._centre, sf.origin, sf.inv_size, field.resolution, keys)
     order = np.empty(len(d), np.int64)
-    assert direction_order(ray_dir, len(ds), order), "random rays should count as incoherent"
-    assert np.array_equal(order, grouped)
-    assert not direction_order(ray_dir[grouped], len(ds), order), "grouped rays are coherent"
+    counting_order(keys, n_keys, order)
+    assert np.array_equal(order, np.argsort(keys, kind="stable"))
+    assert np.all(keys // (n_keys // len(ds)) == ray_dir) and len(np.unique(keys)) > 2 * len(np.unique(ray_dir))
+    grouped = np.argsort(ray_dir, kind="stable")
+    assert not incoherent(ray_dir[grouped]), "rays grouped by direction are coherent"
     t_max = rng.uniform(0.1, 3.0, len(d))
     a = field.cast_rays(o, d, t_max=t_max)
     b = field.cast_rays(o[grouped], d[grouped], t_max=t_max[grouped])

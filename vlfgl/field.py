@@ -25,7 +25,7 @@ from .hits import RayHits
 from .lists import TILE_START_MASK, order_static_lists
 from .scene import Scene
 from .tiling import BACKENDS
-from .traversal import direction_order, gather_rays, hit_ids, trace, world_box
+from .traversal import counting_order, gather_rays, hit_ids, incoherent, origin_cells, trace, world_box
 
 log = logging.getLogger("vlfgl")
 
@@ -194,10 +194,15 @@ class VisibilityField:
             o, d, lo, hi = rays.chunk(a, b)
             ray_dir = np.empty(b - a, np.int64)
             nearest_many(d, ds._grid, ds._cell_offsets, ds._cell_items, ds.vectors, ray_dir)
-            order = np.empty(b - a, np.int64)
-            sort = direction_order(ray_dir, len(ds), order)
+            sort = incoherent(ray_dir)
             if sort:
-                # an incoherent batch: traced a direction at a time, answers put back after
+                # traced in direction and origin-cell order (see traversal.INCOHERENT_FRACTION),
+                # the answers put back after
+                keys = np.empty(b - a, np.int64)
+                n_keys = origin_cells(o, ray_dir, self._basis, self._centre, sf.origin, sf.inv_size,
+                                      self.resolution, keys)
+                order = np.empty(b - a, np.int64)
+                counting_order(keys, n_keys, order)
                 o, d, lo, hi, ray_dir = _gathered(order, o, d, lo, hi, ray_dir)
                 res = (np.empty(b - a), np.empty(b - a, np.int64), np.empty((b - a, 2)), np.empty((b - a, 3)),
                        np.zeros(b - a, np.bool_))

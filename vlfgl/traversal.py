@@ -34,9 +34,15 @@ T_SLACK = 1e-12   # relative: the box slabs' t rounds by a few ulps; accept with
 # a tile with more entries than this filters them by sub-cell cover (lists.py); in sparser tiles
 # working out the ray's own cover costs more than the few tests it would save (room: measured)
 COVER_MIN_ENTRIES = 8
-# direction_order: a batch in which more than this fraction of consecutive rays change stored
-# direction is traced a direction at a time (AO rays: ~0.9; camera and shadow rays: < 0.01)
+# A batch in which more than INCOHERENT_FRACTION of consecutive rays change stored direction
+# (AO rays: 0.99; camera and shadow rays: ~0.01) is traced sorted by direction, then by the cell
+# of ORDER_CELL x ORDER_CELL tiles its origin lies in: each direction's lists are a region of their
+# own, and rays that hop between directions, or across a direction's grid, miss the caches on
+# every ray. One thread, the 261k bunny's AO rays at n = 128: 600 ns a ray as they come from the
+# bench (8 per hit), 465 sorted by direction and 2 x 2 cell (direction only 600 there, cells of
+# 1, 4, 8 tiles 475, 488, 515); its shadow rays, coherent already, 387 -> 364 (not sorted)
 INCOHERENT_FRACTION = 0.25
+ORDER_CELL = 2
 
 
 def world_box(tris: np.ndarray) -> np.ndarray:
@@ -284,31 +290,51 @@ def _walk(o, d, shear, l, basis, centre, frame, ordered,
 
 
 @nb.njit(cache=True)
-def direction_order(ray_dir, n_directions, order):
-    """Fill ``order`` with the rays sorted by stored direction (stable: within a direction they
-    keep their own order) and return True, when the batch is incoherent: when more than
-    INCOHERENT_FRACTION of consecutive rays change direction. Else return False (keep the order).
-
-    Each direction's lists are a region of their own, so a batch that hops between directions
-    from ray to ray (ambient occlusion: 8 random rays a hit) misses the caches on every ray;
-    traced a direction at a time it touches one region after the other. Measured here, the 261k
-    bunny's AO rays: 406 -> 313 ns a ray on two threads (789 -> 624 on one); camera and shadow
-    rays change direction every few hundred rays and are traced as they come."""
-    m = ray_dir.shape[0]
+def incoherent(ray_dir):
+    """Do more than INCOHERENT_FRACTION of consecutive rays change stored direction?"""
     changes = 0
-    for r in range(1, m):
+    for r in range(1, ray_dir.shape[0]):
         changes += ray_dir[r] != ray_dir[r - 1]
-    if changes <= INCOHERENT_FRACTION * m:
-        return False
-    start = np.zeros(n_directions + 1, np.int64)
-    for r in range(m):
-        start[ray_dir[r] + 1] += 1
-    for l in range(n_directions):
-        start[l + 1] += start[l]
-    for r in range(m):
-        order[start[ray_dir[r]]] = r
-        start[ray_dir[r]] += 1
-    return True
+    return changes > INCOHERENT_FRACTION * ray_dir.shape[0]
+
+
+@nb.njit(cache=True, inline="always")
+def _cell_of(x, m):
+    """Cell 0..m-1 of grid coordinate x (cell 1 starts at 0), clamped as a float first: a huge
+    coordinate, or a NaN one (inf - inf from an origin near 1e308), must not reach int()."""
+    f = x / ORDER_CELL + 1.0
+    if not f > 0.0:
+        return 0
+    if not f < m - 1.0:
+        return m - 1
+    return int(f)
+
+
+@nb.njit(parallel=True, cache=True)
+def origin_cells(origins, ray_dir, basis, centre, grid_origin, inv_size, n, out_key):
+    """Sort key of every ray: its stored direction, then the cell of ORDER_CELL x ORDER_CELL
+    tiles of that direction's grid its origin projects into (row by row; origins off the grid
+    fall into a border cell). Returns the number of keys."""
+    m = n // ORDER_CELL + 3           # cells a side: the grid's, rounded up, and one border each side
+    for r in nb.prange(origins.shape[0]):
+        l = ray_dir[r]
+        x, y, _ = project_point_in(basis, centre, grid_origin[l, 0], grid_origin[l, 1], inv_size[l, 0],
+                                   inv_size[l, 1], l, origins[r])
+        out_key[r] = (l * m + _cell_of(y, m)) * m + _cell_of(x, m)
+    return basis.shape[0] * m * m
+
+
+@nb.njit(cache=True)
+def counting_order(keys, n_keys, order):
+    """order = the rays sorted by key (stable), by counting."""
+    start = np.zeros(n_keys + 1, np.int64)
+    for r in range(keys.shape[0]):
+        start[keys[r] + 1] += 1
+    for k in range(n_keys):
+        start[k + 1] += start[k]
+    for r in range(keys.shape[0]):
+        order[start[keys[r]]] = r
+        start[keys[r]] += 1
 
 
 @nb.njit(parallel=True, cache=True)
