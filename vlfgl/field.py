@@ -182,11 +182,10 @@ class VisibilityField:
     def _run(self, origins, directions, t_min, t_max, any_hit: bool):
         rays = RayBatch(origins, directions, t_min, t_max)
         n = rays.n
-        out_t = np.empty(n)
-        out_tri = np.empty(n, np.int64)
-        out_uv = np.empty((n, 2))
-        out_normal = np.empty((n, 3))
-        out_occ = np.zeros(n, np.bool_)
+        # only the answers the query returns are allocated (the trace writes either the hit
+        # arrays or the occlusion flags): fresh pages cost here, 35 MB of unused hit arrays took
+        # 5-70 ms to fault in for the 617k AO rays of the bench
+        out_t, out_tri, out_uv, out_normal, out_occ = _answers(0 if any_hit else n, n if any_hit else 0)
         ds = self.directions
         sf, df = self._static_frames, self._dynamic_frames
         for a in range(0, n, RAY_CHUNK):
@@ -204,10 +203,11 @@ class VisibilityField:
                 order = np.empty(b - a, np.int64)
                 counting_order(keys, n_keys, order)
                 o, d, lo, hi, ray_dir = _gathered(order, o, d, lo, hi, ray_dir)
-                res = (np.empty(b - a), np.empty(b - a, np.int64), np.empty((b - a, 2)), np.empty((b - a, 3)),
-                       np.zeros(b - a, np.bool_))
+                res = _answers(0 if any_hit else b - a, b - a if any_hit else 0)
+            elif any_hit:
+                res = (out_t, out_tri, out_uv, out_normal, out_occ[a:b])
             else:
-                res = (out_t[a:b], out_tri[a:b], out_uv[a:b], out_normal[a:b], out_occ[a:b])
+                res = (out_t[a:b], out_tri[a:b], out_uv[a:b], out_normal[a:b], out_occ)
             trace(o, d, lo, hi, any_hit, ray_dir, self._basis, self._centre,
                   self.resolution,
                   self._s_box, sf.origin, sf.inv_size, sf.depth, self._s_tiles, self._s_ids, self._s_words,
@@ -270,6 +270,13 @@ class VisibilityField:
         out["static_tiler_tri_dirs_per_second"] = (n_static * L / st) if st > 0 else None
         out.update(self._tiler.stats())
         return out
+
+
+def _answers(n_hits: int, n_flags: int):
+    """Output arrays of trace: hit t, triangle, uv, normal for n_hits rays; occlusion flags for
+    n_flags rays."""
+    return (np.empty(n_hits), np.empty(n_hits, np.int64), np.empty((n_hits, 2)), np.empty((n_hits, 3)),
+            np.zeros(n_flags, np.bool_))
 
 
 def _gathered(order, o, d, lo, hi, ray_dir):
