@@ -388,12 +388,17 @@ def test_rays_at_the_bounding_box(distance, backend):
     assert_exact(field, snap, o, d, label=f"box faces/edges/corners from {distance}")
 
 
-def test_incoherent_batches_are_traced_by_direction_with_the_same_answers(backend):
+@pytest.mark.parametrize("block", [1 << 16, 700])
+def test_incoherent_batches_are_traced_by_direction_with_the_same_answers(backend, block, monkeypatch):
     """A batch whose rays hop between stored directions (random, like AO rays) is traced sorted
     by direction and origin cell, its answers put back in place; a batch already grouped by
     direction is traced as it comes. Both give the same answers, bit for bit, and agree with
-    brute force."""
+    brute force. (block: rays gathered and traced at a time; 700 splits the batch unevenly.)"""
     from vlfgl.traversal import counting_order, incoherent, origin_cells
+
+    import vlfgl.field
+
+    monkeypatch.setattr(vlfgl.field, "SORT_BLOCK", block)
 
     name = "procedural_torus"
     scene = get_scene(name)

@@ -31,6 +31,7 @@ log = logging.getLogger("vlfgl")
 
 MAX_RESOLUTION = 4096
 RAY_CHUNK = 1 << 20          # rays per traversal call: bounds the temporaries of huge batches
+SORT_BLOCK = 1 << 16         # rays of an incoherent batch gathered and traced at a time
 STAMP_LIMIT = 2 ** 31 - 1    # dynamic tile stamps are int32
 MAX_TILES = 2 ** 31          # tile keys are 32-bit on the GPU
 # resolution="auto" (see auto_resolution): n = 64 sqrt(T / 65536) for T static triangles, in [64, 128]
@@ -185,42 +186,51 @@ class VisibilityField:
         # only the answers the query returns are allocated (the trace writes either the hit
         # arrays or the occlusion flags): fresh pages cost here, 35 MB of unused hit arrays took
         # 5-70 ms to fault in for the 617k AO rays of the bench
-        out_t, out_tri, out_uv, out_normal, out_occ = _answers(0 if any_hit else n, n if any_hit else 0)
+        out = _answers(0 if any_hit else n, n if any_hit else 0)
         ds = self.directions
-        sf, df = self._static_frames, self._dynamic_frames
         for a in range(0, n, RAY_CHUNK):
             b = min(n, a + RAY_CHUNK)
             o, d, lo, hi = rays.chunk(a, b)
             ray_dir = np.empty(b - a, np.int64)
             nearest_many(d, ds._grid, ds._cell_offsets, ds._cell_items, ds.vectors, ray_dir)
-            sort = incoherent(ray_dir)
-            if sort:
-                # traced in direction and origin-cell order (see traversal.INCOHERENT_FRACTION),
-                # the answers put back after
-                keys = np.empty(b - a, np.int64)
-                n_keys = origin_cells(o, ray_dir, self._basis, self._centre, sf.origin, sf.inv_size,
-                                      self.resolution, keys)
-                order = np.empty(b - a, np.int64)
-                counting_order(keys, n_keys, order)
-                o, d, lo, hi, ray_dir = _gathered(order, o, d, lo, hi, ray_dir)
-                res = _answers(0 if any_hit else b - a, b - a if any_hit else 0)
-            elif any_hit:
-                res = (out_t, out_tri, out_uv, out_normal, out_occ[a:b])
-            else:
-                res = (out_t[a:b], out_tri[a:b], out_uv[a:b], out_normal[a:b], out_occ)
-            trace(o, d, lo, hi, any_hit, ray_dir, self._basis, self._centre,
-                  self.resolution,
-                  self._s_box, sf.origin, sf.inv_size, sf.depth, self._s_tiles, self._s_ids, self._s_words,
-                  self._s_tris,
-                  self._d_box, df.n, df.origin, df.inv_size, df.depth, self._dyn_offsets, self._dyn_counts, self._dyn_ids,
-                  self._dyn_stamps, self.generation, self._d_tris, *res)
-            if sort:
-                rows = order + a
+            if not incoherent(ray_dir):
+                self._trace(o, d, lo, hi, any_hit, ray_dir, _rows(out, a, b, any_hit))
+                continue
+            # traced in direction and origin-cell order (see traversal.INCOHERENT_FRACTION), a
+            # block at a time gathered into buffers reused block after block (fresh ones for a
+            # whole 1M-ray chunk took 86-130 ms to fault in, the tracing itself ~250 ms), the
+            # answers put back after each
+            sf = self._static_frames
+            keys = np.empty(b - a, np.int64)
+            n_keys = origin_cells(o, ray_dir, self._basis, self._centre, sf.origin, sf.inv_size,
+                                  self.resolution, keys)
+            order = np.empty(b - a, np.int64)
+            counting_order(keys, n_keys, order)
+            m = min(SORT_BLOCK, b - a)
+            bufs = (np.empty((m, 3)), np.empty((m, 3)), np.empty(m), np.empty(m), np.empty(m, np.int64))
+            block_out = _answers(0 if any_hit else m, m if any_hit else 0)
+            for s in range(0, b - a, SORT_BLOCK):
+                idx = order[s:s + SORT_BLOCK]
+                k = len(idx)
+                view = [x[:k] for x in bufs]
+                gather_rays(idx, o, d, lo, hi, ray_dir, *view)
+                res = _rows(block_out, 0, k, any_hit)
+                self._trace(*view[:4], any_hit, view[4], res)
+                rows = idx + a
                 if any_hit:
-                    out_occ[rows] = res[4]
+                    out[4][rows] = res[4]
                 else:
-                    out_t[rows], out_tri[rows], out_uv[rows], out_normal[rows] = res[:4]
-        return out_t, out_tri, out_uv, out_normal, out_occ
+                    for dst, src in zip(out[:4], res[:4]):
+                        dst[rows] = src
+        return out
+
+    def _trace(self, o, d, lo, hi, any_hit, ray_dir, res):
+        sf, df = self._static_frames, self._dynamic_frames
+        trace(o, d, lo, hi, any_hit, ray_dir, self._basis, self._centre, self.resolution,
+              self._s_box, sf.origin, sf.inv_size, sf.depth, self._s_tiles, self._s_ids, self._s_words,
+              self._s_tris,
+              self._d_box, df.n, df.origin, df.inv_size, df.depth, self._dyn_offsets, self._dyn_counts, self._dyn_ids,
+              self._dyn_stamps, self.generation, self._d_tris, *res)
 
     def cast_rays(self, origins, directions, t_min=0.0, t_max=np.inf) -> RayHits:
         t, tri, uv, normal, _ = self._run(origins, directions, t_min, t_max, False)
@@ -279,11 +289,10 @@ def _answers(n_hits: int, n_flags: int):
             np.zeros(n_flags, np.bool_))
 
 
-def _gathered(order, o, d, lo, hi, ray_dir):
-    out = (np.empty_like(o), np.empty_like(d), np.empty(len(order)), np.empty(len(order)),
-           np.empty_like(ray_dir))
-    gather_rays(order, o, d, lo, hi, ray_dir, *out)
-    return out
+def _rows(answers, a: int, b: int, any_hit: bool):
+    """Rows [a, b) of the answers a query fills (the other kind stays empty)."""
+    t, tri, uv, normal, occ = answers
+    return (t, tri, uv, normal, occ[a:b]) if any_hit else (t[a:b], tri[a:b], uv[a:b], normal[a:b], occ)
 
 
 def auto_resolution(n_static_triangles: int) -> int:
