@@ -38,9 +38,10 @@ COVER_MIN_ENTRIES = 8
 # (AO rays: 0.99; camera and shadow rays: ~0.01) is traced sorted by direction, then by the cell
 # of ORDER_CELL x ORDER_CELL tiles its origin lies in: each direction's lists are a region of their
 # own, and rays that hop between directions, or across a direction's grid, miss the caches on
-# every ray. One thread, the 261k bunny's AO rays at n = 128: 600 ns a ray as they come from the
-# bench (8 per hit), 465 sorted by direction and 2 x 2 cell (direction only 600 there, cells of
-# 1, 4, 8 tiles 475, 488, 515); its shadow rays, coherent already, 387 -> 364 (not sorted)
+# every ray. One thread, the 261k bunny's AO rays at n = 128 (8 a hit, as the bench makes them):
+# 789 ns a ray as they come, 624 sorted by direction (field.occluded); in the kernel alone, sorted
+# by direction 600, by direction and 2 x 2-tile cell 465 (cells of 1, 4, 8 tiles: 475, 488, 515).
+# Its shadow rays, coherent already, 387 -> 364 in the kernel alone: not worth the gather.
 INCOHERENT_FRACTION = 0.25
 ORDER_CELL = 2
 
