@@ -102,6 +102,12 @@ class VisibilityField:
         self._centre = 0.5 * (bounds[0] + bounds[1])
         self._scale = float(np.linalg.norm(bounds[1] - bounds[0])) or 1.0
         tris, mesh_of, prim_of = scene.static_triangles()
+        # stored in Morton order of their centroids, so that triangles near in space lie near in
+        # memory (a tile's entries index them); hits map back to (mesh, face) through _s_mesh and
+        # _s_prim. A/B on the 261k bunny, two threads, same answers: AO 1.09x, shadow 1.05x,
+        # primary 1.02x against the order the meshes came in
+        order = _morton_order(tris)
+        tris, mesh_of, prim_of = tris[order], mesh_of[order], prim_of[order]
         self._s_tris, self._s_mesh, self._s_prim = tris, mesh_of, prim_of
         self._s_box = world_box(tris)
         frames = GridFrames.fit(self._basis, self._centre, tris.reshape(-1, 3), self.resolution, self._scale)
@@ -280,6 +286,28 @@ class VisibilityField:
         out["static_tiler_tri_dirs_per_second"] = (n_static * L / st) if st > 0 else None
         out.update(self._tiler.stats())
         return out
+
+
+def _spread_bits(x: np.ndarray) -> np.ndarray:
+    """The 10 low bits of x moved to every third bit (bit k -> bit 3k)."""
+    x = x & np.uint64(0x3FF)
+    x = (x | (x << np.uint64(16))) & np.uint64(0x30000FF)
+    x = (x | (x << np.uint64(8))) & np.uint64(0x300F00F)
+    x = (x | (x << np.uint64(4))) & np.uint64(0x30C30C3)
+    x = (x | (x << np.uint64(2))) & np.uint64(0x9249249)
+    return x
+
+
+def _morton_order(tris: np.ndarray) -> np.ndarray:
+    """Permutation that sorts triangles by the 30-bit Morton code of their centroids (stable)."""
+    if len(tris) < 2:
+        return np.arange(len(tris))
+    c = tris.mean(axis=1)
+    lo, hi = c.min(axis=0), c.max(axis=0)
+    with np.errstate(over="ignore", invalid="ignore"):     # coordinates near 1e308: any key will do
+        q = np.nan_to_num(np.clip((c - lo) * (1023.0 / np.maximum(hi - lo, 1e-300)), 0, 1023)).astype(np.uint64)
+    key = _spread_bits(q[:, 0]) | (_spread_bits(q[:, 1]) << np.uint64(1)) | (_spread_bits(q[:, 2]) << np.uint64(2))
+    return np.argsort(key, kind="stable")
 
 
 def _answers(n_hits: int, n_flags: int):
