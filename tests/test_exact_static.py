@@ -394,9 +394,8 @@ def test_incoherent_batches_are_traced_by_direction_with_the_same_answers(backen
     by direction and origin cell, its answers put back in place; a batch already grouped by
     direction is traced as it comes. Both give the same answers, bit for bit, and agree with
     brute force. (block: rays gathered and traced at a time; 700 splits the batch unevenly.)"""
-    from vlfgl.traversal import counting_order, incoherent, origin_cells
-
     import vlfgl.field
+    from vlfgl.traversal import counting_order, incoherent, origin_cells
 
     monkeypatch.setattr(vlfgl.field, "SORT_BLOCK", block)
 
