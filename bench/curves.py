@@ -69,10 +69,9 @@ def level_resolution(cfg) -> dict:
     bs = scenes.room(width=cfg.width, height=cfg.height)
     if defaults["resolution"] == "auto":
         # the n that resolution="auto" picks for this scene marks the default point
-        from vlfgl.field import auto_resolution
+        from vlfgl.field import scene_auto_resolution
 
-        n_static = sum(len(m.faces) for m in bs.scene.meshes if not m.dynamic)
-        defaults = {**defaults, "resolution": auto_resolution(n_static), "resolution_rule": "auto"}
+        defaults = {**defaults, "resolution": scene_auto_resolution(bs.scene), "resolution_rule": "auto"}
     prim = workloads.primary(bs.camera)
     dl, dr = defaults["level"], defaults["resolution"]
     if cfg.curve_full_grid:

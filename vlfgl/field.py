@@ -54,7 +54,7 @@ class VisibilityField:
             if resolution != "auto":
                 raise ValueError(f"resolution: expected an integer in [1, {MAX_RESOLUTION}] or 'auto', "
                                  f"got {resolution!r}")
-            resolution = auto_resolution(sum(len(m.faces) for m in scene.meshes if not m.dynamic))
+            resolution = scene_auto_resolution(scene)
         self.resolution = as_int_in_range("resolution", resolution, 1, MAX_RESOLUTION)
         if directions is None:
             directions = DirectionSet(level)
@@ -104,8 +104,8 @@ class VisibilityField:
         tris, mesh_of, prim_of = scene.static_triangles()
         # stored in Morton order of their centroids, so that triangles near in space lie near in
         # memory (a tile's entries index them); hits map back to (mesh, face) through _s_mesh and
-        # _s_prim. A/B on the 261k bunny, two threads, same answers: AO 1.09x, shadow 1.05x,
-        # primary 1.02x against the order the meshes came in
+        # _s_prim. A/B on the 261k bunny, two threads, same answers: AO 1.05-1.06x, shadow
+        # 1.01-1.04x, primary 1.0-1.04x against the order the meshes came in
         order = _morton_order(tris)
         tris, mesh_of, prim_of = tris[order], mesh_of[order], prim_of[order]
         self._s_tris, self._s_mesh, self._s_prim = tris, mesh_of, prim_of
@@ -190,8 +190,8 @@ class VisibilityField:
         rays = RayBatch(origins, directions, t_min, t_max)
         n = rays.n
         # only the answers the query returns are allocated (the trace writes either the hit
-        # arrays or the occlusion flags): fresh pages cost here, 35 MB of unused hit arrays took
-        # 5-70 ms to fault in for the 617k AO rays of the bench
+        # arrays or the occlusion flags): fresh pages are dear here (44 MB of new arrays took
+        # 5-72 ms to fault in), and the unused hit arrays of the bench's 617k AO rays are 35 MB
         out = _answers(0 if any_hit else n, n if any_hit else 0)
         ds = self.directions
         for a in range(0, n, RAY_CHUNK):
@@ -199,36 +199,40 @@ class VisibilityField:
             o, d, lo, hi = rays.chunk(a, b)
             ray_dir = np.empty(b - a, np.int64)
             nearest_many(d, ds._grid, ds._cell_offsets, ds._cell_items, ds.vectors, ray_dir)
-            if not incoherent(ray_dir):
+            if incoherent(ray_dir):
+                self._trace_sorted(o, d, lo, hi, any_hit, ray_dir, out, a)
+            else:
                 self._trace(o, d, lo, hi, any_hit, ray_dir, _rows(out, a, b, any_hit))
-                continue
-            # traced in direction and origin-cell order (see traversal.INCOHERENT_FRACTION), a
-            # block at a time gathered into buffers reused block after block (fresh ones for a
-            # whole 1M-ray chunk took 86-130 ms to fault in, the tracing itself ~250 ms), the
-            # answers put back after each
-            sf = self._static_frames
-            keys = np.empty(b - a, np.int64)
-            n_keys = origin_cells(o, ray_dir, self._basis, self._centre, sf.origin, sf.inv_size,
-                                  self.resolution, keys)
-            order = np.empty(b - a, np.int64)
-            counting_order(keys, n_keys, order)
-            m = min(SORT_BLOCK, b - a)
-            bufs = (np.empty((m, 3)), np.empty((m, 3)), np.empty(m), np.empty(m), np.empty(m, np.int64))
-            block_out = _answers(0 if any_hit else m, m if any_hit else 0)
-            for s in range(0, b - a, SORT_BLOCK):
-                idx = order[s:s + SORT_BLOCK]
-                k = len(idx)
-                view = [x[:k] for x in bufs]
-                gather_rays(idx, o, d, lo, hi, ray_dir, *view)
-                res = _rows(block_out, 0, k, any_hit)
-                self._trace(*view[:4], any_hit, view[4], res)
-                rows = idx + a
-                if any_hit:
-                    out[4][rows] = res[4]
-                else:
-                    for dst, src in zip(out[:4], res[:4]):
-                        dst[rows] = src
         return out
+
+    def _trace_sorted(self, o, d, lo, hi, any_hit, ray_dir, out, a):
+        """Trace an incoherent chunk (rows a.. of ``out``) in direction and origin-cell order
+        (see traversal.INCOHERENT_FRACTION), SORT_BLOCK rays at a time gathered into buffers
+        reused block after block, the answers put back after each block. (Gathering a whole
+        1M-ray chunk into fresh arrays took 86-130 ms here; 617k rays into warm ones, 9 ms.)"""
+        m = len(ray_dir)
+        sf = self._static_frames
+        keys = np.empty(m, np.int64)
+        n_keys = origin_cells(o, ray_dir, self._basis, self._centre, sf.origin, sf.inv_size,
+                              self.resolution, keys)
+        order = np.empty(m, np.int64)
+        counting_order(keys, n_keys, order)
+        size = min(SORT_BLOCK, m)
+        bufs = (np.empty((size, 3)), np.empty((size, 3)), np.empty(size), np.empty(size), np.empty(size, np.int64))
+        block_out = _answers(0 if any_hit else size, size if any_hit else 0)
+        for s in range(0, m, SORT_BLOCK):
+            idx = order[s:s + SORT_BLOCK]
+            k = len(idx)
+            view = [x[:k] for x in bufs]
+            gather_rays(idx, o, d, lo, hi, ray_dir, *view)
+            res = _rows(block_out, 0, k, any_hit)
+            self._trace(*view[:4], any_hit, view[4], res)
+            rows = idx + a
+            if any_hit:
+                out[4][rows] = res[4]
+            else:
+                for dst, src in zip(out[:4], res[:4]):
+                    dst[rows] = src
 
     def _trace(self, o, d, lo, hi, any_hit, ray_dir, res):
         sf, df = self._static_frames, self._dynamic_frames
@@ -321,6 +325,11 @@ def _rows(answers, a: int, b: int, any_hit: bool):
     """Rows [a, b) of the answers a query fills (the other kind stays empty)."""
     t, tri, uv, normal, occ = answers
     return (t, tri, uv, normal, occ[a:b]) if any_hit else (t[a:b], tri[a:b], uv[a:b], normal[a:b], occ)
+
+
+def scene_auto_resolution(scene: Scene) -> int:
+    """auto_resolution of the scene's static triangle count (dynamic meshes have grids of their own)."""
+    return auto_resolution(sum(len(m.faces) for m in scene.meshes if not m.dynamic))
 
 
 def auto_resolution(n_static_triangles: int) -> int:
