@@ -1,7 +1,9 @@
 """Shared helpers of the correctness suite: scene builders, ray generators, the brute-force compare.
 
 The yardstick everywhere is ``vlfgl.bruteforce.cast_rays_bruteforce`` (every triangle, float64,
-the same watertight test as the traversal). ``assert_exact`` checks a field against it:
+the same watertight test as the traversal; a rigid mover held as an instance is tested as its
+own triangles against the ray mapped into its frame, as the field does). ``assert_exact``
+checks a field against it:
 
 * hit/miss agree ray by ray, and ``t`` agrees to float precision (1e-9 relative);
 * the triangle the field names (mesh_id, prim_id), intersected alone with the same test and
@@ -20,8 +22,8 @@ import numba as nb
 import numpy as np
 
 import vlfgl
-from vlfgl.bruteforce import cast_rays_bruteforce
-from vlfgl.geometry import barycentric, intersect_sheared, ray_shear
+from vlfgl.bruteforce import MOVERS, _closest_all, scene_geometry
+from vlfgl.geometry import barycentric, intersect_sheared, map_ray_into, ray_shear
 
 RTOL = 1e-9
 
@@ -365,37 +367,78 @@ def standard_ray_cases(tris, ds, rng, n=2000):
 
 # -- the comparison --------------------------------------------------------------------------------
 @nb.njit(cache=True)
-def _own_triangle(tris, origins, dirs, t_lo, t_hi, out_t, out_uv):
-    """Intersect ray r with tris[r] alone (the same watertight test; uv of the hit point from
-    the triangle's 3D geometry, as the field reports it)."""
+def _own_triangle(tris, inst, inv, origins, dirs, t_lo, t_hi, out_t, out_uv):
+    """Intersect ray r with tris[r] alone (the same watertight test, in instance inst[r]'s
+    frame when inst[r] >= 0; uv of the hit point from the triangle's 3D geometry, as the field
+    reports it)."""
+    o = np.empty(3)
+    d = np.empty(3)
     for r in range(origins.shape[0]):
-        kx, ky, kz, sx, sy, sz = ray_shear(dirs[r, 0], dirs[r, 1], dirs[r, 2])
-        t, u, v = intersect_sheared(origins[r], kx, ky, kz, sx, sy, sz, tris, r, t_lo[r], t_hi[r])
+        if inst[r] >= 0:
+            map_ray_into(inv, inst[r], origins[r, 0], origins[r, 1], origins[r, 2], dirs[r, 0], dirs[r, 1],
+                         dirs[r, 2], o, d)
+        else:
+            o[:] = origins[r]
+            d[:] = dirs[r]
+        kx, ky, kz, sx, sy, sz = ray_shear(d[0], d[1], d[2])
+        t, u, v = intersect_sheared(o, kx, ky, kz, sx, sy, sz, tris, r, t_lo[r], t_hi[r])
         if t < np.inf:
-            u, v = barycentric(tris, r, origins[r], dirs[r], t)
+            u, v = barycentric(tris, r, o, d, t)
         out_t[r] = t
         out_uv[r, 0] = u
         out_uv[r, 1] = v
 
 
-class Snapshot:
-    """All triangles of a scene as the field should see them, with (mesh, prim) lookup."""
+class _Holding:
+    """The triangles of a scene as a field with one ``movers`` mode holds them."""
 
-    def __init__(self, scene_or_tris):
-        if hasattr(scene_or_tris, "all_triangles"):
-            tris, mesh_of, prim_of = scene_or_tris.all_triangles()
-        else:
-            tris = np.asarray(scene_or_tris, float).reshape(-1, 3, 3)
-            mesh_of = np.zeros(len(tris), np.int64)
-            prim_of = np.arange(len(tris))
-        self.tris = np.ascontiguousarray(np.array(tris, dtype=np.float64))
-        self.mesh_of = np.asarray(mesh_of, np.int64).copy()
-        self.prim_of = np.asarray(prim_of, np.int64).copy()
-        self.index = {(int(m), int(p)): k for k, (m, p) in enumerate(zip(self.mesh_of, self.prim_of))}
+    def __init__(self, scene, movers):
+        g = scene_geometry(scene, movers)
+        self.geometry = g
+        m = len(g.inst_mesh)
+        per_inst = np.diff(g.inst_start)
+        inst_of = np.repeat(np.arange(m), per_inst)
+        # what is tested: world triangles, then the instances' own
+        self.tested = np.ascontiguousarray(np.concatenate([g.tris, g.inst_tris]))
+        self.inst = np.concatenate([np.full(len(g.tris), -1, np.int64), inst_of]).astype(np.int64)
+        poses = np.stack([scene.mesh(int(i)).pose for i in g.inst_mesh]) if m else np.zeros((0, 4, 4))
+        posed = (np.einsum("kij,kcj->kci", poses[inst_of, :3, :3], g.inst_tris) + poses[inst_of, None, :3, 3]
+                 if len(g.inst_tris) else np.zeros((0, 3, 3)))
+        # the same triangles in the world (instances posed): the geometric checks' yardstick
+        self.world = np.ascontiguousarray(np.concatenate([g.tris, posed]))
+        self.mesh_of = np.concatenate([g.mesh_of, g.inst_mesh[inst_of]]).astype(np.int64)
+        self.prim_of = np.concatenate([g.prim_of, g.inst_prim]).astype(np.int64)
+        self.index = {(int(a), int(b)): k for k, (a, b) in enumerate(zip(self.mesh_of, self.prim_of))}
 
     def lookup(self, mesh_id, prim_id):
-        return np.array([self.index.get((int(m), int(p)), -1) for m, p in zip(mesh_id, prim_id)],
-                        np.int64)
+        return np.array([self.index.get((int(m), int(p)), -1) for m, p in zip(mesh_id, prim_id)], np.int64)
+
+
+class Snapshot:
+    """All triangles of a scene as a field should see them, with (mesh, prim) lookup: taken
+    when made, for both ways a field may hold rigid movers (``holding(movers)``)."""
+
+    def __init__(self, scene_or_tris):
+        scene = scene_or_tris
+        if not hasattr(scene_or_tris, "all_triangles"):
+            tris = np.ascontiguousarray(np.array(scene_or_tris, dtype=np.float64).reshape(-1, 3, 3))
+            scene = vlfgl.Scene()
+            if len(tris):
+                scene.add((tris.reshape(-1, 3), np.arange(3 * len(tris)).reshape(-1, 3)))
+        self._holding = {}
+        for mode in MOVERS:
+            try:
+                self._holding[mode] = _Holding(scene, mode)
+            except np.linalg.LinAlgError as exc:     # a singular pose: no field holds it so
+                self._holding[mode] = exc
+        # the world triangles of everything (the extent of the scene, for tolerances)
+        self.tris = self._holding["retile"].world
+
+    def holding(self, movers="instanced") -> _Holding:
+        held = self._holding[movers]
+        if isinstance(held, Exception):
+            raise held
+        return held
 
 
 def _segment_distance(a, b, p):
@@ -438,16 +481,13 @@ def compare(field, reference, origins, directions, t_min=0.0, t_max=np.inf, chec
             check_geometry=True):
     """Field vs brute force on the same rays; returns a list of human-readable problems."""
     snap = reference if isinstance(reference, Snapshot) else Snapshot(reference)
+    held = snap.holding(getattr(field, "movers", "instanced"))
     o = np.ascontiguousarray(origins, float)
     d = np.ascontiguousarray(directions, float)
     n = len(o)
     lo, hi = _windows(n, t_min, t_max)
     hits = field.cast_rays(origins, directions, t_min=t_min, t_max=t_max)
-    if len(snap.tris):
-        bf_raw = cast_rays_bruteforce(snap.tris, o, d, lo, hi)
-        bf_t = bf_raw.t
-    else:
-        bf_t = np.full(n, np.inf)
+    bf_t = _brute_t(held, o, d, lo, hi)
     problems = []
 
     def report(what, mask):
@@ -490,15 +530,17 @@ def compare(field, reference, origins, directions, t_min=0.0, t_max=np.inf, chec
     # the named triangle, alone, must give the field's t and uv
     hi_idx = np.flatnonzero(f_hit)
     if len(hi_idx):
-        k = snap.lookup(hits.mesh_id[hi_idx], hits.prim_id[hi_idx])
+        k = held.lookup(hits.mesh_id[hi_idx], hits.prim_id[hi_idx])
         report("hit names an unknown (mesh_id, prim_id)", np.isin(np.arange(n), hi_idx[k < 0]))
         ok = k >= 0
         hi_idx, k = hi_idx[ok], k[ok]
         if len(hi_idx):
-            own = np.ascontiguousarray(snap.tris[k])
+            tested = np.ascontiguousarray(held.tested[k])
+            own = np.ascontiguousarray(held.world[k])       # the named triangle in the world
             own_t = np.empty(len(hi_idx))
             own_uv = np.empty((len(hi_idx), 2))
-            _own_triangle(own, o[hi_idx], d[hi_idx], lo[hi_idx], hi[hi_idx], own_t, own_uv)
+            _own_triangle(tested, held.inst[k], held.geometry.inst_inv, o[hi_idx], d[hi_idx], lo[hi_idx],
+                          hi[hi_idx], own_t, own_uv)
             ft = hits.t[hi_idx]
             bad_t = ~(np.abs(own_t - ft) <= 1e-12 * np.abs(ft) + 1e-15 * atol[hi_idx])
             mask = np.zeros(n, bool)
@@ -557,16 +599,35 @@ def assert_exact(field, reference, origins, directions, t_min=0.0, t_max=np.inf,
                              f"n={field.resolution}: " + "\n  ".join(problems))
 
 
-def brute(reference, origins, directions, t_min=0.0, t_max=np.inf):
+def _brute_raw(held, o, d, lo, hi):
+    """Brute force over the triangles as ``held``: (t, index into held's arrays or -1)."""
+    n = len(o)
+    g = held.geometry
+    t = np.full(n, np.inf)
+    tri = np.full(n, -1, np.int64)
+    inst = np.full(n, -1, np.int64)
+    if len(g.tris) or len(g.inst_tris):
+        _closest_all(g.tris, g.inst_tris, g.inst_start, g.inst_inv, np.ascontiguousarray(o, float),
+                     np.ascontiguousarray(d, float), lo, hi, t, tri, inst, np.zeros((n, 2)))
+    return t, np.where(inst >= 0, len(g.tris) + tri, tri)
+
+
+def _brute_t(held, o, d, lo, hi):
+    return _brute_raw(held, o, d, lo, hi)[0]
+
+
+def brute(reference, origins, directions, t_min=0.0, t_max=np.inf, movers="instanced"):
+    """(t, mesh_id, prim_id) of brute force over the scene (or snapshot) as a field with
+    ``movers`` holds it."""
     snap = reference if isinstance(reference, Snapshot) else Snapshot(reference)
-    n = len(origins)
-    lo, hi = _windows(n, t_min, t_max)
-    if not len(snap.tris):
-        return np.full(n, np.inf), np.full(n, -1), np.full(n, -1)
-    bf = cast_rays_bruteforce(snap.tris, origins, directions, lo, hi)
-    hit = bf.prim_id >= 0
-    idx = np.maximum(bf.prim_id, 0)
-    return bf.t, np.where(hit, snap.mesh_of[idx], -1), np.where(hit, snap.prim_of[idx], -1)
+    held = snap.holding(movers)
+    lo, hi = _windows(len(origins), t_min, t_max)
+    t, k = _brute_raw(held, origins, directions, lo, hi)
+    hit = k >= 0
+    k = np.maximum(k, 0)
+    if not len(held.mesh_of):
+        return t, np.full(len(t), -1), np.full(len(t), -1)
+    return t, np.where(hit, held.mesh_of[k], -1), np.where(hit, held.prim_of[k], -1)
 
 
 # -- tile-list checks --------------------------------------------------------------------------------

@@ -13,6 +13,12 @@ from helpers import (Snapshot, aimed_rays, assert_exact, brute, pose, random_dir
 LEVEL, RES = 2, 24
 
 
+@pytest.fixture(params=["instanced", "retile"])
+def movers(request):
+    """Both ways a field holds rigid movers: instances of their own fields, or re-tiled."""
+    return request.param
+
+
 def _rays_for(scene, rng, n=1500, movers=()):
     """Random rays over the whole scene plus rays aimed at the movers' vertices and centroids."""
     snap = Snapshot(scene)
@@ -51,9 +57,9 @@ def _down_ray(point):
     return (p + [0.0, 0.0, 5.0])[None], np.array([[0.0, 0.0, -1.0]])
 
 
-def test_moves_are_exact_and_generation_steps_by_one(backend):
+def test_moves_are_exact_and_generation_steps_by_one(backend, movers):
     scene, ball, crate = _static_plus_movers()
-    field = vlfgl.VisibilityField(scene, level=LEVEL, resolution=RES, backend=backend)
+    field = vlfgl.VisibilityField(scene, level=LEVEL, resolution=RES, backend=backend, movers=movers)
     rng = np.random.default_rng(1)
     g = field.generation
     assert isinstance(g, int)
@@ -80,9 +86,9 @@ def test_moves_are_exact_and_generation_steps_by_one(backend):
         old = new
 
 
-def test_pose_without_update_takes_effect_only_at_update(backend):
+def test_pose_without_update_takes_effect_only_at_update(backend, movers):
     scene, ball, crate = _static_plus_movers()
-    field = vlfgl.VisibilityField(scene, level=LEVEL, resolution=RES, backend=backend)
+    field = vlfgl.VisibilityField(scene, level=LEVEL, resolution=RES, backend=backend, movers=movers)
     before = Snapshot(scene)
     rng = np.random.default_rng(2)
     scene.set_pose(ball, translate((1.5, -2.0, 0.5)))
@@ -93,9 +99,9 @@ def test_pose_without_update_takes_effect_only_at_update(backend):
     assert_exact(field, scene, o, d, label="after update")
 
 
-def test_leaving_the_static_bounds_and_coming_back(backend):
+def test_leaving_the_static_bounds_and_coming_back(backend, movers):
     scene, ball, crate = _static_plus_movers()
-    field = vlfgl.VisibilityField(scene, level=LEVEL, resolution=RES, backend=backend)
+    field = vlfgl.VisibilityField(scene, level=LEVEL, resolution=RES, backend=backend, movers=movers)
     rng = np.random.default_rng(3)
     size = float(np.linalg.norm(np.subtract(*scene.bounds())))
     far = [(1e3 * size, 0.0, 0.0), (-1e3 * size, 5e2 * size, 2e2 * size), (4.0, 0.0, 0.5),
@@ -115,27 +121,27 @@ def test_leaving_the_static_bounds_and_coming_back(backend):
         assert field.cast_rays(o1, d1).mesh_id[0] == ball
 
 
-def test_many_small_movers(backend):
+def test_many_small_movers(backend, movers):
     rng = np.random.default_rng(4)
     scene = vlfgl.Scene()
     scene.add(soup(60, 41, scale=4.0))
     tet = (np.array([[0, 0, 0], [0.2, 0, 0], [0, 0.2, 0], [0, 0, 0.2]], float),
            np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]]))
-    movers = [scene.add(tet, dynamic=True, pose=translate(rng.uniform(0, 4, 3))) for _ in range(50)]
-    field = vlfgl.VisibilityField(scene, level=LEVEL, resolution=RES, backend=backend)
+    tets = [scene.add(tet, dynamic=True, pose=translate(rng.uniform(0, 4, 3))) for _ in range(50)]
+    field = vlfgl.VisibilityField(scene, level=LEVEL, resolution=RES, backend=backend, movers=movers)
     for k in range(5):
-        for m in movers:
+        for m in tets:
             scene.set_pose(m, pose(rng.normal(size=3), rng.uniform(0, 6), rng.uniform(-0.5, 4.5, 3)))
         field.update()
-        _check(field, scene, rng, f"50 movers, step {k}", movers[::7])
+        _check(field, scene, rng, f"50 movers, step {k}", tets[::7])
 
 
-def test_one_mover_with_many_triangles(backend):
+def test_one_mover_with_many_triangles(backend, movers):
     scene = vlfgl.Scene()
     scene.add(tc.box(extents=(3.0, 3.0, 0.1)), pose=translate((0, 0, -1.5)))
     big = scene.add(tc.icosphere(subdivisions=5, radius=1.0), dynamic=True)
     assert len(scene.mesh(big).faces) == 20480
-    field = vlfgl.VisibilityField(scene, level=LEVEL, resolution=RES, backend=backend)
+    field = vlfgl.VisibilityField(scene, level=LEVEL, resolution=RES, backend=backend, movers=movers)
     rng = np.random.default_rng(5)
     for k, p in enumerate([(0.3, 0.0, 0.0), (-1.0, 0.5, 0.2), (5.0, 5.0, 5.0)]):
         scene.set_pose(big, pose((0, 1, 1), 0.7 * k, p))
@@ -143,11 +149,11 @@ def test_one_mover_with_many_triangles(backend):
         _check(field, scene, rng, f"icosphere(5) step {k}", (big,), n=900)
 
 
-def test_dynamic_only_scene(backend):
+def test_dynamic_only_scene(backend, movers):
     scene = vlfgl.Scene()
     a = scene.add(tc.icosphere(subdivisions=2), dynamic=True)
     b = scene.add(soup(40, 42), dynamic=True)
-    field = vlfgl.VisibilityField(scene, level=LEVEL, resolution=RES, backend=backend)
+    field = vlfgl.VisibilityField(scene, level=LEVEL, resolution=RES, backend=backend, movers=movers)
     rng = np.random.default_rng(6)
     _check(field, scene, rng, "dynamic only, initial", (a, b))
     for k in range(4):
@@ -157,9 +163,9 @@ def test_dynamic_only_scene(backend):
         _check(field, scene, rng, f"dynamic only, step {k}", (a, b))
 
 
-def test_update_without_moves_changes_nothing(backend):
+def test_update_without_moves_changes_nothing(backend, movers):
     scene, ball, crate = _static_plus_movers()
-    field = vlfgl.VisibilityField(scene, level=LEVEL, resolution=RES, backend=backend)
+    field = vlfgl.VisibilityField(scene, level=LEVEL, resolution=RES, backend=backend, movers=movers)
     rng = np.random.default_rng(7)
     _, o, d = _rays_for(scene, rng, 2000, (ball, crate))
     h0 = field.cast_rays(o, d)
@@ -176,9 +182,9 @@ def test_update_without_moves_changes_nothing(backend):
     assert_exact(field, scene, o, d, label="after idle updates")
 
 
-def test_scale_and_shear_poses(backend):
+def test_scale_and_shear_poses(backend, movers):
     scene, ball, crate = _static_plus_movers()
-    field = vlfgl.VisibilityField(scene, level=LEVEL, resolution=RES, backend=backend)
+    field = vlfgl.VisibilityField(scene, level=LEVEL, resolution=RES, backend=backend, movers=movers)
     rng = np.random.default_rng(8)
     shear = np.eye(4)
     shear[0, 1] = 0.8
@@ -217,13 +223,25 @@ def test_hull_points_span_the_posed_corners_along_every_axis():
         np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * np.abs(corners).max())
 
 
-def test_zero_scale_pose_makes_the_mover_unhittable(backend):
+def test_zero_scale_pose_makes_the_mover_unhittable(backend, movers):
+    """Re-tiled, a mover squashed to a point has no area and is never hit; held as an
+    instance, its pose cannot be inverted: update() refuses it, naming the mesh, and the field
+    answers as before."""
     scene, ball, crate = _static_plus_movers()
-    field = vlfgl.VisibilityField(scene, level=LEVEL, resolution=RES, backend=backend)
+    field = vlfgl.VisibilityField(scene, level=LEVEL, resolution=RES, backend=backend, movers=movers)
     rng = np.random.default_rng(9)
     squash = np.diag([0.0, 0.0, 0.0, 1.0])
     squash[:3, 3] = (4.0, 0.0, 0.5)
     scene.set_pose(ball, squash)
+    if movers == "instanced":
+        generation = field.generation
+        with pytest.raises(ValueError, match=r"mesh 2 \('ball'\) has a singular pose"):
+            field.update()
+        assert field.generation == generation
+        scene.set_pose(ball, translate((4.0, 0.0, 0.5)))
+        snap_rays = _rays_for(scene, rng, 400, (ball,))
+        assert_exact(field, snap_rays[0], snap_rays[1], snap_rays[2], label="after a refused pose")
+        return
     field.update()
     o, d = _down_ray((4.0, 0.0, 0.5))
     assert field.cast_rays(o, d).mesh_id[0] != ball
@@ -237,9 +255,9 @@ def test_zero_scale_pose_makes_the_mover_unhittable(backend):
     assert field.cast_rays(o, d).mesh_id[0] == ball
 
 
-def test_static_set_pose_then_update_rebuilds(backend):
+def test_static_set_pose_then_update_rebuilds(backend, movers):
     scene, ball, crate = _static_plus_movers()
-    field = vlfgl.VisibilityField(scene, level=LEVEL, resolution=RES, backend=backend)
+    field = vlfgl.VisibilityField(scene, level=LEVEL, resolution=RES, backend=backend, movers=movers)
     rng = np.random.default_rng(10)
     g = field.generation
     scene.set_pose(0, pose((0, 1, 0), 0.8, (-3.0, 1.0, 2.0)))      # the static soup moves
@@ -265,9 +283,9 @@ def test_static_set_pose_then_update_rebuilds(backend):
     _check(field, scene, rng, "after a second static move", (ball,))
 
 
-def test_meshes_added_after_the_build(backend):
+def test_meshes_added_after_the_build(backend, movers):
     scene, ball, crate = _static_plus_movers()
-    field = vlfgl.VisibilityField(scene, level=LEVEL, resolution=RES, backend=backend)
+    field = vlfgl.VisibilityField(scene, level=LEVEL, resolution=RES, backend=backend, movers=movers)
     rng = np.random.default_rng(11)
     extra = scene.add(tc.icosphere(subdivisions=1, radius=0.5), dynamic=True, pose=translate((-3, -3, 0.5)))
     field.update()
@@ -277,9 +295,9 @@ def test_meshes_added_after_the_build(backend):
     _check(field, scene, rng, "static mesh added", (extra, wall))
 
 
-def test_memory_stays_flat_over_300_updates(backend):
+def test_memory_stays_flat_over_300_updates(backend, movers):
     scene, ball, crate = _static_plus_movers()
-    field = vlfgl.VisibilityField(scene, level=1, resolution=8, backend=backend)
+    field = vlfgl.VisibilityField(scene, level=1, resolution=8, backend=backend, movers=movers)
     cycle = [pose((0, 0, 1), 0.3 * k, (4.0 + 0.5 * np.cos(k), 0.5 * np.sin(k), 0.5)) for k in range(10)]
     far = [translate((1e3, 1e3, 0.0)), translate((4.0, 0.0, 0.5))]
     poses = cycle + far
@@ -318,12 +336,13 @@ def test_memory_stays_flat_over_300_updates(backend):
 
 
 @pytest.mark.parametrize("gl_options", [{}, {"initial_capacity": 16}])
-def test_gl_objects_are_released_over_many_updates(gl_options):
+def test_gl_objects_are_released_over_many_updates(gl_options, movers):
     from helpers import skip_unless_gl
 
     skip_unless_gl()
     scene, ball, crate = _static_plus_movers()
-    field = vlfgl.VisibilityField(scene, level=2, resolution=32, backend="gl", gl_options=gl_options)
+    field = vlfgl.VisibilityField(scene, level=2, resolution=32, backend="gl", gl_options=gl_options,
+                                  movers=movers)
     ctx = field._tiler.ctx
     held_before = len(_gl_objects_held(field._tiler._dyn))
     created = []
@@ -395,16 +414,16 @@ def test_gl_tiler_close_releases_dynamic_buffers():
 
     skip_unless_gl()
     scene, ball, crate = _static_plus_movers()
-    field = vlfgl.VisibilityField(scene, level=1, resolution=8, backend="gl")
+    field = vlfgl.VisibilityField(scene, level=1, resolution=8, backend="gl", movers="retile")
     bufs = list(field._tiler._dyn["buffers"].values())
     assert bufs
     field._tiler.close()
     assert all(type(b.mglo).__name__ == "InvalidObject" for b in bufs)
 
 
-def test_stats_have_the_contract_keys(backend):
+def test_stats_have_the_contract_keys(backend, movers):
     scene, ball, crate = _static_plus_movers()
-    field = vlfgl.VisibilityField(scene, level=1, resolution=8, backend=backend)
+    field = vlfgl.VisibilityField(scene, level=1, resolution=8, backend=backend, movers=movers)
     field.update()
     st = field.stats()
     for key in ("backend", "gl_renderer", "directions", "resolution", "static_entries",
@@ -412,13 +431,25 @@ def test_stats_have_the_contract_keys(backend):
         assert key in st, f"stats() lacks {key!r}"
     assert st["backend"] == backend and st["directions"] == len(field.directions) == 7
     assert st["resolution"] == 8
-    assert st["static_entries"] > 0 and st["dynamic_entries"] > 0 and st["bytes"] > 0
+    assert st["static_entries"] > 0 and st["bytes"] > 0
+    assert st["movers"] == movers
+    if movers == "instanced":
+        # two movers of two geometries: two bottom-level fields, 24 proxy triangles on top
+        assert st["dynamic_entries"] == 0 and st["instances"] == 2 and st["prototypes"] == 2
+        assert st["proxy_triangles"] == 24 and st["instance_entries"] > 0
+        assert st["prototype_triangles"] == len(scene.mesh(ball).faces) + len(scene.mesh(crate).faces)
+        assert st["prototype_bytes"] > 0
+    else:
+        assert st["dynamic_entries"] > 0 and st["instances"] == 0 and st["prototypes"] == 0
+    for part in ("update_pose_seconds", "update_prototype_seconds", "update_retile_seconds",
+                 "update_instance_tile_seconds"):
+        assert 0 <= st[part] <= st["update_seconds"]
     assert st["build_seconds"] >= 0 and st["update_seconds"] >= 0
     if backend == "gl":
         assert isinstance(st["gl_renderer"], str) and st["gl_renderer"]
 
 
-def test_movers_with_far_local_coordinates_and_large_scales(backend):
+def test_movers_with_far_local_coordinates_and_large_scales(backend, movers):
     """float32 on the GPU: local corners at 1e5 brought back by the pose; a tiny mesh scaled 3000x."""
     scene = vlfgl.Scene()
     scene.add(soup(50, 43))
@@ -427,7 +458,7 @@ def test_movers_with_far_local_coordinates_and_large_scales(backend):
                   pose=translate((-1e5 + 0.5, -1e5 + 0.5, -1e5 + 0.5)))
     b = scene.add((ico.vertices * 1e-4, ico.faces), dynamic=True,
                   pose=pose((1, 0, 0), 0.3, (1.5, 0.5, 0.5), scale=3e3))
-    field = vlfgl.VisibilityField(scene, level=LEVEL, resolution=RES, backend=backend)
+    field = vlfgl.VisibilityField(scene, level=LEVEL, resolution=RES, backend=backend, movers=movers)
     rng = np.random.default_rng(15)
     for k in range(3):
         scene.set_pose(a, translate((-1e5 + 0.5 + 0.3 * k, -1e5 + 0.5, -1e5 + 0.5)))
@@ -435,13 +466,13 @@ def test_movers_with_far_local_coordinates_and_large_scales(backend):
         _check(field, scene, rng, f"far local coordinates {k}", (a, b), n=600)
 
 
-def test_rays_at_a_movers_bounding_box(backend):
+def test_rays_at_a_movers_bounding_box(backend, movers):
     from test_exact_static import _box_boundary_rays
     scene = vlfgl.Scene()
     scene.add(tc.icosphere(subdivisions=2, radius=0.5))
     box = tc.box(extents=(0.4, 0.3, 0.2))
     mid = scene.add(box, dynamic=True)
-    field = vlfgl.VisibilityField(scene, level=LEVEL, resolution=RES, backend=backend)
+    field = vlfgl.VisibilityField(scene, level=LEVEL, resolution=RES, backend=backend, movers=movers)
     rng = np.random.default_rng(5)
     for step, offset in enumerate([(0.9, 0.0, 0.0), (3.0, -2.0, 1.0), (0.0, 0.0, 0.45)]):
         scene.set_pose(mid, pose(offset=offset))

@@ -1,15 +1,22 @@
-"""The visibility field: static tile lists (ordered) plus dynamic tile lists (stamped).
+"""The visibility field: static tile lists (ordered), movers as instances of their own
+ordered fields, and re-tiled dynamic tile lists (stamped).
 
 Data flow::
 
     Scene --static_triangles--> GridFrames.fit --tiler--> raw CSR --lists.order--> static lists
-    Scene --dynamic_triangles-> GridFrames.fit --tiler--> raw CSR --stamp GV-----> dynamic lists
-    rays --traversal.trace(static lists, dynamic lists)--> RayHits / occluded
+    rigid mover geometry -----> the same, in its own frame, once per geometry --> its own lists
+    rigid movers' boxes, posed -> GridFrames.fit --tiler--> raw CSR --stamp GV--> instance lists
+    deforming meshes (and, with movers="retile", every mover), posed
+                      --------> GridFrames.fit --tiler--> raw CSR --stamp GV--> dynamic lists
+    rays --traversal.trace(static, movers' own, instance, dynamic lists)--> RayHits / occluded
 
-The static part is built once. Every ``update()`` increments the generation GV and tiles the
-dynamic meshes at their current poses into a grid fitted to where they are now (so a mover may
-leave the static cuboid and stay exact); each tile it touches gets the stamp V = GV, and tiles
-it misses keep an older stamp, so their stale entries are ignored without being visited.
+The static part is built once, and each distinct geometry that moves rigidly gets its own
+ordered field once (shared by all its instances), stored after the static lists in the same
+arrays. Every ``update()`` increments the generation GV; it tiles the movers' posed bounding
+boxes (12 triangles each) into the instance grid, and the deforming meshes' triangles into the
+dynamic grid, each fitted to where they are now (so a mover may leave the static cuboid and
+stay exact); each tile written gets the stamp V = GV, and tiles not written keep an older
+stamp, so their stale entries are ignored without being visited.
 """
 from __future__ import annotations
 
@@ -18,11 +25,13 @@ import time
 
 import numpy as np
 
+from ._linalg import MAX_POSE_CONDITION, world_to_local
 from ._validate import RayBatch, as_int_in_range
 from .directions import DirectionSet, nearest_many
 from .frames import GridFrames, direction_bases
 from .hits import RayHits
-from .lists import TILE_START_MASK, order_static_lists
+from .instances import InstanceGrid, Prototypes
+from .lists import TILE_START_MASK, morton_order, order_static_lists, stamp_lists
 from .scene import Scene
 from .tiling import BACKENDS
 from .traversal import counting_order, gather_rays, hit_ids, incoherent, origin_cells, trace, world_box
@@ -38,17 +47,22 @@ MAX_TILES = 2 ** 31          # tile keys are 32-bit on the GPU
 AUTO_BASE_RESOLUTION = 64
 AUTO_BASE_TRIANGLES = 65536
 AUTO_MAX_RESOLUTION = 128
+MOVERS = ("instanced", "retile")
 
 
 class VisibilityField:
     """Exact ray queries against a Scene through per-direction tile lists."""
 
     def __init__(self, scene: Scene, level: int = 3, resolution: int | str = "auto", backend: str = "gl",
-                 directions: DirectionSet | None = None, progress: bool | None = None, gl_options=None):
+                 directions: DirectionSet | None = None, progress: bool | None = None, gl_options=None,
+                 movers: str = "instanced"):
         if not isinstance(scene, Scene):
             raise ValueError(f"scene: expected a vlfgl.Scene, got {type(scene).__name__}")
         if backend not in BACKENDS:
             raise ValueError(f"backend: expected one of {BACKENDS}, got {backend!r}")
+        if movers not in MOVERS:
+            raise ValueError(f"movers: expected one of {MOVERS}, got {movers!r}")
+        self.movers = movers
         self.scene = scene
         if isinstance(resolution, str):
             if resolution != "auto":
@@ -67,8 +81,12 @@ class VisibilityField:
         self._tiler = _make_tiler(backend, gl_options or {})
         self.generation = 0
         self._timing = {"build_seconds": 0.0, "update_seconds": 0.0, "static_tile_seconds": 0.0,
-                        "dynamic_tile_seconds": 0.0}
+                        "dynamic_tile_seconds": 0.0, "update_pose_seconds": 0.0,
+                        "update_prototype_seconds": 0.0, "update_instance_tile_seconds": 0.0,
+                        "update_retile_seconds": 0.0}
         self._check_memory()
+        self._prototypes = Prototypes(self._basis, self._tiler)
+        self._instance_grid = InstanceGrid()
         self._build_static()
         # per-tile dynamic arrays, allocated when the scene first has a dynamic mesh
         self._dyn_stamps = np.zeros(0, np.int32)
@@ -106,7 +124,7 @@ class VisibilityField:
         # memory (a tile's entries index them); hits map back to (mesh, face) through _s_mesh and
         # _s_prim. A/B on the 261k bunny, two threads, same answers: AO 1.05-1.06x, shadow
         # 1.01-1.04x, primary 1.0-1.04x against the order the meshes came in
-        order = _morton_order(tris)
+        order = morton_order(tris)
         tris, mesh_of, prim_of = tris[order], mesh_of[order], prim_of[order]
         self._s_tris, self._s_mesh, self._s_prim = tris, mesh_of, prim_of
         self._s_box = world_box(tris)
@@ -122,46 +140,80 @@ class VisibilityField:
         self._static_version = scene.static_version
         self._timing["static_tile_seconds"] = t2 - t1
         self._timing["static_raw_entries"] = int(len(ids))
+        self._prototypes.attach_static(self._s_tiles, self._s_ids, self._s_words, self._s_tris,
+                                       self._s_mesh, self._s_prim)
+        self._s_ids, self._s_words, self._s_tris = self._prototypes.static_views
         self._timing["build_seconds"] = time.perf_counter() - t0
 
     def _refresh_dynamic(self) -> None:
-        """Tile the dynamic meshes at their current poses and stamp the tiles with GV."""
+        """Place the movers at their current poses: rigid ones as instances (their posed boxes
+        tiled into the instance grid), the others' triangles re-tiled into the dynamic grid;
+        both grids' written tiles stamped with GV."""
         t0 = time.perf_counter()
         scene = self.scene
-        tris, mesh_of, prim_of = scene.dynamic_triangles()
+        meshes = scene.meshes
+        instanced, poses = self._instanced_ids()
+        held = set(instanced)
+        retiled = [i for i, m in enumerate(meshes) if m.dynamic and len(m.faces) and i not in held]
+        if self.generation >= STAMP_LIMIT:
+            # the int32 stamps would wrap: start every tile of both grids stale
+            self.generation %= STAMP_LIMIT
+            self._dyn_stamps = np.zeros(0, np.int32)
+            self._instance_grid.reset()
+        t1 = time.perf_counter()
+        # bottom level: a field of each geometry not seen before (built once, kept while used)
+        proto_of = self._prototypes.ensure([meshes[i] for i in instanced])
+        self._s_ids, self._s_words, self._s_tris = self._prototypes.static_views
+        t2 = time.perf_counter()
+        self._timing["update_pose_seconds"] = t1 - t0
+        self._timing["update_prototype_seconds"] = t2 - t1
+        self._retile(retiled)
+        t3 = time.perf_counter()
+        self._timing["update_retile_seconds"] = t3 - t2
+        self._instance_grid.place(np.asarray(instanced, np.int64), poses, proto_of, self._prototypes,
+                                  self._basis, self._centre, self._scale, self.resolution, self._tiler,
+                                  self.generation, self._static_frames.n_tiles)
+        self._timing["update_instance_tile_seconds"] = time.perf_counter() - t3
+        self._dynamic_version = scene.dynamic_version
+        self._timing["update_seconds"] = time.perf_counter() - t0
+
+    def _instanced_ids(self):
+        """(mesh ids, poses) of the movers held as instances; a singular pose is refused."""
+        meshes = self.scene.meshes
+        ids = [i for i, m in enumerate(meshes) if m.rigid_mover] if self.movers == "instanced" else []
+        poses = np.stack([meshes[i].pose for i in ids]) if ids else np.zeros((0, 4, 4))
+        _check_instance_poses(meshes, ids, poses)
+        return ids, poses
+
+    def _retile(self, mesh_ids) -> None:
+        """The seed's method: tile the meshes' posed triangles into the dynamic grid."""
+        scene = self.scene
+        tris, mesh_of, prim_of = scene.triangles_of(mesh_ids)
         self._d_tris = tris
         self._d_box = world_box(tris)
-        # mesh id and face index of every triangle index the traversal reports (static first)
-        self._tri_mesh = np.concatenate([self._s_mesh, mesh_of]).astype(np.int64)
-        self._tri_prim = np.concatenate([self._s_prim, prim_of]).astype(np.int64)
-        frames = GridFrames.fit(self._basis, self._centre, scene.dynamic_hull_points(),
+        self._d_mesh, self._d_prim = mesh_of, prim_of
+        frames = GridFrames.fit(self._basis, self._centre, scene.dynamic_hull_points(mesh_ids),
                                 dynamic_resolution(len(tris), self.resolution), self._scale, hull_points=True)
         self._dynamic_frames = frames
-        self._dynamic_version = scene.dynamic_version
+        self._timing["dynamic_tile_seconds"] = 0.0
         if len(tris):
-            if len(self._dyn_stamps) == 0 or self.generation >= STAMP_LIMIT:
-                # first dynamic mesh, or the int32 stamps would wrap: start every tile stale.
-                # Sized for the finest dynamic grid; a coarser one uses a prefix, and a tile
-                # index reused across grid sizes only ever meets an older stamp.
+            if len(self._dyn_stamps) == 0:
+                # first retiled mesh, or the stamps were reset: start every tile stale. Sized
+                # for the finest dynamic grid; a coarser one uses a prefix, and a tile index
+                # reused across grid sizes only ever meets an older stamp.
                 tiles = self._static_frames.n_tiles
                 self._dyn_stamps = np.full(tiles, -1, np.int32)
                 self._dyn_offsets = np.zeros(tiles, np.int64)
                 self._dyn_counts = np.zeros(tiles, np.int32)
-                self.generation %= STAMP_LIMIT
             t1 = time.perf_counter()
             # any order within a tile: the dynamic search is linear and breaks ties by index
-            offsets, ids = self._tiler.tile_dynamic(scene, frames, tris, ascending=False)
+            records = [(i, scene.mesh(i)) for i in mesh_ids]
+            offsets, ids = self._tiler.tile_dynamic(records, frames, tris, ascending=False)
             self._timing["dynamic_tile_seconds"] = time.perf_counter() - t1
-            counts = np.diff(offsets)
-            touched = np.flatnonzero(counts)
-            # only the tiles this generation wrote are visited; the rest keep an old stamp V != GV
-            self._dyn_stamps[touched] = self.generation
-            self._dyn_offsets[touched] = offsets[touched]
-            self._dyn_counts[touched] = counts[touched]
+            stamp_lists(self._dyn_stamps, self._dyn_offsets, self._dyn_counts, offsets, self.generation)
             self._dyn_ids = ids        # the previous generation's entries are reclaimed here
         else:
             self._dyn_ids = np.zeros(0, np.int32)
-        self._timing["update_seconds"] = time.perf_counter() - t0
 
     def close(self) -> None:
         """Release the GL resources the field holds (the dynamic meshes' buffers)."""
@@ -182,6 +234,7 @@ class VisibilityField:
         if self.scene.static_version != self._static_version:
             log.warning("vlfgl: static meshes changed since the field was built; rebuilding the static lists")
             self._build_static()
+        self._instanced_ids()          # refuses a singular instance pose before anything changes
         self.generation += 1
         self._refresh_dynamic()
 
@@ -229,29 +282,31 @@ class VisibilityField:
             self._trace(*view[:4], any_hit, view[4], res)
             rows = idx + a
             if any_hit:
-                out[4][rows] = res[4]
+                out[5][rows] = res[5]
             else:
-                for dst, src in zip(out[:4], res[:4]):
+                for dst, src in zip(out[:5], res[:5]):
                     dst[rows] = src
 
     def _trace(self, o, d, lo, hi, any_hit, ray_dir, res):
-        sf, df = self._static_frames, self._dynamic_frames
-        trace(o, d, lo, hi, any_hit, ray_dir, self._basis, self._centre, self.resolution,
-              self._s_box, sf.origin, sf.inv_size, sf.depth, self._s_tiles, self._s_ids, self._s_words,
-              self._s_tris,
+        sf, df, store = self._static_frames, self._dynamic_frames, self._prototypes
+        trace(o, d, lo, hi, any_hit, ray_dir, self._basis, self._centre, self.resolution, self.directions.lookup,
+              self._s_box, sf.origin, sf.inv_size, sf.depth, store.tiles, store.ids, store.words, store.tris,
               self._d_box, df.n, df.origin, df.inv_size, df.depth, self._dyn_offsets, self._dyn_counts, self._dyn_ids,
-              self._dyn_stamps, self.generation, self._d_tris, *res)
+              self._dyn_stamps, self.generation, self._d_tris,
+              self._instance_grid.trace_arrays(store), *res)
 
     def cast_rays(self, origins, directions, t_min=0.0, t_max=np.inf) -> RayHits:
-        t, tri, uv, normal, _ = self._run(origins, directions, t_min, t_max, False)
+        t, tri, inst, uv, normal, _ = self._run(origins, directions, t_min, t_max, False)
         mesh_id = np.empty(len(t), np.int64)
         prim_id = np.empty(len(t), np.int64)
-        hit_ids(tri, self._tri_mesh, self._tri_prim, mesh_id, prim_id)
+        store = self._prototypes
+        hit_ids(tri, inst, store.mesh, store.prim, self._d_mesh, self._d_prim, self._instance_grid.mesh,
+                mesh_id, prim_id)
         return RayHits(t=t, mesh_id=mesh_id, prim_id=prim_id,
                        uv=uv, normal=normal)
 
     def occluded(self, origins, directions, t_max=np.inf, t_min=0.0) -> np.ndarray:
-        return self._run(origins, directions, t_min, t_max, True)[4]
+        return self._run(origins, directions, t_min, t_max, True)[5]
 
     @property
     def _s_offsets(self) -> np.ndarray:
@@ -260,6 +315,7 @@ class VisibilityField:
 
     # -- reporting ----------------------------------------------------------------------------
     def stats(self) -> dict:
+        protos, grid = self._prototypes, self._instance_grid
         static_bytes = self._s_tiles.nbytes + self._s_ids.nbytes + self._s_words.nbytes
         dyn_bytes = (self._dyn_stamps.nbytes + self._dyn_offsets.nbytes + self._dyn_counts.nbytes
                      + self._dyn_ids.nbytes)
@@ -277,13 +333,25 @@ class VisibilityField:
             "dynamic_resolution": self._dynamic_frames.n,
             "max_angle_deg": float(np.degrees(self.directions.max_angle)),
             "static_triangles": n_static,
-            "dynamic_triangles": len(self._d_tris),
+            "dynamic_triangles": len(self._d_tris),      # re-tiled at every update
             "static_entries": static_entries,
             "dynamic_entries": int(len(self._dyn_ids)),
             "entries_per_triangle_direction": static_entries / max(1, n_static * L),
             "bytes_per_entry": 8,
-            "bytes": int(static_bytes + dyn_bytes + tri_bytes),
+            "bytes": int(static_bytes + dyn_bytes + tri_bytes + self._prototypes.nbytes + grid.nbytes),
             "generation": self.generation,
+            "movers": self.movers,
+            # the two levels of rigid movers: their geometries' own fields, and the posed boxes
+            "instances": len(grid.mesh),
+            "prototypes": len(protos.items),
+            "prototype_triangles": int(sum(len(p.tris) for p in protos.items)),
+            "prototype_resolutions": [int(p.frames.n) for p in protos.items],
+            "prototype_bytes": int(protos.nbytes),
+            "prototype_build_seconds": protos.build_seconds,
+            "instance_resolution": int(grid.frames.n) if grid.frames is not None else 0,
+            "instance_entries": int(len(grid.ids)),
+            "proxy_triangles": int(grid.proxy_triangles),
+            "retiled_meshes": int(len(np.unique(self._d_mesh))),
         }
         out.update(self._timing)
         st = self._timing["static_tile_seconds"]
@@ -292,39 +360,19 @@ class VisibilityField:
         return out
 
 
-def _spread_bits(x: np.ndarray) -> np.ndarray:
-    """The 10 low bits of x moved to every third bit (bit k -> bit 3k)."""
-    x = x & np.uint64(0x3FF)
-    x = (x | (x << np.uint64(16))) & np.uint64(0x30000FF)
-    x = (x | (x << np.uint64(8))) & np.uint64(0x300F00F)
-    x = (x | (x << np.uint64(4))) & np.uint64(0x30C30C3)
-    x = (x | (x << np.uint64(2))) & np.uint64(0x9249249)
-    return x
-
-
-def _morton_order(tris: np.ndarray) -> np.ndarray:
-    """Permutation that sorts triangles by the 30-bit Morton code of their centroids (stable)."""
-    if len(tris) < 2:
-        return np.arange(len(tris))
-    c = tris.mean(axis=1)
-    lo, hi = c.min(axis=0), c.max(axis=0)
-    with np.errstate(over="ignore", invalid="ignore"):     # coordinates near 1e308: any key will do
-        q = np.nan_to_num(np.clip((c - lo) * (1023.0 / np.maximum(hi - lo, 1e-300)), 0, 1023)).astype(np.uint64)
-    key = _spread_bits(q[:, 0]) | (_spread_bits(q[:, 1]) << np.uint64(1)) | (_spread_bits(q[:, 2]) << np.uint64(2))
-    return np.argsort(key, kind="stable")
-
-
 def _answers(n_hits: int, n_flags: int):
-    """Output arrays of trace: hit t, triangle, uv, normal for n_hits rays; occlusion flags for
-    n_flags rays."""
-    return (np.empty(n_hits), np.empty(n_hits, np.int64), np.empty((n_hits, 2)), np.empty((n_hits, 3)),
-            np.zeros(n_flags, np.bool_))
+    """Output arrays of trace: hit t, triangle, instance, uv, normal for n_hits rays; occlusion
+    flags for n_flags rays."""
+    return (np.empty(n_hits), np.empty(n_hits, np.int64), np.empty(n_hits, np.int64), np.empty((n_hits, 2)),
+            np.empty((n_hits, 3)), np.zeros(n_flags, np.bool_))
 
 
 def _rows(answers, a: int, b: int, any_hit: bool):
     """Rows [a, b) of the answers a query fills (the other kind stays empty)."""
-    t, tri, uv, normal, occ = answers
-    return (t, tri, uv, normal, occ[a:b]) if any_hit else (t[a:b], tri[a:b], uv[a:b], normal[a:b], occ)
+    t, tri, inst, uv, normal, occ = answers
+    if any_hit:
+        return t, tri, inst, uv, normal, occ[a:b]
+    return t[a:b], tri[a:b], inst[a:b], uv[a:b], normal[a:b], occ
 
 
 def scene_auto_resolution(scene: Scene) -> int:
@@ -351,6 +399,23 @@ def dynamic_resolution(n_triangles: int, resolution: int) -> int:
     small object would be cut into n x n tiles and each of its triangles listed in dozens of
     them; about sqrt(T) tiles a side keeps a triangle in a few tiles of each direction."""
     return int(min(resolution, max(4, np.ceil(np.sqrt(max(n_triangles, 1))))))
+
+
+def _check_instance_poses(meshes, mesh_ids, poses) -> None:
+    """Refuse a singular (or nearly singular) pose of a mover held as an instance: a ray can
+    not be mapped into its frame."""
+    if not len(mesh_ids):
+        return
+    sv = np.linalg.svd(poses[:, :3, :3], compute_uv=False)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cond = np.where(sv[:, 2] > 0.0, sv[:, 0] / sv[:, 2], np.inf)
+    bad = np.flatnonzero(~(cond <= MAX_POSE_CONDITION))
+    if len(bad):
+        k = int(bad[0])
+        rec = meshes[mesh_ids[k]]
+        raise ValueError(f"pose: mesh {mesh_ids[k]} ({rec.name!r}) has a singular pose (condition number "
+                         f"{cond[k]:.3g} > {MAX_POSE_CONDITION:g}); a rigid mover is held as an instance "
+                         "and needs an invertible pose (movers='retile' tiles its posed triangles instead)")
 
 
 def _available_memory():

@@ -20,16 +20,18 @@ from ._linalg import transform_rows
 def project_point(basis, centre, origin, inv_size, l, p):
     """(x, y, s) of world point p in direction l's grid: tile coordinates and depth (float64; the
     one projection every numba kernel uses, so the tilers and the lists agree to the bit)."""
-    return project_point_in(basis, centre, origin[l, 0], origin[l, 1], inv_size[l, 0], inv_size[l, 1], l, p)
+    return project_point_in(basis, centre[0], centre[1], centre[2], origin[l, 0], origin[l, 1],
+                            inv_size[l, 0], inv_size[l, 1], l, p)
 
 
 @nb.njit(cache=True, inline="always")
-def project_point_in(basis, centre, u0, w0, inv_du, inv_dw, l, p):
-    """project_point with direction l's grid corner (u0, w0) and tiles per unit (inv_du, inv_dw)
-    given as numbers (the traversal picks them per grid without handing arrays around)."""
-    rx = p[0] - centre[0]
-    ry = p[1] - centre[1]
-    rz = p[2] - centre[2]
+def project_point_in(basis, cx, cy, cz, u0, w0, inv_du, inv_dw, l, p):
+    """project_point with the centre (cx, cy, cz), direction l's grid corner (u0, w0) and tiles
+    per unit (inv_du, inv_dw) given as numbers: the traversal picks them per grid (the static
+    one, the dynamic one, a mover's own) without handing arrays around."""
+    rx = p[0] - cx
+    ry = p[1] - cy
+    rz = p[2] - cz
     x = (basis[l, 0, 0] * rx + basis[l, 0, 1] * ry + basis[l, 0, 2] * rz - u0) * inv_du
     y = (basis[l, 1, 0] * rx + basis[l, 1, 1] * ry + basis[l, 1, 2] * rz - w0) * inv_dw
     s = basis[l, 2, 0] * rx + basis[l, 2, 1] * ry + basis[l, 2, 2] * rz

@@ -124,3 +124,44 @@ def barycentric(tris, i, o, d, t):
     by = e1z * wx - e1x * wz
     bz = e1x * wy - e1y * wx
     return (ax * nx + ay * ny + az * nz) / nn, (bx * nx + by * ny + bz * nz) / nn
+
+
+@nb.njit(cache=True, inline="always")
+def map_point(m, k, p0, p1, p2):
+    """Row-major 3x4 affine map ``m[k]`` applied to the point (p0, p1, p2)."""
+    return (m[k, 0, 0] * p0 + m[k, 0, 1] * p1 + m[k, 0, 2] * p2 + m[k, 0, 3],
+            m[k, 1, 0] * p0 + m[k, 1, 1] * p1 + m[k, 1, 2] * p2 + m[k, 1, 3],
+            m[k, 2, 0] * p0 + m[k, 2, 1] * p1 + m[k, 2, 2] * p2 + m[k, 2, 3])
+
+
+@nb.njit(cache=True, inline="always")
+def map_vector(m, k, v0, v1, v2):
+    """The linear part of ``m[k]`` applied to the vector (v0, v1, v2)."""
+    return (m[k, 0, 0] * v0 + m[k, 0, 1] * v1 + m[k, 0, 2] * v2,
+            m[k, 1, 0] * v0 + m[k, 1, 1] * v1 + m[k, 1, 2] * v2,
+            m[k, 2, 0] * v0 + m[k, 2, 1] * v1 + m[k, 2, 2] * v2)
+
+
+@nb.njit(cache=True, inline="always")
+def map_ray_into(m, k, o0, o1, o2, d0, d1, d2, out_o, out_d):
+    """The ray (o, d) in the frame of instance k: out_o = m[k] o, out_d = m[k]'s linear part d,
+    with m[k] the instance's world-to-local map. d is not renormalised, so a hit at t in the
+    instance's frame is the hit at t in the world. Field and brute force both call this, so
+    an instance's triangles meet the same ray, to the bit, in both."""
+    out_o[0], out_o[1], out_o[2] = map_point(m, k, o0, o1, o2)
+    out_d[0], out_d[1], out_d[2] = map_vector(m, k, d0, d1, d2)
+
+
+@nb.njit(cache=True, inline="always")
+def normal_to_world(m, k, sign, nx, ny, nz):
+    """Unit world normal of a triangle whose unit normal in instance k's frame is (nx, ny, nz):
+    the inverse transpose of the pose (m[k] is already the inverse, so its transpose), times
+    the sign of the pose's determinant so that it is the posed triangle's own geometric normal
+    (a mirror turns the winding, and the cross product of the posed edges with it)."""
+    wx = sign * (m[k, 0, 0] * nx + m[k, 1, 0] * ny + m[k, 2, 0] * nz)
+    wy = sign * (m[k, 0, 1] * nx + m[k, 1, 1] * ny + m[k, 2, 1] * nz)
+    wz = sign * (m[k, 0, 2] * nx + m[k, 1, 2] * ny + m[k, 2, 2] * nz)
+    s = np.sqrt(wx * wx + wy * wy + wz * wz)
+    if s == 0.0:
+        return 0.0, 0.0, 0.0
+    return wx / s, wy / s, wz / s

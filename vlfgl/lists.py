@@ -310,3 +310,38 @@ def order_static_lists(tris: np.ndarray, frames: GridFrames, offsets: np.ndarray
         _order(offsets, ids, near, far, cover, frames.depth, frames.n, new_offsets, out_ids, out_words,
                tile_near, tile_far, occupancy)
     return pack_tiles(new_offsets, tile_near, tile_far, occupancy), out_ids, out_words
+
+
+def stamp_lists(stamps, starts, counts, offsets, generation) -> None:
+    """Point every tile that CSR ``offsets`` gives entries to at them, stamped ``generation``.
+    Only those tiles are visited: the others keep an older stamp, and the traversal takes a
+    tile's list only when its stamp is the field's generation."""
+    per_tile = np.diff(offsets)
+    touched = np.flatnonzero(per_tile)
+    stamps[touched] = generation
+    starts[touched] = offsets[touched]
+    counts[touched] = per_tile[touched]
+
+
+def _spread_bits(x: np.ndarray) -> np.ndarray:
+    """The 10 low bits of x moved to every third bit (bit k -> bit 3k)."""
+    x = x & np.uint64(0x3FF)
+    x = (x | (x << np.uint64(16))) & np.uint64(0x30000FF)
+    x = (x | (x << np.uint64(8))) & np.uint64(0x300F00F)
+    x = (x | (x << np.uint64(4))) & np.uint64(0x30C30C3)
+    x = (x | (x << np.uint64(2))) & np.uint64(0x9249249)
+    return x
+
+
+def morton_order(tris: np.ndarray) -> np.ndarray:
+    """Permutation that sorts triangles by the 30-bit Morton code of their centroids (stable)."""
+    if len(tris) < 2:
+        return np.arange(len(tris))
+    c = tris.mean(axis=1)
+    lo, hi = c.min(axis=0), c.max(axis=0)
+    with np.errstate(over="ignore", invalid="ignore"):     # coordinates near 1e308: any key will do
+        q = np.nan_to_num(np.clip((c - lo) * (1023.0 / np.maximum(hi - lo, 1e-300)), 0, 1023)).astype(np.uint64)
+    key = _spread_bits(q[:, 0]) | (_spread_bits(q[:, 1]) << np.uint64(1)) | (_spread_bits(q[:, 2]) << np.uint64(2))
+    return np.argsort(key, kind="stable")
+
+

@@ -24,7 +24,8 @@ import numba as nb
 import numpy as np
 
 from .frames import project_point_in
-from .geometry import barycentric, intersect_sheared, ray_shear, unit_normal
+from .directions import nearest_direction
+from .geometry import barycentric, intersect_sheared, map_ray_into, normal_to_world, ray_shear, unit_normal
 from .lists import (COVER_SHIFT, ENTRY_FAR_SHIFT, ENTRY_Q_MAX, Q_MAX, TILE_FAR_SHIFT, TILE_NEAR_SHIFT,
                     TILE_START_MASK, occupancy_bins, sub_cover)
 
@@ -43,6 +44,9 @@ COVER_MIN_ENTRIES = 8
 # by direction 600, by direction and 2 x 2-tile cell 465 (cells of 1, 4, 8 tiles: 475, 488, 515).
 # Its shadow rays, coherent already, 387 -> 364 in the kernel alone: not worth the gather.
 INCOHERENT_FRACTION = 0.25
+# rays a parallel iteration of trace takes in turn: they share its scratch arrays, allocated
+# once a block rather than once a ray
+RAY_BLOCK = 64
 ORDER_CELL = 2
 
 
@@ -123,12 +127,15 @@ def _t_at_entry_depth(e, tile_near, e_scale, q_origin, q_slope, c0, c1):
 
 
 @nb.njit(cache=True, inline="always")
-def _walk(o, d, shear, l, basis, centre, frame, ordered,
+def _walk(o, d, shear, l, basis, frame, ordered,
           tiles, words, s_ids, s_tris, offsets, counts, stamps, d_ids, d_tris, generation,
           t_lo, best_t, best_i, best_u, best_v, any_hit):
     """Search one grid for hits closer than best_t: the static one (ordered) through its ordered
     lists, the dynamic one through its stamped linear lists. ``frame`` holds the grid's numbers
-    for direction l: (u0, w0, inv_du, inv_dw, s_lo, s_hi, n, index of its first triangle).
+    for direction l: (u0, w0, inv_du, inv_dw, s_lo, s_hi, n, index of its first triangle,
+    index of its first tile, centre x, y, z). A mover's own field is an ordered grid like the
+    static one, stored after it in the same arrays (its first tile says where), and walked with
+    the ray in the mover's frame.
 
     Both grids' arrays come in and each branch reads its own: handing one grid's arrays to a
     shared set of variables per ray costs a reference-count update of each (measured: ~80 ns a
@@ -140,9 +147,9 @@ def _walk(o, d, shear, l, basis, centre, frame, ordered,
     """
     # (at most 30 arguments: more would make CPython pass them as *args, which numba cannot inline)
     kx, ky, kz, sx, sy, sz = shear
-    u0, w0, inv_du, inv_dw, s_lo, s_hi, n, tri_base = frame
+    u0, w0, inv_du, inv_dw, s_lo, s_hi, n, tri_base, tile_base, cx, cy, cz = frame
     found = False
-    x0, y0, s0 = project_point_in(basis, centre, u0, w0, inv_du, inv_dw, l, o)   # as the lists were built
+    x0, y0, s0 = project_point_in(basis, cx, cy, cz, u0, w0, inv_du, inv_dw, l, o)   # as the lists were built
     dx = (basis[l, 0, 0] * d[0] + basis[l, 0, 1] * d[1] + basis[l, 0, 2] * d[2]) * inv_du
     dy = (basis[l, 1, 0] * d[0] + basis[l, 1, 1] * d[1] + basis[l, 1, 2] * d[2]) * inv_dw
     dsd = basis[l, 2, 0] * d[0] + basis[l, 2, 1] * d[1] + basis[l, 2, 2] * d[2]
@@ -194,7 +201,7 @@ def _walk(o, d, shear, l, basis, centre, frame, ordered,
         c1 = min(min(tb, best_t), min(t_x, t_y) + pad_t)
         if not c0 <= c1:
             continue
-        tile = (l * n + j) * n + i
+        tile = tile_base + (l * n + j) * n + i
         if ordered:
             # the ray's depth window in the tile, as quantised depth (s rises with t when
             # dsd > 0, falls when dsd < 0)
@@ -319,8 +326,8 @@ def origin_cells(origins, ray_dir, basis, centre, grid_origin, inv_size, n, out_
     m = n // ORDER_CELL + 3           # cells a side: the grid's, rounded up, and one border each side
     for r in nb.prange(origins.shape[0]):
         l = ray_dir[r]
-        x, y, _ = project_point_in(basis, centre, grid_origin[l, 0], grid_origin[l, 1], inv_size[l, 0],
-                                   inv_size[l, 1], l, origins[r])
+        x, y, _ = project_point_in(basis, centre[0], centre[1], centre[2], grid_origin[l, 0], grid_origin[l, 1],
+                                   inv_size[l, 0], inv_size[l, 1], l, origins[r])
         out_key[r] = (l * m + _cell_of(y, m)) * m + _cell_of(x, m)
     return basis.shape[0] * m * m
 
@@ -353,78 +360,258 @@ def gather_rays(order, o, d, lo, hi, ray_dir, o_out, d_out, lo_out, hi_out, ray_
         ray_dir_out[k] = ray_dir[r]
 
 
+@nb.njit(cache=True, inline="always")
+def _box_entry(o, d, inv_d, boxes, b, ta, tb):
+    """Where o + t d, t in [ta, tb], enters box ``boxes[b]`` (inf if it misses): _box_window's
+    slabs, as sure to answer 'meets' when in doubt, with the entry t kept for sorting."""
+    for k in range(3):
+        lo = boxes[b, 0, k]
+        hi = boxes[b, 1, k]
+        if d[k] == 0.0:
+            if o[k] < lo or o[k] > hi:
+                return np.inf
+        else:
+            t0 = (lo - o[k]) * inv_d[k]
+            t1 = (hi - o[k]) * inv_d[k]
+            if t0 > t1:
+                t0, t1 = t1, t0
+            ta = max(ta, t0)
+            tb = min(tb, t1)
+    if ta > tb + T_SLACK * max(abs(ta), abs(tb)):
+        return np.inf
+    return ta
+
+
+@nb.njit(cache=True, inline="always")
+def _instance_candidates(o, d, l, basis, frame, offsets, counts, ids, stamps, generation,
+                         inst_inv, inst_proto, p_box, t_lo, t_hi, r, seen, cand_t, cand_m, lo_o, lo_d):
+    """The movers whose boxes the ray meets in [t_lo, t_hi], sorted by where it enters them.
+
+    A 2D DDA over the instance grid (the movers' boxes tiled at their poses, lists stamped
+    like the dynamic ones) in the frame of ``frame`` (as in _walk). Each mover listed in a tile
+    of the ray's path is looked at once (``seen[m] == r`` once it was): the ray mapped into its
+    frame, clipped to its box there. Returns how many candidates cand_t / cand_m hold."""
+    u0, w0, inv_du, inv_dw, s_lo, s_hi, n, _, _, cx, cy, cz = frame
+    x0, y0, s0 = project_point_in(basis, cx, cy, cz, u0, w0, inv_du, inv_dw, l, o)
+    dx = (basis[l, 0, 0] * d[0] + basis[l, 0, 1] * d[1] + basis[l, 0, 2] * d[2]) * inv_du
+    dy = (basis[l, 1, 0] * d[0] + basis[l, 1, 1] * d[1] + basis[l, 1, 2] * d[2]) * inv_dw
+    dsd = basis[l, 2, 0] * d[0] + basis[l, 2, 1] * d[1] + basis[l, 2, 2] * d[2]
+    eps = WALK_EPS
+    pad_s = 1e-9 * (s_hi - s_lo) + 1e-300
+    ta, tb = _slab(x0, dx, -eps, n + eps, t_lo, t_hi)
+    ta, tb = _slab(y0, dy, -eps, n + eps, ta, tb)
+    ta, tb = _slab(s0, dsd, s_lo - pad_s, s_hi + pad_s, ta, tb)
+    n_cand = 0
+    if not ta <= tb:
+        return n_cand
+    inv_dx = 1.0 / dx if dx != 0.0 else 0.0
+    inv_dy = 1.0 / dy if dy != 0.0 else 0.0
+    i = min(max(int(np.floor(x0 + ta * dx)), 0), n - 1)
+    j = min(max(int(np.floor(y0 + ta * dy)), 0), n - 1)
+    step_i = 1 if dx > 0.0 else -1
+    step_j = 1 if dy > 0.0 else -1
+    t_x = np.inf
+    t_y = np.inf
+    for step in range(2 * n + 2):
+        if step > 0:
+            t_next = min(t_x, t_y)
+            if t_next >= tb:
+                break
+            if t_x <= t_y:
+                i += step_i
+                if i < 0 or i >= n:
+                    break
+            else:
+                j += step_j
+                if j < 0 or j >= n:
+                    break
+        t_x = _border_t(i + (dx > 0.0), x0, dx, inv_dx)
+        t_y = _border_t(j + (dy > 0.0), y0, dy, inv_dy)
+        tile = (l * n + j) * n + i
+        if stamps[tile] != generation:
+            continue
+        a = offsets[tile]
+        for k in range(a, a + counts[tile]):
+            m = ids[k]
+            if seen[m] == r:
+                continue
+            seen[m] = r
+            map_ray_into(inst_inv, m, o[0], o[1], o[2], d[0], d[1], d[2], lo_o, lo_d)
+            inv_d = (1.0 / lo_d[0] if lo_d[0] != 0.0 else 0.0, 1.0 / lo_d[1] if lo_d[1] != 0.0 else 0.0,
+                     1.0 / lo_d[2] if lo_d[2] != 0.0 else 0.0)
+            te = _box_entry(lo_o, lo_d, inv_d, p_box, inst_proto[m], t_lo, t_hi)
+            if te == np.inf:
+                continue
+            # insertion into the sorted candidates (a ray meets few movers)
+            c = n_cand
+            while c > 0 and cand_t[c - 1] > te:
+                cand_t[c] = cand_t[c - 1]
+                cand_m[c] = cand_m[c - 1]
+                c -= 1
+            cand_t[c] = te
+            cand_m[c] = m
+            n_cand += 1
+    return n_cand
+
+
 @nb.njit(parallel=True, cache=True)
 def trace(origins, dirs, t_min, t_max, any_hit, ray_dir,
-          basis, centre, n,
+          basis, centre, n, lookup,
           s_box, s_origin, s_inv, s_depth, s_tiles, s_ids, s_words, s_tris,
           d_box, d_n, d_origin, d_inv, d_depth, d_offsets, d_counts, d_ids, d_stamps, generation, d_tris,
-          out_t, out_tri, out_uv, out_normal, out_occluded):
+          instances,
+          out_t, out_tri, out_inst, out_uv, out_normal, out_occluded):
     """Closest hit (any_hit=False) or occlusion (any_hit=True) for every ray; ray_dir[r] is ray
-    r's stored direction (nearest_many)."""
+    r's stored direction (nearest_many).
+
+    Per ray: the static grid, the dynamic grid (triangles re-tiled at every update), then the
+    movers held as instances: those whose boxes the ray meets before its best hit so far, in
+    the order it enters them, each searched through its own ordered field (stored after the
+    static one in s_tiles, s_ids, s_words, s_tris) with the ray mapped into its frame; the walk
+    of movers stops at the first whose box begins beyond the best hit. out_inst[r] is the
+    instance hit (-1: a triangle of the static or dynamic grid); out_tri[r] indexes the stored
+    triangles (static and the movers' own, then the dynamic ones)."""
+    (i_box, i_n, i_origin, i_inv, i_depth, i_offsets, i_counts, i_ids, i_stamps,
+     inst_inv, inst_sign, inst_proto, p_origin, p_inv, p_depth, p_n, p_tile_base, p_centre, p_box) = instances
+    grid, cell_offsets, cell_items, vectors = lookup
     n_static = s_tris.shape[0]
-    for r in nb.prange(origins.shape[0]):
-        o = origins[r]
-        d = dirs[r]
-        l = ray_dir[r]
-        shear = ray_shear(d[0], d[1], d[2])
-        inv_d = (1.0 / d[0] if d[0] != 0.0 else 0.0, 1.0 / d[1] if d[1] != 0.0 else 0.0,
-                 1.0 / d[2] if d[2] != 0.0 else 0.0)
-        t_lo = t_min[r]
-        best_t = t_max[r]
-        best_i = -1
-        best_u = 0.0
-        best_v = 0.0
-        hit = False
-        # the static grid, then the dynamic one; a single call site of the inlined walk keeps
-        # compile time down (each inlined copy costs numba a full pass of type inference)
-        for g in range(2):
-            if g == 0:
-                if n_static == 0 or not _box_window(o, d, inv_d, s_box, t_lo, best_t):
-                    continue
-                frame = (s_origin[l, 0], s_origin[l, 1], s_inv[l, 0], s_inv[l, 1], s_depth[l, 0], s_depth[l, 1],
-                         n, 0)
+    n_inst = inst_proto.shape[0]
+    L = basis.shape[0]
+    cx, cy, cz = centre[0], centre[1], centre[2]
+    n_rays = origins.shape[0]
+    for blk in nb.prange((n_rays + RAY_BLOCK - 1) // RAY_BLOCK):
+        # scratch of this block's rays: the ray as a walk takes it (world, or in a mover's
+        # frame) and the movers met; seen[m] == r once ray r has looked at mover m
+        ro = np.empty(3)
+        rd = np.empty(3)
+        box_o = np.empty(3)
+        box_d = np.empty(3)
+        seen = np.full(max(n_inst, 1), -1, np.int64)
+        cand_t = np.empty(max(n_inst, 1))
+        cand_m = np.empty(max(n_inst, 1), np.int64)
+        for r in range(blk * RAY_BLOCK, min(n_rays, (blk + 1) * RAY_BLOCK)):
+            ox, oy, oz = origins[r, 0], origins[r, 1], origins[r, 2]
+            wx, wy, wz = dirs[r, 0], dirs[r, 1], dirs[r, 2]
+            ro[0], ro[1], ro[2] = ox, oy, oz
+            rd[0], rd[1], rd[2] = wx, wy, wz
+            l = ray_dir[r]
+            shear = ray_shear(wx, wy, wz)
+            inv_d = (1.0 / wx if wx != 0.0 else 0.0, 1.0 / wy if wy != 0.0 else 0.0,
+                     1.0 / wz if wz != 0.0 else 0.0)
+            t_lo = t_min[r]
+            best_t = t_max[r]
+            best_i = -1
+            best_inst = -1
+            best_u = 0.0
+            best_v = 0.0
+            hit = False
+            n_cand = 0
+            # one call site of the inlined walk for every grid keeps compile time down (each
+            # inlined copy costs numba a full pass of type inference): g = 0 the static grid,
+            # 1 the dynamic one, 2, 3, ... the candidate movers, nearest box first
+            g = 0
+            while True:
+                m = -1
+                lw = l
+                sh = shear
+                if g == 0:
+                    g = 1
+                    if n_static == 0 or not _box_window(ro, rd, inv_d, s_box, t_lo, best_t):
+                        continue
+                    frame = (s_origin[l, 0], s_origin[l, 1], s_inv[l, 0], s_inv[l, 1], s_depth[l, 0], s_depth[l, 1],
+                             n, 0, 0, cx, cy, cz)
+                    ordered = True
+                elif g == 1:
+                    g = 2
+                    if (d_tris.shape[0] == 0 or (any_hit and hit)
+                            or not _box_window(ro, rd, inv_d, d_box, t_lo, best_t)):
+                        continue
+                    frame = (d_origin[l, 0], d_origin[l, 1], d_inv[l, 0], d_inv[l, 1], d_depth[l, 0], d_depth[l, 1],
+                             d_n, n_static, 0, cx, cy, cz)
+                    ordered = False
+                else:
+                    if g == 2:
+                        if n_inst == 0 or (any_hit and hit) or not _box_window(ro, rd, inv_d, i_box, t_lo, best_t):
+                            break
+                        i_frame = (i_origin[l, 0], i_origin[l, 1], i_inv[l, 0], i_inv[l, 1], i_depth[l, 0],
+                                   i_depth[l, 1], i_n, 0, 0, cx, cy, cz)
+                        n_cand = _instance_candidates(ro, rd, l, basis, i_frame, i_offsets, i_counts, i_ids,
+                                                      i_stamps, generation, inst_inv, inst_proto, p_box, t_lo,
+                                                      best_t, r, seen, cand_t, cand_m, box_o, box_d)
+                    k = g - 2
+                    if k >= n_cand or cand_t[k] > best_t or (any_hit and hit):
+                        break
+                    g += 1
+                    m = cand_m[k]
+                    map_ray_into(inst_inv, m, ox, oy, oz, wx, wy, wz, ro, rd)
+                    p = inst_proto[m]
+                    lw = nearest_direction(rd[0], rd[1], rd[2], grid, cell_offsets, cell_items, vectors)
+                    sh = ray_shear(rd[0], rd[1], rd[2])
+                    row = p * L + lw
+                    frame = (p_origin[row, 0], p_origin[row, 1], p_inv[row, 0], p_inv[row, 1], p_depth[row, 0],
+                             p_depth[row, 1], p_n[p], 0, p_tile_base[p], p_centre[p, 0], p_centre[p, 1],
+                             p_centre[p, 2])
+                    ordered = True
+                best_t, best_i, best_u, best_v, found = _walk(
+                    ro, rd, sh, lw, basis, frame, ordered,
+                    s_tiles, s_words, s_ids, s_tris, d_offsets, d_counts, d_stamps, d_ids, d_tris, generation,
+                    t_lo, best_t, best_i, best_u, best_v, any_hit)
+                if found:
+                    hit = True
+                    best_inst = m
+            if any_hit:
+                out_occluded[r] = hit
+                continue
+            if hit:
+                out_t[r] = best_t
+                out_tri[r] = best_i
+                out_inst[r] = best_inst
+                if best_inst >= 0:
+                    # uv from the mover's own triangle and the ray in its frame (affine maps keep
+                    # barycentric coordinates); the normal mapped back to the world
+                    map_ray_into(inst_inv, best_inst, ox, oy, oz, wx, wy, wz, ro, rd)
+                    nx, ny, nz = unit_normal(s_tris, best_i)
+                    nx, ny, nz = normal_to_world(inst_inv, best_inst, inst_sign[best_inst], nx, ny, nz)
+                    best_u, best_v = barycentric(s_tris, best_i, ro, rd, best_t)
+                else:
+                    ro[0], ro[1], ro[2] = ox, oy, oz
+                    rd[0], rd[1], rd[2] = wx, wy, wz
+                    if best_i < n_static:
+                        nx, ny, nz = unit_normal(s_tris, best_i)
+                        best_u, best_v = barycentric(s_tris, best_i, ro, rd, best_t)
+                    else:
+                        nx, ny, nz = unit_normal(d_tris, best_i - n_static)
+                        best_u, best_v = barycentric(d_tris, best_i - n_static, ro, rd, best_t)
+                out_uv[r, 0] = best_u
+                out_uv[r, 1] = best_v
+                out_normal[r, 0] = nx
+                out_normal[r, 1] = ny
+                out_normal[r, 2] = nz
             else:
-                if (d_tris.shape[0] == 0 or (any_hit and hit)
-                        or not _box_window(o, d, inv_d, d_box, t_lo, best_t)):
-                    break
-                frame = (d_origin[l, 0], d_origin[l, 1], d_inv[l, 0], d_inv[l, 1], d_depth[l, 0], d_depth[l, 1],
-                         d_n, n_static)
-            best_t, best_i, best_u, best_v, found = _walk(
-                o, d, shear, l, basis, centre, frame, g == 0,
-                s_tiles, s_words, s_ids, s_tris, d_offsets, d_counts, d_stamps, d_ids, d_tris, generation,
-                t_lo, best_t, best_i, best_u, best_v, any_hit)
-            hit = hit or found
-        if any_hit:
-            out_occluded[r] = hit
-            continue
-        if hit:
-            out_t[r] = best_t
-            out_tri[r] = best_i
-            if best_i < n_static:
-                nx, ny, nz = unit_normal(s_tris, best_i)
-                best_u, best_v = barycentric(s_tris, best_i, o, d, best_t)
-            else:
-                nx, ny, nz = unit_normal(d_tris, best_i - n_static)
-                best_u, best_v = barycentric(d_tris, best_i - n_static, o, d, best_t)
-            out_uv[r, 0] = best_u
-            out_uv[r, 1] = best_v
-            out_normal[r, 0] = nx
-            out_normal[r, 1] = ny
-            out_normal[r, 2] = nz
-        else:
-            out_t[r] = np.inf
-            out_tri[r] = -1
-            out_uv[r, 0] = 0.0
-            out_uv[r, 1] = 0.0
-            out_normal[r, 0] = 0.0
-            out_normal[r, 1] = 0.0
-            out_normal[r, 2] = 0.0
+                out_t[r] = np.inf
+                out_tri[r] = -1
+                out_inst[r] = -1
+                out_uv[r, 0] = 0.0
+                out_uv[r, 1] = 0.0
+                out_normal[r, 0] = 0.0
+                out_normal[r, 1] = 0.0
+                out_normal[r, 2] = 0.0
 
 
 @nb.njit(parallel=True, cache=True)
-def hit_ids(tri, tri_mesh, tri_prim, out_mesh, out_prim):
-    """Scene mesh id and face index of each hit triangle index (-1, -1 where tri < 0)."""
+def hit_ids(tri, inst, store_mesh, store_prim, d_mesh, d_prim, inst_mesh, out_mesh, out_prim):
+    """Scene mesh id and face index of each hit (-1, -1 where tri < 0). ``tri`` indexes the
+    stored triangles (static and the movers' own geometries: store_*), then the dynamic ones
+    (d_*); a mover's hit names its instance's mesh and the face of its geometry."""
+    n_store = store_mesh.shape[0]
     for r in nb.prange(tri.shape[0]):
         k = tri[r]
-        out_mesh[r] = tri_mesh[k] if k >= 0 else -1
-        out_prim[r] = tri_prim[k] if k >= 0 else -1
+        if k < 0:
+            out_mesh[r] = -1
+            out_prim[r] = -1
+        elif k >= n_store:
+            out_mesh[r] = d_mesh[k - n_store]
+            out_prim[r] = d_prim[k - n_store]
+        else:
+            out_mesh[r] = inst_mesh[inst[r]] if inst[r] >= 0 else store_mesh[k]
+            out_prim[r] = store_prim[k]

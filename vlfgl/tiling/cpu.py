@@ -93,6 +93,14 @@ def tile_cpu(tris: np.ndarray, frames: GridFrames, eps: float = CPU_EPS):
     return offsets, ids
 
 
+def dynamic_records(meshes) -> list:
+    """(mesh id, MeshRecord) of the meshes a tiler's tile_dynamic is given: a Scene's dynamic
+    meshes, or the list itself."""
+    if hasattr(meshes, "meshes"):
+        return [(i, m) for i, m in enumerate(meshes.meshes) if m.dynamic]
+    return list(meshes)
+
+
 class CpuTiler:
     """Backend "cpu": the scan-line tiler behind the same interface as the GL one."""
 
@@ -102,10 +110,13 @@ class CpuTiler:
     def tile(self, tris, frames, what="static", progress=False, ascending=True):
         return tile_cpu(tris, frames)       # ascending by construction, whatever is asked
 
-    def tile_dynamic(self, scene, frames, world=None, ascending=True):
-        """``world``: the dynamic meshes' world triangles, if the caller has them already
-        (ascending by construction, whatever is asked)."""
-        return tile_cpu(scene.dynamic_triangles()[0] if world is None else world, frames)
+    def tile_dynamic(self, meshes, frames, world=None, ascending=True):
+        """``meshes``: a Scene (its dynamic meshes) or a list of (mesh id, MeshRecord);
+        ``world``: their world triangles, if the caller has them already (ascending by
+        construction, whatever is asked)."""
+        if world is None:
+            world = np.concatenate([m.world_triangles() for _, m in dynamic_records(meshes)] or [np.zeros((0, 3, 3))])
+        return tile_cpu(world, frames)
 
     def stats(self) -> dict:
         return {}

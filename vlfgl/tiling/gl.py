@@ -33,6 +33,7 @@ import numpy as np
 
 from ..frames import GridFrames, project_point
 from ..glcontext import get_context
+from .cpu import dynamic_records
 
 MAX_ATLAS = 16384
 F32_ERROR = 2.0 ** -24
@@ -290,10 +291,11 @@ class GLTiler:
                 b.release()
 
     @_with_context_current
-    def tile_dynamic(self, scene, frames: GridFrames, world=None, ascending=True):
-        """Dynamic meshes: corners uploaded once, only poses change between updates.
-        ascending=False: a tile's ids in append order (see tile)."""
-        recs = [(i, m) for i, m in enumerate(scene.meshes) if m.dynamic]
+    def tile_dynamic(self, meshes, frames: GridFrames, world=None, ascending=True):
+        """Dynamic meshes (a Scene's, or a list of (mesh id, MeshRecord)): corners uploaded
+        once, only poses change between updates. ascending=False: a tile's ids in append order
+        (see tile)."""
+        recs = dynamic_records(meshes)
         layout = tuple((i, id(m.vertices), id(m.faces)) for i, m in recs)
         if self._dyn is None or self._dyn["layout"] != layout:
             self.release_dynamic()
@@ -311,7 +313,7 @@ class GLTiler:
         gain = np.array([np.linalg.norm(p[:3, :3], 2) for p in poses64])
         diam = dyn["local_diam"] * gain[dyn["pose_of"]]
         if world is None:      # the world triangles bound float32 error and size the pass
-            world = scene.dynamic_triangles()[0]
+            world = np.concatenate([m.world_triangles() for _, m in recs])
         radius = float(max(np.abs(world.reshape(-1, 3) - frames.centre).max(),
                            (dyn["local_radius"] * gain[dyn["pose_of"]]).max()))
         # column-major for GLSL's mat4
