@@ -50,10 +50,21 @@ class Config:
     curve_extra_points: list = field(default_factory=lambda: [[5, 32], [5, 64]])  # beyond 1..4
     curve_gl_builds: bool = True          # GL build times on the 1D sweeps too
     size_subdivisions: list = field(default_factory=lambda: [0, 1, 2])
-    fig2_counts: list = field(default_factory=lambda: [1, 2, 4, 8, 16, 32, 64])
-    fig2_frames: int = 4
-    frame_statics: list = field(default_factory=lambda: ["room100k", "room267k"])
-    frame_movers: list = field(default_factory=lambda: [1, 4])   # x 1,280 triangles
+    # dynamic section: a frame = set_pose of every mover + update() + the primary rays; medians
+    # over fig2_frames frames (after one warm-up frame)
+    fig2_counts: list = field(default_factory=lambda: [1, 4, 16, 64, 256])   # x 1,280 triangles
+    fig2_frames: int = 5
+    fig2_modes: list = field(default_factory=lambda: ["instanced", "retile"])
+    fig2_backends: list = field(default_factory=lambda: ["gl", "cpu"])
+    fig2_big_subdiv: int = 5                                               # 20,480 triangles
+    fig2_big_counts: list = field(default_factory=lambda: [1, 4, 16, 64, 256])
+    fig2_big_retile_max: int = 16          # retile the big movers only up to this many
+    frame_statics: list = field(default_factory=lambda: ["room", "room100k", "room267k"])
+    frame_movers: list = field(default_factory=lambda: [16])   # x 1,280 triangles
+    target_movers: int = 16                # update() against mover size: this many movers
+    target_size_subdivs: list = field(default_factory=lambda: [2, 3, 5])   # 320, 1,280, 20,480
+    target_static_movers: int = 64         # the frame with this many movers against none
+    update_frames: int = 15                # update-only medians (cheap: more frames)
     follow_movers: int = 4
     follow_backends: list = field(default_factory=lambda: ["gl", "cpu"])
     only: list = field(default_factory=list)
@@ -75,10 +86,14 @@ class Config:
             c.curve_gl_builds = False
             c.curve_extra_points = []
             c.size_subdivisions = [0, 1, 2]
-            c.fig2_counts = [1, 4, 16]
-            c.fig2_frames = 2
-            c.frame_statics = ["room100k"]
-            c.frame_movers = [4]
+            c.fig2_counts = [1, 16, 64]
+            c.fig2_frames = 3
+            c.fig2_big_counts = [1, 16]
+            c.fig2_big_retile_max = 1
+            c.frame_statics = ["room", "room267k"]
+            c.frame_movers = [16]
+            c.target_size_subdivs = [2, 5]
+            c.update_frames = 7
             c.follow_movers = 4
             c.follow_backends = ["gl"]
         c.only = list(only or [])

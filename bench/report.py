@@ -233,57 +233,7 @@ def markdown(res: dict) -> str:
         L.append("\nEach size is measured in its own scene section (round-robin within it): compare "
                  "the x O3D ratios across sizes rather than raw rays/s, which follow the machine's load.\n")
 
-    f2 = res.get("fig2")
-    if f2:
-        L.append(f"## Figure 2: frame cost against dynamic objects (room, icospheres of "
-                 f"{f2['mover_triangles']} triangles, primary frame {f2['image'][0]}x{f2['image'][1]})\n")
-        L.append("| objects | dyn tris | update gl s | update cpu s | gl / cpu | GL raster s | traversal s (gl field / cpu field) | frame gl s | frame cpu s | Open3D rebuild + trace s | dyn entries |")
-        L.append("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
-        for r in f2["rows"]:
-            ug, uc = _g(r, "gl", "update", "median"), _g(r, "cpu", "update", "median")
-            o3 = r.get("open3d", {})
-            L.append(f"| {r['objects']} | {r.get('dynamic_triangles')} | {_f(ug)} | {_f(uc)} | "
-                     f"{_f(ug / uc if ug and uc else None, '{:.2f}')} | {_f(_g(r, 'gl', 'gl_raster', 'median'))} | "
-                     f"{_f(_g(r, 'gl', 'trace', 'median'))} / {_f(_g(r, 'cpu', 'trace', 'median'))} | "
-                     f"{_f(_g(r, 'gl', 'frame_s'))} | {_f(_g(r, 'cpu', 'frame_s'))} | "
-                     f"{_f(_g(o3, 'rebuild', 'median'))} + {_f(_g(o3, 'trace', 'median'))} | "
-                     f"{_g(r, 'gl', 'dynamic_entries')} |")
-        L.append("\nCSV: fig2_dynamic.csv. Update = set_pose of every mover + field.update(); frame = "
-                 "update + traversal of the primary frame (no shading).\n")
-
-    fr = res.get("frame_vs_open3d")
-    if fr:
-        L.append(f"## Frame time against Open3D rebuilding every frame (primary {fr['image'][0]}x{fr['image'][1]})\n")
-        L.append("| static | static tris | dyn tris | engine | build s | update / rebuild s | trace s | frame s | Open3D frame / engine frame |")
-        L.append("|---|---:|---:|---|---:|---:|---:|---:|---:|")
-        for r in fr["rows"]:
-            for ename in [k for k in r if k.startswith("vlfgl-")] + ["open3d"]:
-                e = r.get(ename, {})
-                if "error" in e or "skipped" in e:
-                    L.append(f"| {r['static']} | {r['static_triangles']} | {r['dynamic_triangles']} | {ename} | "
-                             f"{e.get('error') or e.get('skipped')} | | | | |")
-                    continue
-                upd = _g(e, "update", "median") if ename != "open3d" else _g(e, "rebuild", "median")
-                L.append(f"| {r['static']} | {r['static_triangles']} | {r['dynamic_triangles']} | {ename} | "
-                         f"{_f(e.get('build_s'), '{:.1f}')} | {_f(upd)} | {_f(_g(e, 'trace', 'median'))} | "
-                         f"{_f(e.get('frame_s'))} | {_f(e.get('frame_ratio_open3d_over_vlfgl'), '{:.2f}')} |")
-        L.append("")
-
-    fo = res.get("follow")
-    if fo:
-        L.append("## Update time follows the dynamic triangles only\n")
-        L.append("| static scenes | backend | dyn tris | static tris (small / large) | update s (small) | update s (large) | large / small |")
-        L.append("|---|---|---:|---|---:|---:|---:|")
-        for p in fo.get("bunny", []):
-            a, b = _g(p, "sub0", "update", "median"), _g(p, "sub2", "update", "median")
-            st = p.get("static_triangles") or ["?", "?"]
-            L.append(f"| bunny 16k / bunny 261k | {p['backend']} | {_g(p, 'sub0', 'dynamic_triangles')} | "
-                     f"{st[0]} / {st[1]} | {_f(a)} | {_f(b)} | {_f(p.get('update_ratio_261k_over_16k'), '{:.2f}')} |")
-        for p in fo.get("room", []):
-            L.append(f"| room 23k / {p['large']} | {p['backend']} | {p['dynamic_triangles']} | "
-                     f"{p['static_small']} / {p['static_large']} | {_f(p['update_small_s'])} | "
-                     f"{_f(p['update_large_s'])} | {_f(p['ratio'], '{:.2f}')} |")
-        L.append("")
+    L.extend(_dynamic_markdown(res))
     if res.get("errors"):
         L.append("## Errors\n")
         for e in res["errors"]:
@@ -393,61 +343,338 @@ def plots(res: dict, out: Path) -> list[str]:
         plt.close(fig)
         made.append("size_curve.png")
 
+    if res.get("fig2"):
+        _plot_fig2(res, out, plt)
+        made.append("fig2_dynamic.png")
+    if _g(res, "frame_vs_open3d", "rows"):
+        _plot_frame_vs_open3d(res, out, plt)
+        made.append("frame_vs_open3d.png")
+    return made
+
+
+# -- the dynamic section ------------------------------------------------------------------------------
+
+A_FEW_MS = 0.005          # "a few ms": the update targets' absolute bound, seconds
+DYN_STYLE = {  # (backend, mode) -> colour; retile dashed, big movers squares
+    ("gl", "instanced"): "#1f77b4", ("gl", "retile"): "#1f77b4",
+    ("cpu", "instanced"): "#ff7f0e", ("cpu", "retile"): "#ff7f0e"}
+DYN_STYLE_BIG = {("gl", "instanced"): "#9467bd", ("gl", "retile"): "#9467bd",
+                 ("cpu", "instanced"): "#8c564b", ("cpu", "retile"): "#8c564b"}
+BAR_COLORS = {"vlfgl-gl-instanced": "#1f77b4", "vlfgl-gl-retile": "#aec7e8",
+              "vlfgl-cpu-instanced": "#ff7f0e", "vlfgl-cpu-retile": "#ffbb78", "open3d": "#2ca02c",
+              "vlfgl-gl": "#1f77b4", "vlfgl-cpu": "#ff7f0e"}
+
+
+def _ms(x, fmt="{:.2f}"):
+    return "—" if x is None else fmt.format(1e3 * x)
+
+
+def _fig2_curves(f2):
+    """Figure 2's curves; an older results.json has one, its rows keyed by backend alone."""
+    if f2.get("curves"):
+        return f2["curves"]
+    rows = []
+    for r in f2.get("rows", []):
+        r = dict(r)
+        for b in ("gl", "cpu"):
+            if isinstance(r.get(b), dict):
+                r[f"{b}-retile"] = r.pop(b)           # the seed's method was the only one
+        rows.append(r)
+    return [{"mover_triangles": f2.get("mover_triangles"), "rows": rows}]
+
+
+def _configs(row, prefix=""):
+    """The (key, backend, mode) of a row's vlfgl entries, gl before cpu, instanced before retile."""
+    out = []
+    for b in ("gl", "cpu"):
+        for m in ("instanced", "retile"):
+            k = f"{prefix}{b}-{m}"
+            if isinstance(row.get(k), dict):
+                out.append((k, b, m))
+    if prefix:                                        # older results: vlfgl-gl, vlfgl-cpu
+        for b in ("gl", "cpu"):
+            if isinstance(row.get(f"{prefix}{b}"), dict):
+                out.append((f"{prefix}{b}", b, "retile"))
+    return out
+
+
+def dynamic_targets(res: dict) -> list[dict]:
+    """The issue's dynamic targets against what this run measured: target, goal, measured value,
+    pass (True / False / None where nothing was measured)."""
+    out = []
+    dt = res.get("dynamic_targets") or {}
+    for r in _g(dt, "mover_size", "rows") or []:
+        if "error" in r:
+            out.append({"target": f"update, instanced movers of two sizes ({r['backend']})", "goal": "",
+                        "measured": f"error: {r['error']}", "pass": None})
+            continue
+        n, b = r["movers"], r["backend"]
+        ratio = r["update_ratio_big_over_small"]
+        out.append({"target": f"update(), {n} instanced movers of {r['big_triangles']:,} vs "
+                              f"{r['small_triangles']:,} triangles, {b}",
+                    "goal": "ratio <= 1.5", "value": ratio,
+                    "measured": f"{ratio:.2f} ({_ms(r['update_small_s'])} -> {_ms(r['update_big_s'])} ms)",
+                    "pass": bool(ratio <= 1.5)})
+        worst = max(r["update_small_s"], r["update_big_s"])
+        out.append({"target": f"update(), {n} instanced movers (either size), absolute, {b}",
+                    "goal": f"a few ms (<= {A_FEW_MS * 1e3:.0f} ms)", "value": worst,
+                    "measured": f"{_ms(r['update_small_s'])} / {_ms(r['update_big_s'])} ms",
+                    "pass": bool(worst <= A_FEW_MS)})
+    for r in _g(dt, "movers_vs_static", "rows") or []:
+        if "error" in r:
+            out.append({"target": f"frame with movers / static frame ({r['backend']})", "goal": "",
+                        "measured": f"error: {r['error']}", "pass": None})
+            continue
+        out.append({"target": f"primary frame with {r['movers']} instanced movers / the static room alone, "
+                              f"{r['backend']}",
+                    "goal": "<= 1.3", "value": r["frame_ratio"],
+                    "measured": f"{r['frame_ratio']:.2f} ({_ms(r['frame_movers_s'], '{:.1f}')} / "
+                                f"{_ms(r['frame_static_s'], '{:.1f}')} ms; trace alone {r['trace_ratio']:.2f})",
+                    "pass": bool(r["frame_ratio"] <= 1.3)})
+    for r in _g(res, "frame_vs_open3d", "rows") or []:
+        if r.get("static") == "room":
+            goal = 0.5
+        elif (r.get("static_triangles") or 0) >= 200_000:
+            goal = 1.0
+        else:
+            continue
+        o3 = _g(r, "open3d", "frame_s")
+        for key, b, m in _configs(r, "vlfgl-"):
+            e = r[key]
+            what = (f"Open3D frame / vlfgl frame, {r['movers']} movers over {r['static']} "
+                    f"({r['static_triangles']:,} static), {b} {m}")
+            if "error" in e or not e.get("frame_s") or not o3:
+                out.append({"target": what, "goal": f">= {goal}", "pass": None,
+                            "measured": (e.get("error") or _g(r, "open3d", "skipped") or "not measured")[:80]})
+                continue
+            ratio = o3 / e["frame_s"]
+            out.append({"target": what, "goal": f">= {goal}", "value": ratio,
+                        "measured": f"{ratio:.2f} ({_ms(o3, '{:.1f}')} / {_ms(e['frame_s'], '{:.1f}')} ms)",
+                        "pass": bool(ratio >= goal)})
+    return out
+
+
+def _dynamic_markdown(res: dict) -> list[str]:
+    L = []
+    tg = dynamic_targets(res)
+    if tg:
+        L.append("## Dynamic targets\n")
+        L.append("| target | goal | measured | pass / miss |")
+        L.append("|---|---|---|---|")
+        for t in tg:
+            p = "—" if t["pass"] is None else ("pass" if t["pass"] else "**miss**")
+            L.append(f"| {t['target']} | {t['goal']} | {t['measured']} | {p} |")
+        L.append("\nA frame = set_pose of every mover + field.update() + the primary rays "
+                 "(medians over frames; the two fields of a ratio measured turn about, each one "
+                 "frame unmeasured then one measured); Open3D's frame = posing the movers' vertices + "
+                 "a new RaycastingScene of every triangle + the same rays.\n")
+
     f2 = res.get("fig2")
     if f2:
-        rows = f2["rows"]
-        n = [r["objects"] for r in rows]
-        fig, ax = plt.subplots(figsize=(8, 5))
-        series = [(("gl", "update", "median"), "update: GPU tiling (backend gl)", "o-"),
-                  (("cpu", "update", "median"), "update: CPU scan-line tiler (backend cpu)", "s-"),
-                  (("gl", "trace", "median"), "traversal of the primary frame", "^-"),
-                  (("open3d", "rebuild", "median"), "Open3D: rebuild scene", "x--"),
-                  (("open3d", "trace", "median"), "Open3D: trace primary frame", "+--")]
-        for path, lab, sty in series:
-            ys = [_g(r, *path) for r in rows]
-            ys = [np.nan if y is None else y for y in ys]
-            ax.plot(n, ys, sty, label=lab)
+        L.append(f"## Figure 2: frame cost against movers (room, primary frame {f2['image'][0]}x{f2['image'][1]}, "
+                 f"median of {f2.get('frames', '?')} frames; ms)\n")
+        for c in _fig2_curves(f2):
+            L.append(f"### Icospheres of {c.get('mover_triangles'):,} triangles\n")
+            L.append("| movers | dyn tris | backend | mode | set_pose | update | pose / proto / retile / inst tile "
+                     "| trace | frame | Open3D rebuild + trace = frame | O3D / vlfgl | entries (inst / retiled) |")
+            L.append("|---:|---:|---|---|---:|---:|---|---:|---:|---|---:|---|")
+            for r in c["rows"]:
+                o3 = r.get("open3d", {})
+                o3s = (f"{_ms(_g(o3, 'rebuild', 'median'), '{:.1f}')} + {_ms(_g(o3, 'trace', 'median'), '{:.1f}')}"
+                       f" = {_ms(o3.get('frame_s'), '{:.1f}')}") if o3.get("frame_s") else (o3.get("skipped") or "—")[:40]
+                for key, b, m in _configs(r):
+                    e = r[key]
+                    if "error" in e:
+                        L.append(f"| {r['objects']} | {r.get('dynamic_triangles')} | {b} | {m} | error: {e['error']} "
+                                 f"| | | | | {o3s} | | |")
+                        continue
+                    p = e.get("update_parts", {})
+                    parts = " / ".join(_ms(_g(p, k, "median")) for k in (
+                        "update_pose_seconds", "update_prototype_seconds", "update_retile_seconds",
+                        "update_instance_tile_seconds"))
+                    fs = e.get("frame_s")
+                    L.append(f"| {r['objects']} | {r.get('dynamic_triangles')} | {b} | {m} | "
+                             f"{_ms(_g(e, 'set_pose', 'median'))} | {_ms(_g(e, 'update', 'median'))} | {parts} | "
+                             f"{_ms(_g(e, 'trace', 'median'), '{:.1f}')} | {_ms(fs, '{:.1f}')} | {o3s} | "
+                             f"{_f(o3.get('frame_s') / fs if fs and o3.get('frame_s') else None, '{:.2f}')} | "
+                             f"{e.get('instance_entries', '—')} / {e.get('dynamic_entries')} |")
+            L.append("")
+        L.append("CSV: fig2_dynamic.csv. Update = field.update() (its parts from stats(): posing, "
+                 "prototype fields, re-tiling, tiling the instances' boxes); frame = set_pose + update + "
+                 "traversal of the primary frame (no shading). Open3D's rebuild includes posing the "
+                 "movers' vertices.\n")
+
+    fr = res.get("frame_vs_open3d")
+    if fr:
+        L.append(f"## Frame time against Open3D rebuilding every frame (primary {fr['image'][0]}x{fr['image'][1]}; ms)\n")
+        L.append("| static | static tris | movers (dyn tris) | engine | build s | set_pose + update / rebuild | trace | frame | Open3D frame / engine frame |")
+        L.append("|---|---:|---|---|---:|---:|---:|---:|---:|")
+        for r in fr["rows"]:
+            mv = f"{r.get('movers')} ({r['dynamic_triangles']})"
+            for ename in [k for k, _, _ in _configs(r, "vlfgl-")] + ["open3d"]:
+                e = r.get(ename, {})
+                if "error" in e or "skipped" in e:
+                    L.append(f"| {r['static']} | {r['static_triangles']} | {mv} | {ename} | "
+                             f"{e.get('error') or e.get('skipped')} | | | | |")
+                    continue
+                if ename == "open3d":
+                    upd = _g(e, "rebuild", "median")
+                else:
+                    upd = (_g(e, "update", "median") or 0) + (_g(e, "set_pose", "median") or 0)
+                L.append(f"| {r['static']} | {r['static_triangles']} | {mv} | {ename} | "
+                         f"{_f(e.get('build_s'), '{:.1f}')} | {_ms(upd)} | {_ms(_g(e, 'trace', 'median'), '{:.1f}')} | "
+                         f"{_ms(e.get('frame_s'), '{:.1f}')} | {_f(e.get('frame_ratio_open3d_over_vlfgl'), '{:.2f}')} |")
+        L.append("")
+
+    dt = res.get("dynamic_targets") or {}
+    ms = _g(dt, "mover_size", "rows")
+    if ms:
+        L.append(f"## update() against mover size (room, instanced, median of "
+                 f"{_g(dt, 'mover_size', 'frames')} frames turn about; ms)\n")
+        L.append("| backend | movers | triangles each | set_pose | update | pose / proto / retile / inst tile | instance entries | prototype build s |")
+        L.append("|---|---:|---:|---:|---:|---|---:|---:|")
+        for r in ms:
+            if "error" in r:
+                L.append(f"| {r['backend']} | error: {r['error']} | | | | | | |")
+                continue
+            for s in r["sizes"]:
+                p = s.get("update_parts", {})
+                parts = " / ".join(_ms(_g(p, k, "median"), "{:.3f}") for k in (
+                    "update_pose_seconds", "update_prototype_seconds", "update_retile_seconds",
+                    "update_instance_tile_seconds"))
+                L.append(f"| {r['backend']} | {r['movers']} | {s['mover_triangles']} | "
+                         f"{_ms(_g(s, 'set_pose', 'median'), '{:.3f}')} | {_ms(_g(s, 'update', 'median'), '{:.3f}')} | "
+                         f"{parts} | {_g(s, 'stats', 'instance_entries')} | "
+                         f"{_f(_g(s, 'stats', 'prototype_build_seconds'), '{:.2f}')} |")
+        L.append("")
+    mvs = _g(dt, "movers_vs_static", "rows")
+    if mvs:
+        L.append("## The primary frame with movers against the static room alone (instanced, turn about; ms)\n")
+        L.append("| backend | movers | static: trace | movers: set_pose | update | trace | frame | frame ratio | trace ratio |")
+        L.append("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+        for r in mvs:
+            if "error" in r:
+                L.append(f"| {r['backend']} | error: {r['error']} | | | | | | | |")
+                continue
+            s, m = r["static"], r["with_movers"]
+            L.append(f"| {r['backend']} | {r['movers']} | {_ms(_g(s, 'trace', 'median'), '{:.1f}')} | "
+                     f"{_ms(_g(m, 'set_pose', 'median'))} | {_ms(_g(m, 'update', 'median'))} | "
+                     f"{_ms(_g(m, 'trace', 'median'), '{:.1f}')} | {_ms(m['frame_s'], '{:.1f}')} | "
+                     f"{r['frame_ratio']:.2f} | {r['trace_ratio']:.2f} |")
+        L.append("")
+
+    fo = res.get("follow")
+    if fo and (fo.get("bunny") or fo.get("room")):
+        L.append("## Update time follows the dynamic triangles only\n")
+        L.append("| static scenes | backend | mode | dyn tris | static tris (small / large) | update ms (small) | update ms (large) | large / small |")
+        L.append("|---|---|---|---:|---|---:|---:|---:|")
+        for p in fo.get("bunny", []):
+            a, b = _g(p, "sub0", "update", "median"), _g(p, "sub2", "update", "median")
+            st = p.get("static_triangles") or ["?", "?"]
+            L.append(f"| bunny 16k / bunny 261k | {p['backend']} | {p.get('mode', 'retile')} | "
+                     f"{_g(p, 'sub0', 'stats', 'prototype_triangles') or _g(p, 'sub0', 'dynamic_triangles')} | "
+                     f"{st[0]} / {st[1]} | {_ms(a)} | {_ms(b)} | {_f(p.get('update_ratio_261k_over_16k'), '{:.2f}')} |")
+        for p in fo.get("room", []):
+            L.append(f"| room 23k / {p['large']} | {p['backend']} | {p.get('mode', 'retile')} | {p['dynamic_triangles']} | "
+                     f"{p['static_small']} / {p['static_large']} | {_ms(p['update_small_s'])} | "
+                     f"{_ms(p['update_large_s'])} | {_f(p['ratio'], '{:.2f}')} |")
+        L.append("\nThe room rows compare sections of the run taken minutes apart.\n")
+    return L
+
+
+def _plot_fig2(res, out, plt):
+    f2 = res["fig2"]
+    curves = _fig2_curves(f2)
+    fig, axs = plt.subplots(1, 2, figsize=(14, 6.6))
+    counts = sorted({r["objects"] for c in curves for r in c["rows"]})
+    o3_styles = ["x-", "+:"]
+    for ci, c in enumerate(curves):
+        rows = sorted(c["rows"], key=lambda r: r["objects"])
+        big = ci > 0
+        tri = c.get("mover_triangles")
+        for b in ("gl", "cpu"):
+            for m in ("instanced", "retile"):
+                key = f"{b}-{m}"
+                pts = [(r["objects"], r[key]) for r in rows if isinstance(r.get(key), dict) and "error" not in r[key]]
+                if not pts:
+                    continue
+                col = (DYN_STYLE_BIG if big else DYN_STYLE)[(b, m)]
+                sty = ("s" if big else "o") + ("-" if m == "instanced" else "--")
+                lab = f"{b} {m} ({tri:,}-tri movers)"
+                for ax, path in ((axs[0], ("update", "median")), (axs[1], ("frame_s",))):
+                    ys = [_g(e, *path) for _, e in pts]
+                    ax.plot([n for n, _ in pts], [np.nan if y is None else 1e3 * y for y in ys], sty,
+                            color=col, label=lab, mfc="none" if m == "retile" else col)
+        o3 = [(r["objects"], r["open3d"]) for r in rows if _g(r, "open3d", "frame_s")]
+        if o3:
+            axs[1].plot([n for n, _ in o3], [1e3 * e["frame_s"] for _, e in o3], o3_styles[min(ci, 1)],
+                        color="#2ca02c", label=f"Open3D frame ({tri:,}-tri movers)")
+            axs[0].plot([n for n, _ in o3], [1e3 * e["rebuild"]["median"] for _, e in o3], o3_styles[min(ci, 1)],
+                        color="#2ca02c", alpha=0.6, label=f"Open3D rebuild ({tri:,}-tri movers)")
+    titles = ("update() (ms, log)", "frame = set_pose + update + primary rays (ms, log)")
+    for ax, t in zip(axs, titles):
         ax.set_xscale("log", base=2)
         ax.set_yscale("log")
         _logfmt(ax)
-        ax.set_xticks(n, [f"{k}\n({k * f2['mover_triangles'] / 1000:.0f}k)" for k in n])
+        ax.set_xticks(counts, [str(k) for k in counts])
         ax.minorticks_off()
-        ax.set_xlabel("dynamic objects (dynamic triangles)")
-        ax.set_ylabel("seconds per frame (log)")
-        ax.set_title(f"Figure 2 redone: cost of dynamic objects in the room "
-                     f"({f2['image'][0]}x{f2['image'][1]} primary frame)")
+        ax.set_xlabel("moving objects (icospheres)")
+        ax.set_ylabel(t)
         ax.grid(alpha=0.3, which="both")
-        ax.legend(fontsize=8)
-        fig.tight_layout()
-        fig.savefig(out / "fig2_dynamic.png", dpi=110)
-        plt.close(fig)
-        made.append("fig2_dynamic.png")
+    handles = {}
+    for ax in axs:
+        for h, lab in zip(*ax.get_legend_handles_labels()):
+            handles.setdefault(lab, h)
+    fig.legend(list(handles.values()), list(handles), loc="lower center", ncol=4, fontsize=8)
+    fig.suptitle(f"Figure 2 redone: movers over the 23k room, instanced (solid) and re-tiled (dashed), "
+                 f"{f2['image'][0]}x{f2['image'][1]} primary frame, median of {f2.get('frames', '?')} frames")
+    fig.tight_layout(rect=(0, 0.04 + 0.03 * ((len(handles) + 3) // 4), 1, 1))
+    fig.savefig(out / "fig2_dynamic.png", dpi=110)
+    plt.close(fig)
 
-    fr = res.get("frame_vs_open3d")
-    if fr and fr.get("rows"):
-        rows = fr["rows"]
-        fig, ax = plt.subplots(figsize=(9, 4.8))
-        engines = []
-        for r in rows:
-            for k in r:
-                if (k.startswith("vlfgl-") or k == "open3d") and k not in engines:
-                    engines.append(k)
-        x = np.arange(len(rows))
-        w = 0.8 / max(1, len(engines))
-        for k, e in enumerate(engines):
-            up = [(_g(r, e, "update", "median") if e != "open3d" else _g(r, e, "rebuild", "median")) or np.nan for r in rows]
-            tr = [_g(r, e, "trace", "median") or np.nan for r in rows]
-            xs = x + (k - (len(engines) - 1) / 2) * w
-            ax.bar(xs, up, w, label=f"{e}: {'rebuild' if e == 'open3d' else 'update'}", color=COLORS.get(e))
-            ax.bar(xs, tr, w, bottom=up, label=f"{e}: trace", color=COLORS.get(e), alpha=0.45, hatch="//")
-        ax.set_xticks(x, [f"{r['static']}\n+{r['dynamic_triangles']} dyn" for r in rows])
-        ax.set_xlabel("static scene + dynamic triangles")
-        ax.set_ylabel("seconds per frame")
-        ax.set_title(f"Frame = update + primary frame ({fr['image'][0]}x{fr['image'][1]}) vs Open3D rebuilding")
-        ax.grid(axis="y", alpha=0.3)
-        ax.legend(fontsize=8)
-        fig.tight_layout()
-        fig.savefig(out / "frame_vs_open3d.png", dpi=110)
-        plt.close(fig)
-        made.append("frame_vs_open3d.png")
-    return made
+
+def _plot_frame_vs_open3d(res, out, plt):
+    fr = res["frame_vs_open3d"]
+    rows = fr["rows"]
+    engines = []
+    for r in rows:
+        for k in [k for k, _, _ in _configs(r, "vlfgl-")] + ["open3d"]:
+            if k in r and k not in engines:
+                engines.append(k)
+    fig, ax = plt.subplots(figsize=(max(9, 3.2 * len(rows)), 5.2))
+    x = np.arange(len(rows))
+    w = 0.8 / max(1, len(engines))
+    top = 0.0
+    for k, e in enumerate(engines):
+        if e == "open3d":
+            up = [_g(r, e, "rebuild", "median") for r in rows]
+        else:
+            up = [None if _g(r, e, "update", "median") is None else
+                  _g(r, e, "update", "median") + (_g(r, e, "set_pose", "median") or 0) for r in rows]
+        up = np.array([np.nan if v is None else 1e3 * v for v in up])
+        tr = np.array([np.nan if _g(r, e, "trace", "median") is None else 1e3 * _g(r, e, "trace", "median")
+                       for r in rows])
+        xs = x + (k - (len(engines) - 1) / 2) * w
+        col = BAR_COLORS.get(e)
+        ax.bar(xs, up, w, label=f"{e.replace('vlfgl-', '')}: {'rebuild' if e == 'open3d' else 'set_pose + update'}",
+               color=col, edgecolor="k", linewidth=0.4)
+        ax.bar(xs, tr, w, bottom=up, label=f"{e.replace('vlfgl-', '')}: trace", color=col, alpha=0.45,
+               hatch="//", edgecolor="k", linewidth=0.4)
+        for xi, r, u, t in zip(xs, rows, up, tr):
+            ratio = _g(r, e, "frame_ratio_open3d_over_vlfgl")
+            if ratio is not None and np.isfinite(u + t):
+                ax.text(xi, u + t, f"{ratio:.2f}", ha="center", va="bottom", fontsize=7, rotation=90)
+            if np.isfinite(u + t):
+                top = max(top, u + t)
+    ax.set_ylim(0, top * 1.18 if top else 1)
+    ax.set_xticks(x, [f"{r['static']} ({r['static_triangles'] / 1000:.0f}k)\n+ {r.get('movers')} movers "
+                      f"({r['dynamic_triangles'] / 1000:.1f}k dyn)" for r in rows])
+    ax.set_xlabel("static scene + movers")
+    ax.set_ylabel("ms per frame")
+    ax.set_title(f"Frame = set_pose + update + primary frame ({fr['image'][0]}x{fr['image'][1]}) vs Open3D "
+                 f"rebuilding; numbers: Open3D frame / vlfgl frame")
+    ax.grid(axis="y", alpha=0.3)
+    ax.legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    fig.savefig(out / "frame_vs_open3d.png", dpi=110)
+    plt.close(fig)

@@ -122,13 +122,20 @@ def _main(quick: bool, only: list[str], out: Path, argv: list[str]) -> int:
     if "size" in wanted:
         section("size", lambda: res.__setitem__("size_curve", static.size_curve(cfg, res)))
     if "dynamic" in wanted:
+        t_dyn = time.perf_counter()
+
         def run_dynamic():
             res["fig2"] = dynamic.fig2(cfg, out)
             save()
             res["frame_vs_open3d"] = dynamic.frame_vs_open3d(cfg)
             save()
+            res["dynamic_targets"] = dynamic.targets(cfg)
+            res["dynamic_targets"]["summary"] = report.dynamic_targets(res)
+            save()
             res["follow"] = dynamic.follow(cfg, res.get("fig2"), res.get("frame_vs_open3d"))
         section("dynamic", run_dynamic)
+        log(f"dynamic section: {time.perf_counter() - t_dyn:.0f} s")
+        res["dynamic_seconds"] = time.perf_counter() - t_dyn
     save(plots=True)
     log(f"done in {time.perf_counter() - t0:.0f} s: {out / 'results.json'}, {out / 'results.md'}, "
         + ", ".join(res.get("plots", [])))
@@ -143,6 +150,8 @@ def replot(out: Path) -> int:
     if res.get("scenes") and res.get("size_curve"):
         cfg = Config(**{k: v for k, v in res["config"].items() if k in Config.__dataclass_fields__})
         res["size_curve"] = static.size_curve(cfg, res)      # from the stored sections only
+    if isinstance(res.get("dynamic_targets"), dict):
+        res["dynamic_targets"]["summary"] = report.dynamic_targets(res)
     res["plots"] = report.plots(res, out)
     write_json(out / "results.json", res)
     (out / "results.md").write_text(report.markdown(jsonable(res)))

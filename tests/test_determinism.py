@@ -177,15 +177,18 @@ def test_dynamic_answers_do_not_depend_on_the_order_of_a_tiles_entries(backend):
     out = pts - (0.5, 0.5, 0.5)
     o = pts + 2.0 * out / np.linalg.norm(out, axis=1)[:, None] + rng.normal(0, 0.3, pts.shape)
     d = pts - o
-    field = vlfgl.VisibilityField(scene, level=2, resolution=16, backend=backend)
-    field.update()
-    reference = _answers(field, o, d)
-    h = field.cast_rays(o, d)
-    on_sphere = np.isin(h.mesh_id, (1, 2))
-    assert on_sphere.sum() > 0.6 * len(o)
-    assert np.all(h.mesh_id[on_sphere] == 1), "a tie between the copies went to the later mesh"
-    bf_t, bf_mesh, bf_prim = brute(scene, o, d)
-    assert np.array_equal(h.t, bf_t) and np.array_equal(h.mesh_id, bf_mesh) and np.array_equal(h.prim_id, bf_prim)
+    for movers in ("instanced", "retile"):
+        field = vlfgl.VisibilityField(scene, level=2, resolution=16, backend=backend, movers=movers)
+        field.update()
+        reference = _answers(field, o, d)
+        h = field.cast_rays(o, d)
+        on_sphere = np.isin(h.mesh_id, (1, 2))
+        assert on_sphere.sum() > 0.6 * len(o)
+        assert np.all(h.mesh_id[on_sphere] == 1), f"a tie between the copies went to the later mesh ({movers})"
+        bf_t, bf_mesh, _ = brute(scene, o, d, movers=movers)
+        assert np.array_equal(h.t, bf_t) and np.array_equal(h.mesh_id, bf_mesh)
+        if movers == "retile":      # the same triangle too (held as instances, the walk takes any of a tie)
+            assert np.array_equal(h.prim_id, brute(scene, o, d, movers=movers)[2])
     live = np.flatnonzero((field._dyn_stamps == field.generation) & (field._dyn_counts > 1))
     assert len(live) > 100
     original = field._dyn_ids.copy()

@@ -552,13 +552,20 @@ def trace(origins, dirs, t_min, t_max, any_hit, ray_dir,
                              p_depth[row, 1], p_n[p], 0, p_tile_base[p], p_centre[p, 0], p_centre[p, 1],
                              p_centre[p, 2])
                     ordered = True
+                prev_t, prev_i, prev_u, prev_v = best_t, best_i, best_u, best_v
                 best_t, best_i, best_u, best_v, found = _walk(
                     ro, rd, sh, lw, basis, frame, ordered,
                     s_tiles, s_words, s_ids, s_tris, d_offsets, d_counts, d_stamps, d_ids, d_tris, generation,
                     t_lo, best_t, best_i, best_u, best_v, any_hit)
                 if found:
+                    if m >= 0 and best_t == prev_t and prev_i >= 0 and (best_inst < 0 or best_inst < m):
+                        # a tie with what an earlier grid or a lower instance found: theirs
+                        # stands, as in brute force (world triangles first, then instances in
+                        # order), whatever order the instance lists met them in
+                        best_t, best_i, best_u, best_v = prev_t, prev_i, prev_u, prev_v
+                    else:
+                        best_inst = m
                     hit = True
-                    best_inst = m
             if any_hit:
                 out_occluded[r] = hit
                 continue
