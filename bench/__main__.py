@@ -16,9 +16,13 @@ Sections:
            (tiny scenes, ray subset); build/update time, stats(), agreement with Open3D.
   curves   rays/s, build time and memory against level (1..4) and resolution (16..256), room.
   size     rays/s against scene size (bunny subdivided 0, 1, 2 times).
-  dynamic  the seed's Figure 2 (update gl / update cpu / traversal against 1..64 movers), frame
-           time against Open3D rebuilding per frame (~100k / ~267k static, 1k / 5k dynamic),
-           and "update time follows the dynamic triangles only".
+  dynamic  movers held as instances (movers="instanced") and re-tiled (movers="retile"), backends
+           gl and cpu: the seed's Figure 2 (update, its parts, trace and frame against 1..256
+           icospheres of 1,280 triangles, and a curve of 20,480-triangle movers; Open3D rebuilding
+           per frame alongside), frame time with 16 movers against Open3D over the 23k, ~100k and
+           ~267k rooms, update() against mover size (320 .. 20,480 triangles), the frame with 64
+           movers against the static room alone, "update time follows the dynamic triangles
+           only", and a "Dynamic targets" table (results.md) of the issue's targets, pass/miss.
 --quick: 320x240 images, 3 repeats, fewer scenes/backends/points (see bench/common.py Config.make).
 """
 from __future__ import annotations

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import csv
 import gc
+import os
 import time
 
 import numpy as np
@@ -39,6 +40,14 @@ STAT_KEYS = ("movers", "instances", "prototypes", "prototype_triangles", "protot
              "proxy_triangles", "instance_entries", "instance_resolution", "dynamic_triangles",
              "dynamic_entries", "dynamic_resolution", "static_triangles", "directions", "resolution",
              "retiled_meshes", "bytes", "prototype_bytes")
+
+
+def loadavg():
+    """The 1-minute load average (this machine is shared: a busy one slows the parallel kernels)."""
+    try:
+        return round(os.getloadavg()[0], 2)
+    except OSError:
+        return None
 
 
 def mover_triangles(subdiv: int) -> int:
@@ -156,10 +165,10 @@ def run_frames(bs, mv, backend, frames, prim, trace=True, movers="instanced"):
     t0 = time.perf_counter()
     field = vlfgl.VisibilityField(bs.scene, backend=backend, movers=movers)
     build = time.perf_counter() - t0
-    # warm-up: one update and a small trace (numba compiled, GL programs linked)
+    # warm-up: a whole frame, unmeasured (numba compiled, GL programs linked, buffers sized)
     mv.frame(1)
     field.update()
-    field.cast_rays(prim.o[:2048], prim.d[:2048])
+    field.cast_rays(prim.o if trace else prim.o[:2048], prim.d if trace else prim.d[:2048])
     time.sleep(QUIET_S)
     poses, ups, trs = [], [], []
     parts = {k: [] for k in UPDATE_PARTS}
@@ -269,7 +278,7 @@ def _fig2_curve(cfg, subdiv, counts, retile_max) -> dict:
     rows = []
     tri = mover_triangles(subdiv)
     for n in counts:
-        row = {"objects": n, "dynamic_triangles": n * tri}
+        row = {"objects": n, "dynamic_triangles": n * tri, "loadavg_start": loadavg()}
         for mode in cfg.fig2_modes:
             if mode == "retile" and retile_max is not None and n > retile_max:
                 continue
@@ -338,7 +347,7 @@ def frame_vs_open3d(cfg) -> dict:
             prim = workloads.primary(bs.camera)
             row = {"static": sname, "static_triangles": bs.n_triangles - mv.triangles,
                    "dynamic_triangles": mv.triangles, "movers": nm,
-                   "mover_triangles": mv.mesh_triangles}
+                   "mover_triangles": mv.mesh_triangles, "loadavg_start": loadavg()}
             for mode in cfg.fig2_modes:
                 for backend in cfg.fig2_backends:
                     bs, mv = room_with_movers(nm, cfg, **STATICS[sname])
@@ -361,35 +370,28 @@ def frame_vs_open3d(cfg) -> dict:
 # -- turn-about measurements (the ratios of the targets) --------------------------------------------------
 
 
-def _turnabout(cases, rounds, trace):
+def _turnabout(cases, rounds, trace, single_thread_too=False):
     """Time cases turn about: every round, each case runs one frame unmeasured (its own data back
     in the caches) and one measured. ``cases``: dicts with label, bs, mv (None: a static scene,
-    its frame is the trace alone), backend, mode, prim. Returns {label: result}."""
+    its frame is the trace alone), backend, mode, prim. With ``single_thread_too`` the rounds are
+    run again with numba on one thread (``*_1thread``: what the work costs without the parallel
+    kernels' fork/join, which a busy machine makes dear). Returns {label: result}."""
+    import numba
+
     import vlfgl
 
     out, fields = {}, {}
-    try:
-        for c in cases:
-            t0 = time.perf_counter()
-            f = vlfgl.VisibilityField(c["bs"].scene, backend=c["backend"], movers=c["mode"])
-            fields[c["label"]] = f
-            build = time.perf_counter() - t0
-            if c["mv"] is not None:
-                c["mv"].frame(1)
-                f.update()
-            f.cast_rays(c["prim"].o[:2048], c["prim"].d[:2048])
-            st = f.stats()
-            out[c["label"]] = {"backend": c["backend"], "mode": c["mode"], "build_s": build,
-                               "movers": c["mv"].n if c["mv"] is not None else 0,
-                               "mover_triangles": c["mv"].mesh_triangles if c["mv"] is not None else 0,
-                               "_t": {"set_pose": [], "update": [], "trace": [], "frame": []},
-                               "_p": {k: [] for k in UPDATE_PARTS}}
-            del st
-        time.sleep(QUIET_S)
+
+    def run_rounds(tag):
         k = 2
+        for c in cases:
+            out[c["label"]][tag] = ({"set_pose": [], "update": [], "trace": [], "frame": []},
+                                    {key: [] for key in UPDATE_PARTS})
+        time.sleep(QUIET_S)
         for _ in range(rounds):
             for c in cases:
-                f, r = fields[c["label"]], out[c["label"]]
+                f = fields[c["label"]]
+                times, parts = out[c["label"]][tag]
                 for measured in (False, True):
                     t0 = time.perf_counter()
                     if c["mv"] is not None:
@@ -405,21 +407,48 @@ def _turnabout(cases, rounds, trace):
                     if measured:
                         for key, v in (("set_pose", t1 - t0), ("update", t2 - t1), ("trace", t3 - t2),
                                        ("frame", t3 - t0)):
-                            r["_t"][key].append(v)
+                            times[key].append(v)
                         st = f.stats()
                         for key in UPDATE_PARTS:
-                            r["_p"][key].append(float(st.get(key) or 0.0))
+                            parts[key].append(float(st.get(key) or 0.0))
+
+    def summarise(c, tag, suffix):
+        r = out[c["label"]]
+        times, parts = r.pop(tag)
+        for key in (("set_pose", "update", "trace", "frame") if trace else ("set_pose", "update")):
+            r[key + suffix] = seconds_summary(times[key])
+        if trace:
+            r["frame_s" + suffix] = r["frame" + suffix]["median"]
+        if c["mv"] is not None:
+            r["update_parts" + suffix] = _summaries(parts)
+
+    try:
         for c in cases:
-            r = out[c["label"]]
-            t, p = r.pop("_t"), r.pop("_p")
-            keys = ("set_pose", "update", "trace", "frame") if trace else ("set_pose", "update")
-            for key in keys:
-                r[key] = seconds_summary(t[key])
-            if trace:
-                r["frame_s"] = r["frame"]["median"]
+            t0 = time.perf_counter()
+            f = vlfgl.VisibilityField(c["bs"].scene, backend=c["backend"], movers=c["mode"])
+            fields[c["label"]] = f
+            build = time.perf_counter() - t0
             if c["mv"] is not None:
-                r["update_parts"] = _summaries(p)
-            r["stats"] = _stat_subset(fields[c["label"]].stats())
+                c["mv"].frame(1)
+                f.update()
+            n_warm = len(c["prim"].o) if trace else 2048
+            f.cast_rays(c["prim"].o[:n_warm], c["prim"].d[:n_warm])
+            out[c["label"]] = {"backend": c["backend"], "mode": c["mode"], "build_s": build,
+                               "movers": c["mv"].n if c["mv"] is not None else 0,
+                               "mover_triangles": c["mv"].mesh_triangles if c["mv"] is not None else 0}
+        run_rounds("_t")
+        if single_thread_too:
+            threads = numba.get_num_threads()
+            try:
+                numba.set_num_threads(1)
+                run_rounds("_t1")
+            finally:
+                numba.set_num_threads(threads)
+        for c in cases:
+            summarise(c, "_t", "")
+            if single_thread_too:
+                summarise(c, "_t1", "_1thread")
+            out[c["label"]]["stats"] = _stat_subset(fields[c["label"]].stats())
     finally:
         for f in fields.values():
             f.close()
@@ -441,24 +470,27 @@ def mover_size(cfg) -> dict:
         log(f"mover size: {n} instanced movers of " + ", ".join(
             str(mover_triangles(s)) for s in cfg.target_size_subdivs) + f" triangles, {backend}")
         try:
-            res = _turnabout(cases, cfg.update_frames, trace=False)
+            res = _turnabout(cases, cfg.update_frames, trace=False, single_thread_too=True)
         except Exception as e:  # noqa: BLE001
             rows.append({"backend": backend, "error": f"{type(e).__name__}: {e}"})
             log(f"  FAILED {rows[-1]['error']}")
             continue
-        row = {"backend": backend, "movers": n, "sizes": []}
+        row = {"backend": backend, "movers": n, "sizes": [], "loadavg_end": loadavg()}
         for sub in cfg.target_size_subdivs:
             r = res[f"sub{sub}"]
             r["subdivisions"] = sub
             row["sizes"].append(r)
             inst = _g(r, "update_parts", "update_instance_tile_seconds", "median")
             log(f"  {mover_triangles(sub)} triangles: update {1e3 * r['update']['median']:.2f} ms "
-                f"(instance tiling {1e3 * (inst or 0):.2f} ms), set_pose {1e3 * r['set_pose']['median']:.2f} ms; "
+                f"(instance tiling {1e3 * (inst or 0):.2f} ms; numba on one thread "
+                f"{1e3 * r['update_1thread']['median']:.2f} ms), set_pose {1e3 * r['set_pose']['median']:.2f} ms; "
                 f"prototype built in {r['stats'].get('prototype_build_seconds') or 0:.2f} s")
         small, big = row["sizes"][0], row["sizes"][-1]
         row["small_triangles"], row["big_triangles"] = small["mover_triangles"], big["mover_triangles"]
         row["update_small_s"], row["update_big_s"] = small["update"]["median"], big["update"]["median"]
         row["update_ratio_big_over_small"] = row["update_big_s"] / row["update_small_s"]
+        row["update_small_1thread_s"] = small["update_1thread"]["median"]
+        row["update_big_1thread_s"] = big["update_1thread"]["median"]
         log(f"  update {row['big_triangles']} / {row['small_triangles']} triangles: "
             f"{row['update_ratio_big_over_small']:.2f}")
         rows.append(row)
@@ -488,7 +520,7 @@ def movers_vs_static(cfg) -> dict:
         row = {"backend": backend, "movers": n, "static": s, "with_movers": m,
                "frame_static_s": s["frame_s"], "frame_movers_s": m["frame_s"],
                "frame_ratio": m["frame_s"] / s["frame_s"],
-               "trace_ratio": m["trace"]["median"] / s["trace"]["median"]}
+               "trace_ratio": m["trace"]["median"] / s["trace"]["median"], "loadavg_end": loadavg()}
         log(f"  static frame {1e3 * s['frame_s']:.1f} ms; with {n} movers {1e3 * m['frame_s']:.1f} ms "
             f"(update {1e3 * m['update']['median']:.2f} + trace {1e3 * m['trace']['median']:.1f}): "
             f"ratio {row['frame_ratio']:.2f} (trace alone {row['trace_ratio']:.2f})")
@@ -512,6 +544,7 @@ def follow(cfg, fig2_res=None, frame_res=None) -> dict:
                     prim = workloads.primary(bs.camera)
                     log(f"follow: bunny sub{sub} ({bs.n_triangles - mv.triangles} static) + "
                         f"{mv.triangles} dynamic, {backend} {mode}")
+                    pair["dynamic_triangles"] = mv.triangles
                     pair[f"sub{sub}"] = _try_run(f"{backend}-{mode}", lambda: run_frames(
                         bs, mv, backend, max(5, cfg.fig2_frames), prim, trace=False, movers=mode))
                 a, b = _g(pair, "sub0", "update", "median"), _g(pair, "sub2", "update", "median")

@@ -416,9 +416,11 @@ def dynamic_targets(res: dict) -> list[dict]:
                     "measured": f"{ratio:.2f} ({_ms(r['update_small_s'])} -> {_ms(r['update_big_s'])} ms)",
                     "pass": bool(ratio <= 1.5)})
         worst = max(r["update_small_s"], r["update_big_s"])
+        one = (f"; numba on one thread {_ms(r['update_small_1thread_s'])} / {_ms(r['update_big_1thread_s'])} ms"
+               if r.get("update_big_1thread_s") is not None else "")
         out.append({"target": f"update(), {n} instanced movers (either size), absolute, {b}",
                     "goal": f"a few ms (<= {A_FEW_MS * 1e3:.0f} ms)", "value": worst,
-                    "measured": f"{_ms(r['update_small_s'])} / {_ms(r['update_big_s'])} ms",
+                    "measured": f"{_ms(r['update_small_s'])} / {_ms(r['update_big_s'])} ms{one}",
                     "pass": bool(worst <= A_FEW_MS)})
     for r in _g(dt, "movers_vs_static", "rows") or []:
         if "error" in r:
@@ -531,11 +533,12 @@ def _dynamic_markdown(res: dict) -> list[str]:
     if ms:
         L.append(f"## update() against mover size (room, instanced, median of "
                  f"{_g(dt, 'mover_size', 'frames')} frames turn about; ms)\n")
-        L.append("| backend | movers | triangles each | set_pose | update | pose / proto / retile / inst tile | instance entries | prototype build s |")
-        L.append("|---|---:|---:|---:|---:|---|---:|---:|")
+        L.append("| backend | movers | triangles each | set_pose | update | pose / proto / retile / inst tile "
+                 "| update, numba on 1 thread | inst tile, 1 thread | instance entries | prototype build s |")
+        L.append("|---|---:|---:|---:|---:|---|---:|---:|---:|---:|")
         for r in ms:
             if "error" in r:
-                L.append(f"| {r['backend']} | error: {r['error']} | | | | | | |")
+                L.append(f"| {r['backend']} | error: {r['error']} | | | | | | | | |")
                 continue
             for s in r["sizes"]:
                 p = s.get("update_parts", {})
@@ -544,9 +547,14 @@ def _dynamic_markdown(res: dict) -> list[str]:
                     "update_instance_tile_seconds"))
                 L.append(f"| {r['backend']} | {r['movers']} | {s['mover_triangles']} | "
                          f"{_ms(_g(s, 'set_pose', 'median'), '{:.3f}')} | {_ms(_g(s, 'update', 'median'), '{:.3f}')} | "
-                         f"{parts} | {_g(s, 'stats', 'instance_entries')} | "
+                         f"{parts} | {_ms(_g(s, 'update_1thread', 'median'), '{:.3f}')} | "
+                         f"{_ms(_g(s, 'update_parts_1thread', 'update_instance_tile_seconds', 'median'), '{:.3f}')} | "
+                         f"{_g(s, 'stats', 'instance_entries')} | "
                          f"{_f(_g(s, 'stats', 'prototype_build_seconds'), '{:.2f}')} |")
-        L.append("")
+        L.append("\nThe 1-thread columns: the same rounds again with numba.set_num_threads(1), what the "
+                 "update costs without the parallel kernels' fork/join (on a busy machine a parallel "
+                 "kernel of a millisecond's work waits for a descheduled thread). Load average (1 min) "
+                 "after each backend: " + ", ".join(f"{r['backend']} {r.get('loadavg_end')}" for r in ms) + ".\n")
     mvs = _g(dt, "movers_vs_static", "rows")
     if mvs:
         L.append("## The primary frame with movers against the static room alone (instanced, turn about; ms)\n")
@@ -572,7 +580,7 @@ def _dynamic_markdown(res: dict) -> list[str]:
             a, b = _g(p, "sub0", "update", "median"), _g(p, "sub2", "update", "median")
             st = p.get("static_triangles") or ["?", "?"]
             L.append(f"| bunny 16k / bunny 261k | {p['backend']} | {p.get('mode', 'retile')} | "
-                     f"{_g(p, 'sub0', 'stats', 'prototype_triangles') or _g(p, 'sub0', 'dynamic_triangles')} | "
+                     f"{p.get('dynamic_triangles') or _g(p, 'sub0', 'dynamic_triangles')} | "
                      f"{st[0]} / {st[1]} | {_ms(a)} | {_ms(b)} | {_f(p.get('update_ratio_261k_over_16k'), '{:.2f}')} |")
         for p in fo.get("room", []):
             L.append(f"| room 23k / {p['large']} | {p['backend']} | {p.get('mode', 'retile')} | {p['dynamic_triangles']} | "
@@ -671,8 +679,9 @@ def _plot_frame_vs_open3d(res, out, plt):
                       f"({r['dynamic_triangles'] / 1000:.1f}k dyn)" for r in rows])
     ax.set_xlabel("static scene + movers")
     ax.set_ylabel("ms per frame")
-    ax.set_title(f"Frame = set_pose + update + primary frame ({fr['image'][0]}x{fr['image'][1]}) vs Open3D "
-                 f"rebuilding; numbers: Open3D frame / vlfgl frame")
+    ax.set_title(f"Frame = set_pose + update + primary rays ({fr['image'][0]}x{fr['image'][1]}) against Open3D "
+                 f"rebuilding its scene\n(numbers above the bars: Open3D frame / vlfgl frame; median of "
+                 f"{fr.get('frames', '?')} frames)", fontsize=10)
     ax.grid(axis="y", alpha=0.3)
     ax.legend(fontsize=7, ncol=2)
     fig.tight_layout()

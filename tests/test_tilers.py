@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import vlfgl
-from helpers import (csr_keys, degenerate_triangles, direction_field_arrays, frames_for,
+from helpers import (gl_unavailable_reason, csr_keys, degenerate_triangles, direction_field_arrays, frames_for,
                      needles_and_specks, not_in, pose, strictly_ascending_per_tile, procedural_meshes, sat_entries, sat_keys,
                      project_all, skip_unless_gl, soup, translate, world_from_tile)
 from vlfgl.tiling.cpu import CPU_EPS, tile_cpu
@@ -464,3 +464,40 @@ def test_tile_occupancy_holds_the_depth_of_every_point_in_the_tile(backend):
         assert not missing.any(), f"{missing.sum()} of {inside.sum()} points outside their tile's occupancy"
         empty = np.diff(field._s_offsets) == 0
         assert (field._s_tiles[:-1, 1][empty] == 0).all(), "an empty tile has occupied bins"
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_box_lists_hold_every_tile_the_boxes_triangles_reach(seed):
+    """The instance grid's boxes: the CPU tiler's fill of each projected box lists every tile
+    that its 12 triangles, tiled one by one, reach (and so every tile the box overlaps), each
+    box once; the GL tiler's box lists are the same as its triangles' lists folded per box."""
+    from vlfgl.tiling.boxes import BOX_FACES, boxes_per_tile
+    from vlfgl.tiling.cpu import tile_boxes_cpu, tile_cpu
+
+    rng = np.random.default_rng(seed)
+    ds = vlfgl.DirectionSet(2)
+    k = 12
+    # sheared, scaled, rotated boxes, some thin, some overlapping
+    c = np.arange(8)
+    unit = np.stack([c & 1, c >> 1 & 1, c >> 2 & 1], axis=1).astype(float)
+    lin = rng.normal(size=(k, 3, 3)) * rng.choice([0.05, 0.5, 1.0], size=(k, 1, 3))
+    corners = np.einsum("kij,cj->kci", lin, unit) + rng.uniform(-2, 2, (k, 1, 3))
+    frames = frames_for(ds, corners.reshape(-1, 3), 16)
+    offsets, ids = tile_boxes_cpu(corners, frames)
+    t_off, t_ids = boxes_per_tile(*tile_cpu(np.ascontiguousarray(corners[:, BOX_FACES].reshape(-1, 3, 3)), frames))
+    for tile in range(frames.n_tiles):
+        got = ids[offsets[tile]:offsets[tile + 1]]
+        want = t_ids[t_off[tile]:t_off[tile + 1]]
+        assert np.all(np.diff(got) > 0), f"tile {tile}: a box listed twice or out of order"
+        assert set(want) <= set(got), f"tile {tile}: boxes {sorted(set(want) - set(got))} missing"
+    assert len(ids) <= 1.01 * len(t_ids) + 8, "far more entries than the boxes' triangles reach"
+    if gl_unavailable_reason() is None:
+        from vlfgl.tiling.gl import GLTiler
+
+        gl = GLTiler()
+        try:
+            g_off, g_ids = gl.tile_boxes(corners, frames)
+        finally:
+            gl.close()
+        for tile in range(frames.n_tiles):
+            assert set(t_ids[t_off[tile]:t_off[tile + 1]]) <= set(g_ids[g_off[tile]:g_off[tile + 1]])

@@ -85,7 +85,8 @@ def as_pose(name: str, value) -> np.ndarray:
     if value is None:
         return np.eye(4)
     arr = as_finite_array(name, value, (4, 4), "a 4x4 matrix")
-    if not np.allclose(arr[3], [0.0, 0.0, 0.0, 1.0], atol=1e-12):
+    a, b, c, d = arr[3].tolist()        # (no np.allclose: poses are set per mover per frame)
+    if not (abs(a) <= 1e-12 and abs(b) <= 1e-12 and abs(c) <= 1e-12 and abs(d - 1.0) <= 1e-12):
         raise ValueError(f"{name}: row 3 must be (0, 0, 0, 1) for a rigid or affine pose, got {arr[3].tolist()}")
     return np.ascontiguousarray(arr)
 

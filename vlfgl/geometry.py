@@ -37,19 +37,27 @@ def ray_shear(d0, d1, d2):
 
 @nb.njit(cache=True, inline="always", fastmath=False)
 def intersect_sheared(o, kx, ky, kz, sx, sy, sz, tris, i, t_lo, t_hi):
-    """Test triangle ``tris[i]`` (3x3 corners) against the sheared ray.
+    """Test triangle ``tris[i]`` (3x3 corners) against the sheared ray from ``o``.
 
     Returns (t, u, v) with t = inf on a miss; u, v weight corners 1 and 2.
     """
-    ax = tris[i, 0, kx] - o[kx]
-    ay = tris[i, 0, ky] - o[ky]
-    az = tris[i, 0, kz] - o[kz]
-    bx = tris[i, 1, kx] - o[kx]
-    by = tris[i, 1, ky] - o[ky]
-    bz = tris[i, 1, kz] - o[kz]
-    cx = tris[i, 2, kx] - o[kx]
-    cy = tris[i, 2, ky] - o[ky]
-    cz = tris[i, 2, kz] - o[kz]
+    return intersect_sheared_at(o[kx], o[ky], o[kz], kx, ky, kz, sx, sy, sz, tris, i, t_lo, t_hi)
+
+
+@nb.njit(cache=True, inline="always", fastmath=False)
+def intersect_sheared_at(okx, oky, okz, kx, ky, kz, sx, sy, sz, tris, i, t_lo, t_hi):
+    """intersect_sheared with the origin's coordinates already permuted (okx = o[kx], ...):
+    a walk picks them once per ray, which also serves an origin held in a tuple (whose
+    element at a run-time index numba fetches through a copy to the stack)."""
+    ax = tris[i, 0, kx] - okx
+    ay = tris[i, 0, ky] - oky
+    az = tris[i, 0, kz] - okz
+    bx = tris[i, 1, kx] - okx
+    by = tris[i, 1, ky] - oky
+    bz = tris[i, 1, kz] - okz
+    cx = tris[i, 2, kx] - okx
+    cy = tris[i, 2, ky] - oky
+    cz = tris[i, 2, kz] - okz
     ax = ax - sx * az
     ay = ay - sy * az
     bx = bx - sx * bz

@@ -6,9 +6,9 @@ field and these fields live in one store (``Prototypes``): their tiles, entries 
 concatenated, each field's first tile and first triangle known, so that the traversal walks any
 of them through the same arrays.
 
-Top level (``InstanceGrid``): at every update each instance's box (its geometry's box, posed: 12
-triangles) is tiled into a grid fitted to the posed boxes, one list of instances per tile,
-stamped with the generation like the dynamic lists. A ray meets the instances listed along its
+Top level (``InstanceGrid``): at every update each instance's box (its geometry's box, padded
+and posed) is tiled into a grid fitted to the posed boxes by the field's tiler (``tile_boxes``),
+one list of instances per tile, stamped with the generation like the dynamic lists. A ray meets the instances listed along its
 path, maps itself into each one's frame with the inverse pose and searches its field there.
 
 Exactness: an instance's triangles are its geometry's, met by the ray mapped into its frame
@@ -21,17 +21,14 @@ from __future__ import annotations
 
 import time
 
-import numba as nb
 import numpy as np
 
 from ._linalg import world_to_local
 from .frames import GridFrames
 from .lists import morton_order, order_static_lists, stamp_lists
+from .tiling.boxes import BOX_FACES
 from .traversal import world_box
 
-# the 12 triangles of a box from its 8 corners (corner c has x = c & 1, y = c >> 1 & 1, z = c >> 2)
-BOX_FACES = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
-                      [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]], np.int64)
 PROXY_TRIANGLES = len(BOX_FACES)
 # world distance a posed box is padded by, relative to its diagonal plus its distance from the
 # origin: far more than the rounding of a ray mapped into the instance's frame and back
@@ -175,24 +172,6 @@ class Prototypes:
         return sum(p.nbytes for p in self.items)
 
 
-@nb.njit(cache=True)
-def _instances_per_tile(offsets, proxy_ids, triangles_per_instance, out_offsets, out_ids):
-    """CSR of instance ids from CSR of proxy-triangle ids (ascending in each tile): each
-    instance once per tile. Returns the number of entries written."""
-    w = 0
-    for tile in range(offsets.shape[0] - 1):
-        out_offsets[tile] = w
-        last = -1
-        for e in range(offsets[tile], offsets[tile + 1]):
-            m = proxy_ids[e] // triangles_per_instance
-            if m != last:
-                out_ids[w] = m
-                w += 1
-                last = m
-    out_offsets[offsets.shape[0] - 1] = w
-    return w
-
-
 def proxy_boxes(local_boxes: np.ndarray, poses: np.ndarray, inv: np.ndarray) -> np.ndarray:
     """(M, 8, 3) world corners of each instance's local box, padded so that its posed image
     grows by at least PROXY_PAD x (diagonal + distance from the world origin) in every
@@ -244,21 +223,17 @@ class InstanceGrid:
             self.proxy_triangles = 0
             return
         corners = proxy_boxes(prototypes.box[proto_of], poses, self.inv)
-        proxies = np.ascontiguousarray(corners[:, BOX_FACES].reshape(-1, 3, 3))
-        self.proxy_triangles = len(proxies)
-        self.box = world_box(proxies)
+        self.proxy_triangles = M * PROXY_TRIANGLES
+        self.box = world_box(corners)
         self.frames = GridFrames.fit(basis, centre, corners.reshape(-1, 3), instance_resolution(M, resolution),
                                      scale, hull_points=True)
-        offsets, ids = tiler.tile(proxies, self.frames, what="instances", progress=False, ascending=True)
-        inst_offsets = np.empty(len(offsets), np.int64)
-        inst_ids = np.empty(len(ids), np.int64)
-        w = _instances_per_tile(offsets, ids, PROXY_TRIANGLES, inst_offsets, inst_ids)
+        inst_offsets, inst_ids = tiler.tile_boxes(corners, self.frames)
         if len(self.stamps) == 0:
             self.stamps = np.full(n_tiles_alloc, -1, np.int32)
             self.starts = np.zeros(n_tiles_alloc, np.int64)
             self.counts = np.zeros(n_tiles_alloc, np.int32)
         stamp_lists(self.stamps, self.starts, self.counts, inst_offsets, generation)
-        self.ids = inst_ids[:w].copy()
+        self.ids = inst_ids
 
     @property
     def nbytes(self) -> int:

@@ -25,7 +25,7 @@ import numpy as np
 
 from .frames import project_point_in
 from .directions import nearest_direction
-from .geometry import barycentric, intersect_sheared, map_ray_into, normal_to_world, ray_shear, unit_normal
+from .geometry import barycentric, intersect_sheared_at, map_point, map_vector, normal_to_world, ray_shear, unit_normal
 from .lists import (COVER_SHIFT, ENTRY_FAR_SHIFT, ENTRY_Q_MAX, Q_MAX, TILE_FAR_SHIFT, TILE_NEAR_SHIFT,
                     TILE_START_MASK, occupancy_bins, sub_cover)
 
@@ -44,9 +44,9 @@ COVER_MIN_ENTRIES = 8
 # by direction 600, by direction and 2 x 2-tile cell 465 (cells of 1, 4, 8 tiles: 475, 488, 515).
 # Its shadow rays, coherent already, 387 -> 364 in the kernel alone: not worth the gather.
 INCOHERENT_FRACTION = 0.25
-# rays a parallel iteration of trace takes in turn: they share its scratch arrays, allocated
-# once a block rather than once a ray
-RAY_BLOCK = 64
+# rays a parallel iteration of trace takes in turn, sharing the scratch of the movers' part
+# (allocated once a block, not once a ray)
+RAY_BLOCK = 256
 ORDER_CELL = 2
 
 
@@ -147,6 +147,7 @@ def _walk(o, d, shear, l, basis, frame, ordered,
     """
     # (at most 30 arguments: more would make CPython pass them as *args, which numba cannot inline)
     kx, ky, kz, sx, sy, sz = shear
+    okx, oky, okz = o[kx], o[ky], o[kz]      # the origin as the sheared test takes it
     u0, w0, inv_du, inv_dw, s_lo, s_hi, n, tri_base, tile_base, cx, cy, cz = frame
     found = False
     x0, y0, s0 = project_point_in(basis, cx, cy, cz, u0, w0, inv_du, inv_dw, l, o)   # as the lists were built
@@ -247,7 +248,7 @@ def _walk(o, d, shear, l, basis, frame, ordered,
                         break
                     if (word >> COVER_SHIFT) & ray_cover == 0:
                         continue
-                    t, u, v = intersect_sheared(o, kx, ky, kz, sx, sy, sz, s_tris, s_ids[k], t_lo, best_t)
+                    t, u, v = intersect_sheared_at(okx, oky, okz, kx, ky, kz, sx, sy, sz, s_tris, s_ids[k], t_lo, best_t)
                     if t < np.inf:
                         best_t, best_i, best_u, best_v, found = t, tri_base + s_ids[k], u, v, True
                         if any_hit:
@@ -275,7 +276,7 @@ def _walk(o, d, shear, l, basis, frame, ordered,
                         break
                     if (word >> COVER_SHIFT) & ray_cover == 0:
                         continue
-                    t, u, v = intersect_sheared(o, kx, ky, kz, sx, sy, sz, s_tris, s_ids[k], t_lo, best_t)
+                    t, u, v = intersect_sheared_at(okx, oky, okz, kx, ky, kz, sx, sy, sz, s_tris, s_ids[k], t_lo, best_t)
                     if t < np.inf:
                         best_t, best_i, best_u, best_v, found = t, tri_base + s_ids[k], u, v, True
                         if any_hit:
@@ -286,7 +287,7 @@ def _walk(o, d, shear, l, basis, frame, ordered,
                 continue          # written by an older generation: stale, never visited again
             a = offsets[tile]
             for k in range(a, a + counts[tile]):
-                t, u, v = intersect_sheared(o, kx, ky, kz, sx, sy, sz, d_tris, d_ids[k], t_lo, best_t)
+                t, u, v = intersect_sheared_at(okx, oky, okz, kx, ky, kz, sx, sy, sz, d_tris, d_ids[k], t_lo, best_t)
                 # a tie goes to the lowest triangle index, as in brute force: the GPU appends a
                 # tile's ids in any order, and the answer must not depend on it
                 # (a hit has t <= best_t, the window's end)
@@ -361,22 +362,27 @@ def gather_rays(order, o, d, lo, hi, ray_dir, o_out, d_out, lo_out, hi_out, ray_
 
 
 @nb.njit(cache=True, inline="always")
-def _box_entry(o, d, inv_d, boxes, b, ta, tb):
-    """Where o + t d, t in [ta, tb], enters box ``boxes[b]`` (inf if it misses): _box_window's
-    slabs, as sure to answer 'meets' when in doubt, with the entry t kept for sorting."""
-    for k in range(3):
-        lo = boxes[b, 0, k]
-        hi = boxes[b, 1, k]
-        if d[k] == 0.0:
-            if o[k] < lo or o[k] > hi:
-                return np.inf
-        else:
-            t0 = (lo - o[k]) * inv_d[k]
-            t1 = (hi - o[k]) * inv_d[k]
-            if t0 > t1:
-                t0, t1 = t1, t0
-            ta = max(ta, t0)
-            tb = min(tb, t1)
+def _slab_entry(o, d, lo, hi, ta, tb):
+    """_slab for one axis of a box, d's reciprocal worked out here (0 for d = 0)."""
+    if d == 0.0:
+        if o < lo or o > hi:
+            return 1.0, 0.0
+        return ta, tb
+    inv = 1.0 / d
+    t0 = (lo - o) * inv
+    t1 = (hi - o) * inv
+    if t0 > t1:
+        t0, t1 = t1, t0
+    return max(ta, t0), min(tb, t1)
+
+
+@nb.njit(cache=True, inline="always")
+def _box_entry(o, d, b, boxes, ta, tb):
+    """Where o + t d (tuples), t in [ta, tb], enters box ``boxes[b]`` (inf if it misses):
+    _box_window's slabs and T_SLACK margin, with the entry t kept for sorting."""
+    ta, tb = _slab_entry(o[0], d[0], boxes[b, 0, 0], boxes[b, 1, 0], ta, tb)
+    ta, tb = _slab_entry(o[1], d[1], boxes[b, 0, 1], boxes[b, 1, 1], ta, tb)
+    ta, tb = _slab_entry(o[2], d[2], boxes[b, 0, 2], boxes[b, 1, 2], ta, tb)
     if ta > tb + T_SLACK * max(abs(ta), abs(tb)):
         return np.inf
     return ta
@@ -384,13 +390,14 @@ def _box_entry(o, d, inv_d, boxes, b, ta, tb):
 
 @nb.njit(cache=True, inline="always")
 def _instance_candidates(o, d, l, basis, frame, offsets, counts, ids, stamps, generation,
-                         inst_inv, inst_proto, p_box, t_lo, t_hi, r, seen, cand_t, cand_m, lo_o, lo_d):
-    """The movers whose boxes the ray meets in [t_lo, t_hi], sorted by where it enters them.
+                         inst_inv, inst_proto, p_box, t_lo, t_hi, r, seen, cand_t, cand_m):
+    """The movers whose boxes the ray (o, d: tuples) meets in [t_lo, t_hi], sorted by where it
+    enters them, into cand_t / cand_m; returns how many.
 
     A 2D DDA over the instance grid (the movers' boxes tiled at their poses, lists stamped
     like the dynamic ones) in the frame of ``frame`` (as in _walk). Each mover listed in a tile
-    of the ray's path is looked at once (``seen[m] == r`` once it was): the ray mapped into its
-    frame, clipped to its box there. Returns how many candidates cand_t / cand_m hold."""
+    of the ray's path is looked at once (``seen[m] == r`` once it was): the ray mapped into
+    its frame, clipped to its box there."""
     u0, w0, inv_du, inv_dw, s_lo, s_hi, n, _, _, cx, cy, cz = frame
     x0, y0, s0 = project_point_in(basis, cx, cy, cz, u0, w0, inv_du, inv_dw, l, o)
     dx = (basis[l, 0, 0] * d[0] + basis[l, 0, 1] * d[1] + basis[l, 0, 2] * d[2]) * inv_du
@@ -436,10 +443,9 @@ def _instance_candidates(o, d, l, basis, frame, offsets, counts, ids, stamps, ge
             if seen[m] == r:
                 continue
             seen[m] = r
-            map_ray_into(inst_inv, m, o[0], o[1], o[2], d[0], d[1], d[2], lo_o, lo_d)
-            inv_d = (1.0 / lo_d[0] if lo_d[0] != 0.0 else 0.0, 1.0 / lo_d[1] if lo_d[1] != 0.0 else 0.0,
-                     1.0 / lo_d[2] if lo_d[2] != 0.0 else 0.0)
-            te = _box_entry(lo_o, lo_d, inv_d, p_box, inst_proto[m], t_lo, t_hi)
+            lo_o = map_point(inst_inv, m, o[0], o[1], o[2])
+            lo_d = map_vector(inst_inv, m, d[0], d[1], d[2])
+            te = _box_entry(lo_o, lo_d, inst_proto[m], p_box, t_lo, t_hi)
             if te == np.inf:
                 continue
             # insertion into the sorted candidates (a ray meets few movers)
@@ -454,6 +460,51 @@ def _instance_candidates(o, d, l, basis, frame, offsets, counts, ids, stamps, ge
     return n_cand
 
 
+@nb.njit(cache=True, inline="always")
+def _visit_instances(o, d, k0, k1, basis, lookup, instances, s_tiles, s_words, s_ids, s_tris,
+                     d_offsets, d_counts, d_stamps, d_ids, d_tris, generation,
+                     t_lo, best_t, best_i, best_u, best_v, best_inst, any_hit, cand_t, cand_m):
+    """Candidates k0 .. k1 - 1 of the ray (o, d: tuples; candidates sorted by where it enters
+    their boxes, in cand_t / cand_m), each searched through its own ordered
+    field with the ray mapped into its frame; stops at the first whose box begins beyond the
+    best hit.
+
+    Inlined, with the ray as tuples: a call, or a view of a shared array, would update
+    reference counts that every thread shares. Returns (best_t,
+    best_i, best_u, best_v, instance hit or -1, found)."""
+    (i_box, i_n, i_origin, i_inv, i_depth, i_offsets, i_counts, i_ids, i_stamps,
+     inst_inv, inst_sign, inst_proto, p_origin, p_inv, p_depth, p_n, p_tile_base, p_centre, p_box) = instances
+    grid, cell_offsets, cell_items, vectors = lookup
+    L = basis.shape[0]
+    hit = False
+    for k in range(k0, k1):
+        if cand_t[k] > best_t or (any_hit and hit):
+            break
+        m = cand_m[k]
+        lo_o = map_point(inst_inv, m, o[0], o[1], o[2])
+        lo_d = map_vector(inst_inv, m, d[0], d[1], d[2])
+        p = inst_proto[m]
+        lw = nearest_direction(lo_d[0], lo_d[1], lo_d[2], grid, cell_offsets, cell_items, vectors)
+        row = p * L + lw
+        frame = (p_origin[row, 0], p_origin[row, 1], p_inv[row, 0], p_inv[row, 1], p_depth[row, 0],
+                 p_depth[row, 1], p_n[p], 0, p_tile_base[p], p_centre[p, 0], p_centre[p, 1], p_centre[p, 2])
+        prev_t, prev_i, prev_u, prev_v = best_t, best_i, best_u, best_v
+        best_t, best_i, best_u, best_v, found = _walk(
+            lo_o, lo_d, ray_shear(lo_d[0], lo_d[1], lo_d[2]), lw, basis, frame, True,
+            s_tiles, s_words, s_ids, s_tris, d_offsets, d_counts, d_stamps, d_ids, d_tris, generation,
+            t_lo, best_t, best_i, best_u, best_v, any_hit)
+        if found:
+            hit = True
+            if best_t == prev_t and prev_i >= 0 and (best_inst < 0 or best_inst < m):
+                # a tie with what an earlier grid or a lower instance found: theirs stands, as
+                # in brute force (world triangles first, then instances in order), whatever
+                # order the instance lists met them in
+                best_t, best_i, best_u, best_v = prev_t, prev_i, prev_u, prev_v
+            else:
+                best_inst = m
+    return best_t, best_i, best_u, best_v, best_inst, hit
+
+
 @nb.njit(parallel=True, cache=True)
 def trace(origins, dirs, t_min, t_max, any_hit, ray_dir,
           basis, centre, n, lookup,
@@ -465,107 +516,82 @@ def trace(origins, dirs, t_min, t_max, any_hit, ray_dir,
     r's stored direction (nearest_many).
 
     Per ray: the static grid, the dynamic grid (triangles re-tiled at every update), then the
-    movers held as instances: those whose boxes the ray meets before its best hit so far, in
-    the order it enters them, each searched through its own ordered field (stored after the
-    static one in s_tiles, s_ids, s_words, s_tris) with the ray mapped into its frame; the walk
-    of movers stops at the first whose box begins beyond the best hit. out_inst[r] is the
-    instance hit (-1: a triangle of the static or dynamic grid); out_tri[r] indexes the stored
-    triangles (static and the movers' own, then the dynamic ones)."""
+    movers held as instances (_trace_instances; their own fields are stored after the static one
+    in s_tiles, s_ids, s_words, s_tris). out_inst[r] is the instance hit (-1: a triangle of the
+    static or dynamic grid); out_tri[r] indexes the stored triangles (static and the movers'
+    own, then the dynamic ones)."""
     (i_box, i_n, i_origin, i_inv, i_depth, i_offsets, i_counts, i_ids, i_stamps,
      inst_inv, inst_sign, inst_proto, p_origin, p_inv, p_depth, p_n, p_tile_base, p_centre, p_box) = instances
-    grid, cell_offsets, cell_items, vectors = lookup
+    n_inst = inst_sign.shape[0]
     n_static = s_tris.shape[0]
-    n_inst = inst_proto.shape[0]
-    L = basis.shape[0]
     cx, cy, cz = centre[0], centre[1], centre[2]
     n_rays = origins.shape[0]
     for blk in nb.prange((n_rays + RAY_BLOCK - 1) // RAY_BLOCK):
-        # scratch of this block's rays: the ray as a walk takes it (world, or in a mover's
-        # frame) and the movers met; seen[m] == r once ray r has looked at mover m
-        ro = np.empty(3)
-        rd = np.empty(3)
-        box_o = np.empty(3)
-        box_d = np.empty(3)
+        # scratch of the movers' part, a block's rays in turn: which movers ray r has looked at
+        # (seen[m] == r) and its candidates
         seen = np.full(max(n_inst, 1), -1, np.int64)
         cand_t = np.empty(max(n_inst, 1))
         cand_m = np.empty(max(n_inst, 1), np.int64)
         for r in range(blk * RAY_BLOCK, min(n_rays, (blk + 1) * RAY_BLOCK)):
-            ox, oy, oz = origins[r, 0], origins[r, 1], origins[r, 2]
-            wx, wy, wz = dirs[r, 0], dirs[r, 1], dirs[r, 2]
-            ro[0], ro[1], ro[2] = ox, oy, oz
-            rd[0], rd[1], rd[2] = wx, wy, wz
+            o = origins[r]
+            d = dirs[r]
             l = ray_dir[r]
-            shear = ray_shear(wx, wy, wz)
-            inv_d = (1.0 / wx if wx != 0.0 else 0.0, 1.0 / wy if wy != 0.0 else 0.0,
-                     1.0 / wz if wz != 0.0 else 0.0)
+            shear = ray_shear(d[0], d[1], d[2])
+            inv_d = (1.0 / d[0] if d[0] != 0.0 else 0.0, 1.0 / d[1] if d[1] != 0.0 else 0.0,
+                     1.0 / d[2] if d[2] != 0.0 else 0.0)
             t_lo = t_min[r]
             best_t = t_max[r]
             best_i = -1
-            best_inst = -1
             best_u = 0.0
             best_v = 0.0
+            best_inst = -1
             hit = False
+            # the movers whose boxes the ray meets, and the nearest of them searched first: a
+            # mover in front of the scene then cuts the static walk short (seen from inside a room
+            # full of movers, most rays that meet one hit it), and one behind a wall costs one
+            # search at most
             n_cand = 0
-            # one call site of the inlined walk for every grid keeps compile time down (each
-            # inlined copy costs numba a full pass of type inference): g = 0 the static grid,
-            # 1 the dynamic one, 2, 3, ... the candidate movers, nearest box first
-            g = 0
-            while True:
-                m = -1
-                lw = l
-                sh = shear
+            if n_inst > 0 and _box_window(o, d, inv_d, i_box, t_lo, best_t):
+                ot = (o[0], o[1], o[2])
+                dt = (d[0], d[1], d[2])
+                i_frame = (i_origin[l, 0], i_origin[l, 1], i_inv[l, 0], i_inv[l, 1], i_depth[l, 0], i_depth[l, 1],
+                           i_n, 0, 0, cx, cy, cz)
+                n_cand = _instance_candidates(ot, dt, l, basis, i_frame, i_offsets, i_counts, i_ids, i_stamps,
+                                              generation, inst_inv, inst_proto, p_box, t_lo, best_t, r, seen,
+                                              cand_t, cand_m)
+                if n_cand > 0:
+                    best_t, best_i, best_u, best_v, best_inst, hit = _visit_instances(
+                        ot, dt, 0, 1, basis, lookup, instances, s_tiles, s_words, s_ids, s_tris,
+                        d_offsets, d_counts, d_stamps, d_ids, d_tris, generation,
+                        t_lo, best_t, best_i, best_u, best_v, best_inst, any_hit, cand_t, cand_m)
+            # the static grid, then the dynamic one; a single call site of the inlined walk keeps
+            # compile time down (each inlined copy costs numba a full pass of type inference)
+            for g in range(2):
+                if any_hit and hit:
+                    break
                 if g == 0:
-                    g = 1
-                    if n_static == 0 or not _box_window(ro, rd, inv_d, s_box, t_lo, best_t):
+                    if n_static == 0 or not _box_window(o, d, inv_d, s_box, t_lo, best_t):
                         continue
                     frame = (s_origin[l, 0], s_origin[l, 1], s_inv[l, 0], s_inv[l, 1], s_depth[l, 0], s_depth[l, 1],
                              n, 0, 0, cx, cy, cz)
-                    ordered = True
-                elif g == 1:
-                    g = 2
-                    if (d_tris.shape[0] == 0 or (any_hit and hit)
-                            or not _box_window(ro, rd, inv_d, d_box, t_lo, best_t)):
-                        continue
+                else:
+                    if d_tris.shape[0] == 0 or not _box_window(o, d, inv_d, d_box, t_lo, best_t):
+                        break
                     frame = (d_origin[l, 0], d_origin[l, 1], d_inv[l, 0], d_inv[l, 1], d_depth[l, 0], d_depth[l, 1],
                              d_n, n_static, 0, cx, cy, cz)
-                    ordered = False
-                else:
-                    if g == 2:
-                        if n_inst == 0 or (any_hit and hit) or not _box_window(ro, rd, inv_d, i_box, t_lo, best_t):
-                            break
-                        i_frame = (i_origin[l, 0], i_origin[l, 1], i_inv[l, 0], i_inv[l, 1], i_depth[l, 0],
-                                   i_depth[l, 1], i_n, 0, 0, cx, cy, cz)
-                        n_cand = _instance_candidates(ro, rd, l, basis, i_frame, i_offsets, i_counts, i_ids,
-                                                      i_stamps, generation, inst_inv, inst_proto, p_box, t_lo,
-                                                      best_t, r, seen, cand_t, cand_m, box_o, box_d)
-                    k = g - 2
-                    if k >= n_cand or cand_t[k] > best_t or (any_hit and hit):
-                        break
-                    g += 1
-                    m = cand_m[k]
-                    map_ray_into(inst_inv, m, ox, oy, oz, wx, wy, wz, ro, rd)
-                    p = inst_proto[m]
-                    lw = nearest_direction(rd[0], rd[1], rd[2], grid, cell_offsets, cell_items, vectors)
-                    sh = ray_shear(rd[0], rd[1], rd[2])
-                    row = p * L + lw
-                    frame = (p_origin[row, 0], p_origin[row, 1], p_inv[row, 0], p_inv[row, 1], p_depth[row, 0],
-                             p_depth[row, 1], p_n[p], 0, p_tile_base[p], p_centre[p, 0], p_centre[p, 1],
-                             p_centre[p, 2])
-                    ordered = True
-                prev_t, prev_i, prev_u, prev_v = best_t, best_i, best_u, best_v
                 best_t, best_i, best_u, best_v, found = _walk(
-                    ro, rd, sh, lw, basis, frame, ordered,
+                    o, d, shear, l, basis, frame, g == 0,
                     s_tiles, s_words, s_ids, s_tris, d_offsets, d_counts, d_stamps, d_ids, d_tris, generation,
                     t_lo, best_t, best_i, best_u, best_v, any_hit)
                 if found:
-                    if m >= 0 and best_t == prev_t and prev_i >= 0 and (best_inst < 0 or best_inst < m):
-                        # a tie with what an earlier grid or a lower instance found: theirs
-                        # stands, as in brute force (world triangles first, then instances in
-                        # order), whatever order the instance lists met them in
-                        best_t, best_i, best_u, best_v = prev_t, prev_i, prev_u, prev_v
-                    else:
-                        best_inst = m
                     hit = True
+                    best_inst = -1
+            if n_cand > 1 and not (any_hit and hit):
+                best_t, best_i, best_u, best_v, best_inst, found = _visit_instances(
+                    (o[0], o[1], o[2]), (d[0], d[1], d[2]), 1, n_cand, basis, lookup, instances,
+                    s_tiles, s_words, s_ids, s_tris, d_offsets, d_counts, d_stamps, d_ids, d_tris, generation,
+                    t_lo, best_t, best_i, best_u, best_v, best_inst, any_hit, cand_t, cand_m)
+                hit = hit or found
             if any_hit:
                 out_occluded[r] = hit
                 continue
@@ -576,19 +602,17 @@ def trace(origins, dirs, t_min, t_max, any_hit, ray_dir,
                 if best_inst >= 0:
                     # uv from the mover's own triangle and the ray in its frame (affine maps keep
                     # barycentric coordinates); the normal mapped back to the world
-                    map_ray_into(inst_inv, best_inst, ox, oy, oz, wx, wy, wz, ro, rd)
+                    lo_o = map_point(inst_inv, best_inst, o[0], o[1], o[2])
+                    lo_d = map_vector(inst_inv, best_inst, d[0], d[1], d[2])
                     nx, ny, nz = unit_normal(s_tris, best_i)
                     nx, ny, nz = normal_to_world(inst_inv, best_inst, inst_sign[best_inst], nx, ny, nz)
-                    best_u, best_v = barycentric(s_tris, best_i, ro, rd, best_t)
+                    best_u, best_v = barycentric(s_tris, best_i, lo_o, lo_d, best_t)
+                elif best_i < n_static:
+                    nx, ny, nz = unit_normal(s_tris, best_i)
+                    best_u, best_v = barycentric(s_tris, best_i, o, d, best_t)
                 else:
-                    ro[0], ro[1], ro[2] = ox, oy, oz
-                    rd[0], rd[1], rd[2] = wx, wy, wz
-                    if best_i < n_static:
-                        nx, ny, nz = unit_normal(s_tris, best_i)
-                        best_u, best_v = barycentric(s_tris, best_i, ro, rd, best_t)
-                    else:
-                        nx, ny, nz = unit_normal(d_tris, best_i - n_static)
-                        best_u, best_v = barycentric(d_tris, best_i - n_static, ro, rd, best_t)
+                    nx, ny, nz = unit_normal(d_tris, best_i - n_static)
+                    best_u, best_v = barycentric(d_tris, best_i - n_static, o, d, best_t)
                 out_uv[r, 0] = best_u
                 out_uv[r, 1] = best_v
                 out_normal[r, 0] = nx

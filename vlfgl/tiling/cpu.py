@@ -101,6 +101,100 @@ def dynamic_records(meshes) -> list:
     return list(meshes)
 
 
+# the 12 edges of a box by its corners (corner c has x = c & 1, y = c >> 1 & 1, z = c >> 2)
+BOX_EDGES = np.array([[0, 1], [2, 3], [4, 5], [6, 7], [0, 2], [1, 3], [4, 6], [5, 7],
+                      [0, 4], [1, 5], [2, 6], [3, 7]], np.int64)
+
+
+@nb.njit(cache=True, inline="always")
+def _box_row_span(xs, ys, edges, ylo, yhi):
+    """x-range of a projected box (its corners (xs, ys)) cut to the strip ylo <= y <= yhi
+    (empty: lo > hi): the corners inside the strip and the crossings of the strip's borders by
+    the box's edges. The outline of a projected convex polytope is made of projected edges, so
+    these reach its extremes; an inner edge's crossings lie inside and never widen the range."""
+    lo = np.inf
+    hi = -np.inf
+    for a in range(xs.shape[0]):
+        if ys[a] >= ylo and ys[a] <= yhi:
+            lo = min(lo, xs[a])
+            hi = max(hi, xs[a])
+    for e in range(edges.shape[0]):
+        a = edges[e, 0]
+        b = edges[e, 1]
+        ya, yb = ys[a], ys[b]
+        if ya != yb:
+            for yc in (ylo, yhi):
+                if (ya - yc) * (yb - yc) <= 0.0:
+                    x = xs[a] + (yc - ya) / (yb - ya) * (xs[b] - xs[a])
+                    lo = min(lo, x)
+                    hi = max(hi, x)
+    return lo, hi
+
+
+@nb.njit(cache=True)
+def _scan_boxes(corners, edges, basis, centre, origin, inv_size, n, l, eps, counts, offsets, ids, fill):
+    """Count or write every (tile, box) entry of direction l: box k (its 8 posed corners
+    corners[k], edges ``edges``) listed once in each tile its projection overlaps."""
+    m = corners.shape[1]
+    xs = np.empty(m)
+    ys = np.empty(m)
+    base = l * n * n
+    for k in range(corners.shape[0]):
+        for c in range(m):
+            xs[c], ys[c], _ = project_point(basis, centre, origin, inv_size, l, corners[k, c])
+        j0 = max(int(np.floor(ys.min() - eps)), 0)
+        j1 = min(int(np.floor(ys.max() + eps)), n - 1)
+        for j in range(j0, j1 + 1):
+            lo, hi = _box_row_span(xs, ys, edges, j - eps, j + 1.0 + eps)
+            if lo > hi:
+                continue
+            i0 = max(int(np.floor(lo - eps)), 0)
+            i1 = min(int(np.floor(hi + eps)), n - 1)
+            for i in range(i0, i1 + 1):
+                tile = base + j * n + i
+                if fill:
+                    ids[offsets[tile] + counts[tile]] = k
+                counts[tile] += 1
+
+
+@nb.njit(parallel=True, cache=True)
+def _boxes_all(corners, edges, basis, centre, origin, inv_size, n, eps, counts, offsets, ids, fill):
+    for l in nb.prange(basis.shape[0]):
+        _scan_boxes(corners, edges, basis, centre, origin, inv_size, n, l, eps, counts, offsets, ids, fill)
+
+
+@nb.njit(cache=True)
+def _boxes_all_serial(corners, edges, basis, centre, origin, inv_size, n, eps, counts, offsets, ids, fill):
+    for l in range(basis.shape[0]):
+        _scan_boxes(corners, edges, basis, centre, origin, inv_size, n, l, eps, counts, offsets, ids, fill)
+
+
+# below this many (box, direction) pairs the boxes are tiled on one thread: a parallel region
+# waits for every thread, and one whose core another process holds stalls it for longer than
+# the whole job takes
+SERIAL_BOX_DIRECTIONS = 1 << 12
+
+
+def tile_boxes_cpu(corners: np.ndarray, frames: GridFrames, eps: float = CPU_EPS):
+    """CSR lists of boxes (corners (K, 8, 3), world, numbered as BOX_EDGES has them): (offsets
+    (L*n*n + 1,), ids (E,) int64), each box listed once, ascending, in every tile its projection
+    overlaps (widened by eps tile units, as tile_cpu's triangles)."""
+    n_tiles = frames.n_tiles
+    counts = np.zeros(n_tiles, np.int64)
+    if len(corners) == 0:
+        return np.zeros(n_tiles + 1, np.int64), np.zeros(0, np.int64)
+    args = (np.ascontiguousarray(corners, np.float64), BOX_EDGES, frames.basis, frames.centre, frames.origin,
+            frames.inv_size, frames.n, eps)
+    run = _boxes_all_serial if len(corners) * len(frames.basis) < SERIAL_BOX_DIRECTIONS else _boxes_all
+    run(*args, counts, np.zeros(0, np.int64), np.zeros(0, np.int64), False)
+    offsets = np.zeros(n_tiles + 1, np.int64)
+    np.cumsum(counts, out=offsets[1:])
+    ids = np.empty(int(offsets[-1]), np.int64)
+    counts[:] = 0
+    run(*args, counts, offsets, ids, True)
+    return offsets, ids
+
+
 class CpuTiler:
     """Backend "cpu": the scan-line tiler behind the same interface as the GL one."""
 
@@ -117,6 +211,11 @@ class CpuTiler:
         if world is None:
             world = np.concatenate([m.world_triangles() for _, m in dynamic_records(meshes)] or [np.zeros((0, 3, 3))])
         return tile_cpu(world, frames)
+
+    def tile_boxes(self, corners, frames):
+        """CSR lists of posed boxes (corners (K, 8, 3)): each box once, ascending, in every
+        tile its outline overlaps (the scan-line fill of the projected box)."""
+        return tile_boxes_cpu(corners, frames)
 
     def stats(self) -> dict:
         return {}

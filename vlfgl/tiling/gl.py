@@ -33,6 +33,7 @@ import numpy as np
 
 from ..frames import GridFrames, project_point
 from ..glcontext import get_context
+from .boxes import BOX_FACES, boxes_per_tile
 from .cpu import dynamic_records
 
 MAX_ATLAS = 16384
@@ -322,6 +323,14 @@ class GLTiler:
         # (sizing from the last count alone re-ran about one update in eight of 8 random movers)
         return self._tile_pass(dyn["buffers"], poses32, frames, diam, radius, False, "dynamic",
                                expected_entries(world, frames), pool=dyn["pool"], ascending=ascending)
+
+    def tile_boxes(self, corners, frames: GridFrames):
+        """CSR lists of posed boxes (corners (K, 8, 3)): each box's 12 triangles rasterised
+        like any others, then each box listed once, ascending, in every tile they reach."""
+        corners = np.asarray(corners, np.float64)
+        tris = np.ascontiguousarray(corners[:, BOX_FACES].reshape(-1, 3, 3))
+        offsets, ids = self.tile(tris, frames, what="instances", progress=False, ascending=True)
+        return boxes_per_tile(offsets, ids, len(BOX_FACES))
 
     @_with_context_current
     def release_dynamic(self):
