@@ -22,9 +22,3 @@ def world_to_local(poses: np.ndarray) -> np.ndarray:
     """(K, 3, 4) row-major inverses of (K, 4, 4) affine mesh-to-world poses."""
     inv = np.linalg.inv(np.asarray(poses, np.float64).reshape(-1, 4, 4))
     return np.ascontiguousarray(inv[:, :3, :])
-
-
-def pose_condition(pose: np.ndarray) -> float:
-    """Condition number of the pose's linear part (inf when it is singular)."""
-    s = np.linalg.svd(np.asarray(pose, np.float64)[:3, :3], compute_uv=False)
-    return float(s[0] / s[2]) if s[2] > 0.0 else np.inf

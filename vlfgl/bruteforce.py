@@ -16,8 +16,7 @@ from ._linalg import world_to_local
 from ._validate import as_rays
 from .geometry import barycentric, intersect_sheared, map_ray_into, normal_to_world, ray_shear, unit_normal
 from .hits import RayHits
-
-MOVERS = ("instanced", "retile")
+from .scene import MOVERS
 
 
 @dataclass

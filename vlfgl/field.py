@@ -32,7 +32,7 @@ from .frames import GridFrames, direction_bases
 from .hits import RayHits
 from .instances import InstanceGrid, Prototypes
 from .lists import TILE_START_MASK, morton_order, order_static_lists, stamp_lists
-from .scene import Scene
+from .scene import MOVERS, Scene
 from .tiling import BACKENDS
 from .traversal import counting_order, gather_rays, hit_ids, incoherent, origin_cells, trace, world_box
 
@@ -47,7 +47,6 @@ MAX_TILES = 2 ** 31          # tile keys are 32-bit on the GPU
 AUTO_BASE_RESOLUTION = 64
 AUTO_BASE_TRIANGLES = 65536
 AUTO_MAX_RESOLUTION = 128
-MOVERS = ("instanced", "retile")
 
 
 class VisibilityField:

@@ -154,13 +154,14 @@ class Prototypes:
             self._static = (s_tiles, self.ids[:E], self.words[:E], self.tris[:T], s_mesh, s_prim)
         if P == 0:
             self.tile_base = np.zeros(0, np.int64)
-        self.origin = np.concatenate([p.frames.origin for p in self.items]) if P else np.zeros((0, 2))
-        self.inv_size = np.concatenate([p.frames.inv_size for p in self.items]) if P else np.zeros((0, 2))
-        self.depth = np.concatenate([p.frames.depth for p in self.items]) if P else np.zeros((0, 2))
+        # prototype p's grid of direction l in row p * L + l: u0, w0, 1/du, 1/dw, s_lo, s_hi
+        self.frames = (np.ascontiguousarray(np.concatenate(
+            [np.concatenate([p.frames.origin, p.frames.inv_size, p.frames.depth], axis=1) for p in self.items]))
+            if P else np.zeros((0, 6)))
         self.n = np.array([p.frames.n for p in self.items], np.int64)
         self.centre = np.array([p.centre for p in self.items], np.float64).reshape(P, 3)
         self.box = np.array([p.box for p in self.items], np.float64).reshape(P, 2, 3)
-        assert self.origin.shape == (P * L, 2)
+        assert self.frames.shape == (P * L, 6)
 
     @property
     def static_views(self):
@@ -244,5 +245,5 @@ class InstanceGrid:
         """The ``instances`` bundle traversal.trace takes."""
         f = self.frames
         return (self.box, f.n, f.origin, f.inv_size, f.depth, self.starts, self.counts, self.ids, self.stamps,
-                self.inv, self.sign, self.proto, prototypes.origin, prototypes.inv_size, prototypes.depth,
-                prototypes.n, prototypes.tile_base, prototypes.centre, prototypes.box)
+                self.inv, self.sign, self.proto, prototypes.frames, prototypes.n, prototypes.tile_base,
+                prototypes.centre, prototypes.box)

@@ -16,6 +16,10 @@ from dataclasses import dataclass, field as dc_field
 import numpy as np
 
 from ._linalg import transform_rows
+
+# how a field may hold a dynamic mesh that only changes pose: as an instance of its geometry's
+# own field, or re-tiled at every update (see docs/dynamic.md)
+MOVERS = ("instanced", "retile")
 from ._validate import as_faces, as_float_rows, as_pose
 
 

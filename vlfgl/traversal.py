@@ -461,20 +461,19 @@ def _instance_candidates(o, d, l, basis, frame, offsets, counts, ids, stamps, ge
 
 
 @nb.njit(cache=True, inline="always")
-def _visit_instances(o, d, k0, k1, basis, lookup, instances, s_tiles, s_words, s_ids, s_tris,
-                     d_offsets, d_counts, d_stamps, d_ids, d_tris, generation,
+def _visit_instances(o, d, k0, k1, basis, grid, cell_offsets, cell_items, vectors, inst_inv, inst_proto,
+                     p_frame, p_n, p_tile_base, p_centre, s_tiles, s_words, s_ids, s_tris,
                      t_lo, best_t, best_i, best_u, best_v, best_inst, any_hit, cand_t, cand_m):
     """Candidates k0 .. k1 - 1 of the ray (o, d: tuples; candidates sorted by where it enters
     their boxes, in cand_t / cand_m), each searched through its own ordered
     field with the ray mapped into its frame; stops at the first whose box begins beyond the
     best hit.
 
-    Inlined, with the ray as tuples: a call, or a view of a shared array, would update
-    reference counts that every thread shares. Returns (best_t,
-    best_i, best_u, best_v, instance hit or -1, found)."""
-    (i_box, i_n, i_origin, i_inv, i_depth, i_offsets, i_counts, i_ids, i_stamps,
-     inst_inv, inst_sign, inst_proto, p_origin, p_inv, p_depth, p_n, p_tile_base, p_centre, p_box) = instances
-    grid, cell_offsets, cell_items, vectors = lookup
+    Inlined, with the ray as tuples and every array unpacked by the caller before its
+    parallel loop: a call, a view of a shared array or a tuple unpacked here would update
+    reference counts that every thread shares, once a ray. p_frame[p * L + l] holds prototype
+    p's grid of direction l: u0, w0, 1/du, 1/dw, s_lo, s_hi. Returns (best_t, best_i, best_u,
+    best_v, instance hit or -1, found)."""
     L = basis.shape[0]
     hit = False
     for k in range(k0, k1):
@@ -486,12 +485,13 @@ def _visit_instances(o, d, k0, k1, basis, lookup, instances, s_tiles, s_words, s
         p = inst_proto[m]
         lw = nearest_direction(lo_d[0], lo_d[1], lo_d[2], grid, cell_offsets, cell_items, vectors)
         row = p * L + lw
-        frame = (p_origin[row, 0], p_origin[row, 1], p_inv[row, 0], p_inv[row, 1], p_depth[row, 0],
-                 p_depth[row, 1], p_n[p], 0, p_tile_base[p], p_centre[p, 0], p_centre[p, 1], p_centre[p, 2])
+        frame = (p_frame[row, 0], p_frame[row, 1], p_frame[row, 2], p_frame[row, 3], p_frame[row, 4],
+                 p_frame[row, 5], p_n[p], 0, p_tile_base[p], p_centre[p, 0], p_centre[p, 1], p_centre[p, 2])
         prev_t, prev_i, prev_u, prev_v = best_t, best_i, best_u, best_v
+        # an ordered walk reads no dynamic list: the static arrays stand in for them
         best_t, best_i, best_u, best_v, found = _walk(
             lo_o, lo_d, ray_shear(lo_d[0], lo_d[1], lo_d[2]), lw, basis, frame, True,
-            s_tiles, s_words, s_ids, s_tris, d_offsets, d_counts, d_stamps, d_ids, d_tris, generation,
+            s_tiles, s_words, s_ids, s_tris, cand_m, s_ids, cand_m, s_ids, s_tris, 0,
             t_lo, best_t, best_i, best_u, best_v, any_hit)
         if found:
             hit = True
@@ -516,12 +516,13 @@ def trace(origins, dirs, t_min, t_max, any_hit, ray_dir,
     r's stored direction (nearest_many).
 
     Per ray: the static grid, the dynamic grid (triangles re-tiled at every update), then the
-    movers held as instances (_trace_instances; their own fields are stored after the static one
+    movers held as instances (_visit_instances; their own fields are stored after the static one
     in s_tiles, s_ids, s_words, s_tris). out_inst[r] is the instance hit (-1: a triangle of the
     static or dynamic grid); out_tri[r] indexes the stored triangles (static and the movers'
     own, then the dynamic ones)."""
     (i_box, i_n, i_origin, i_inv, i_depth, i_offsets, i_counts, i_ids, i_stamps,
-     inst_inv, inst_sign, inst_proto, p_origin, p_inv, p_depth, p_n, p_tile_base, p_centre, p_box) = instances
+     inst_inv, inst_sign, inst_proto, p_frame, p_n, p_tile_base, p_centre, p_box) = instances
+    grid, cell_offsets, cell_items, vectors = lookup
     n_inst = inst_sign.shape[0]
     n_static = s_tris.shape[0]
     cx, cy, cz = centre[0], centre[1], centre[2]
@@ -561,8 +562,8 @@ def trace(origins, dirs, t_min, t_max, any_hit, ray_dir,
                                               cand_t, cand_m)
                 if n_cand > 0:
                     best_t, best_i, best_u, best_v, best_inst, hit = _visit_instances(
-                        ot, dt, 0, 1, basis, lookup, instances, s_tiles, s_words, s_ids, s_tris,
-                        d_offsets, d_counts, d_stamps, d_ids, d_tris, generation,
+                        ot, dt, 0, 1, basis, grid, cell_offsets, cell_items, vectors, inst_inv, inst_proto,
+                        p_frame, p_n, p_tile_base, p_centre, s_tiles, s_words, s_ids, s_tris,
                         t_lo, best_t, best_i, best_u, best_v, best_inst, any_hit, cand_t, cand_m)
             # the static grid, then the dynamic one; a single call site of the inlined walk keeps
             # compile time down (each inlined copy costs numba a full pass of type inference)
@@ -588,9 +589,9 @@ def trace(origins, dirs, t_min, t_max, any_hit, ray_dir,
                     best_inst = -1
             if n_cand > 1 and not (any_hit and hit):
                 best_t, best_i, best_u, best_v, best_inst, found = _visit_instances(
-                    (o[0], o[1], o[2]), (d[0], d[1], d[2]), 1, n_cand, basis, lookup, instances,
-                    s_tiles, s_words, s_ids, s_tris, d_offsets, d_counts, d_stamps, d_ids, d_tris, generation,
-                    t_lo, best_t, best_i, best_u, best_v, best_inst, any_hit, cand_t, cand_m)
+                    (o[0], o[1], o[2]), (d[0], d[1], d[2]), 1, n_cand, basis, grid, cell_offsets, cell_items,
+                    vectors, inst_inv, inst_proto, p_frame, p_n, p_tile_base, p_centre, s_tiles, s_words, s_ids,
+                    s_tris, t_lo, best_t, best_i, best_u, best_v, best_inst, any_hit, cand_t, cand_m)
                 hit = hit or found
             if any_hit:
                 out_occluded[r] = hit
