@@ -86,6 +86,15 @@ def _border_t(border, p0, dp, inv_dp):
 
 
 @nb.njit(cache=True, inline="always")
+def _step_tile(t_x, t_y, i, j, step_i, step_j):
+    """The DDA's next tile: across the column border if the ray reaches it first (t_x), else
+    across the row border."""
+    if t_x <= t_y:
+        return i + step_i, j
+    return i, j + step_j
+
+
+@nb.njit(cache=True, inline="always")
 def _box_window(o, d, inv_d, box, ta, tb):
     """Does o + t d, t in [ta, tb], meet the box? (Slabs with 1/d; a zero component tests the
     origin against that slab; t may round by an ulp or so, hence the T_SLACK margin.)
@@ -186,14 +195,9 @@ def _walk(o, d, shear, l, basis, frame, ordered,
             t_next = min(t_x, t_y)
             if t_next >= tb or t_next - pad_t > best_t:
                 break
-            if t_x <= t_y:
-                i += step_i
-                if i < 0 or i >= n:
-                    break
-            else:
-                j += step_j
-                if j < 0 or j >= n:
-                    break
+            i, j = _step_tile(t_x, t_y, i, j, step_i, step_j)
+            if i < 0 or i >= n or j < 0 or j >= n:
+                break
             t_cur = t_next
         # where the ray leaves column i and row j (never, moving parallel to them)
         t_x = _border_t(i + (dx > 0.0), x0, dx, inv_dx)
@@ -424,14 +428,9 @@ def _instance_candidates(o, d, l, basis, frame, offsets, counts, ids, stamps, ge
             t_next = min(t_x, t_y)
             if t_next >= tb:
                 break
-            if t_x <= t_y:
-                i += step_i
-                if i < 0 or i >= n:
-                    break
-            else:
-                j += step_j
-                if j < 0 or j >= n:
-                    break
+            i, j = _step_tile(t_x, t_y, i, j, step_i, step_j)
+            if i < 0 or i >= n or j < 0 or j >= n:
+                break
         t_x = _border_t(i + (dx > 0.0), x0, dx, inv_dx)
         t_y = _border_t(j + (dy > 0.0), y0, dy, inv_dy)
         tile = (l * n + j) * n + i

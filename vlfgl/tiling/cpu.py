@@ -36,6 +36,27 @@ def _row_span(xs, ys, ylo, yhi):
     return lo, hi
 
 
+@nb.njit(cache=True, inline="always")
+def _row_range(ymin, ymax, eps, n):
+    """Tile rows j0..j1 that [ymin, ymax], widened by eps, reaches."""
+    return max(int(np.floor(ymin - eps)), 0), min(int(np.floor(ymax + eps)), n - 1)
+
+
+@nb.njit(cache=True, inline="always")
+def _emit_row(lo, hi, j, n, eps, base, item, counts, offsets, ids, fill):
+    """Count (fill=False) or write ``item`` in every tile of row j that [lo, hi], widened by
+    eps, reaches (none when lo > hi)."""
+    if lo > hi:
+        return
+    i0 = max(int(np.floor(lo - eps)), 0)
+    i1 = min(int(np.floor(hi + eps)), n - 1)
+    for i in range(i0, i1 + 1):
+        tile = base + j * n + i
+        if fill:
+            ids[offsets[tile] + counts[tile]] = item
+        counts[tile] += 1
+
+
 @nb.njit(cache=True)
 def _scan(tris, basis, centre, origin, inv_size, n, l, eps, counts, offsets, ids, fill):
     """Count (fill=False) or write (fill=True) every (tile, triangle) entry of direction l."""
@@ -45,21 +66,10 @@ def _scan(tris, basis, centre, origin, inv_size, n, l, eps, counts, offsets, ids
     for t in range(tris.shape[0]):
         for k in range(3):
             xs[k], ys[k], _ = project_point(basis, centre, origin, inv_size, l, tris[t, k])
-        ymin = min(ys[0], min(ys[1], ys[2]))
-        ymax = max(ys[0], max(ys[1], ys[2]))
-        j0 = max(int(np.floor(ymin - eps)), 0)
-        j1 = min(int(np.floor(ymax + eps)), n - 1)
+        j0, j1 = _row_range(min(ys[0], min(ys[1], ys[2])), max(ys[0], max(ys[1], ys[2])), eps, n)
         for j in range(j0, j1 + 1):
             lo, hi = _row_span(xs, ys, j - eps, j + 1.0 + eps)
-            if lo > hi:
-                continue
-            i0 = max(int(np.floor(lo - eps)), 0)
-            i1 = min(int(np.floor(hi + eps)), n - 1)
-            for i in range(i0, i1 + 1):
-                tile = base + j * n + i
-                if fill:
-                    ids[offsets[tile] + counts[tile]] = t
-                counts[tile] += 1
+            _emit_row(lo, hi, j, n, eps, base, t, counts, offsets, ids, fill)
 
 
 @nb.njit(parallel=True, cache=True)
@@ -142,19 +152,10 @@ def _scan_boxes(corners, edges, basis, centre, origin, inv_size, n, l, eps, coun
     for k in range(corners.shape[0]):
         for c in range(m):
             xs[c], ys[c], _ = project_point(basis, centre, origin, inv_size, l, corners[k, c])
-        j0 = max(int(np.floor(ys.min() - eps)), 0)
-        j1 = min(int(np.floor(ys.max() + eps)), n - 1)
+        j0, j1 = _row_range(ys.min(), ys.max(), eps, n)
         for j in range(j0, j1 + 1):
             lo, hi = _box_row_span(xs, ys, edges, j - eps, j + 1.0 + eps)
-            if lo > hi:
-                continue
-            i0 = max(int(np.floor(lo - eps)), 0)
-            i1 = min(int(np.floor(hi + eps)), n - 1)
-            for i in range(i0, i1 + 1):
-                tile = base + j * n + i
-                if fill:
-                    ids[offsets[tile] + counts[tile]] = k
-                counts[tile] += 1
+            _emit_row(lo, hi, j, n, eps, base, k, counts, offsets, ids, fill)
 
 
 @nb.njit(parallel=True, cache=True)
