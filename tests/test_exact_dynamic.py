@@ -482,3 +482,21 @@ def test_rays_at_a_movers_bounding_box(backend, movers):
         for distance in (0.3, 1e4):
             o, d = _box_boundary_rays(lo, hi, rng, 400, distance)
             assert_exact(field, snap, o, d, label=f"mover's box, step {step}, from {distance}")
+
+
+def test_gl_buffers_of_retiled_meshes_go_when_none_is_retiled():
+    """Instanced movers need no per-triangle GL buffers; a deforming mesh brings them, and they
+    are released at the first update at which no mesh is re-tiled any more."""
+    from helpers import skip_unless_gl
+
+    skip_unless_gl()
+    scene, ball, crate = _static_plus_movers()
+    field = vlfgl.VisibilityField(scene, level=1, resolution=8, backend="gl")
+    assert field._tiler._dyn is None
+    scene.set_vertices(ball, scene.mesh(ball).vertices * 1.1)
+    field.update()
+    assert field._tiler._dyn is not None
+    scene.set_rigid(ball)
+    field.update()
+    assert field._tiler._dyn is None
+    _check(field, scene, np.random.default_rng(12), "rigid again", (ball, crate), n=400)

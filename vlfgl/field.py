@@ -92,6 +92,7 @@ class VisibilityField:
         self._dyn_offsets = np.zeros(0, np.int64)
         self._dyn_counts = np.zeros(0, np.int32)
         self._dyn_ids = np.zeros(0, np.int32)
+        self._d_retiled_before = False
         self._refresh_dynamic()
 
     # -- building -----------------------------------------------------------------------------
@@ -102,10 +103,10 @@ class VisibilityField:
         if tiles >= MAX_TILES:
             raise ValueError(f"resolution: {L} directions x {n}^2 tiles = {tiles} tiles exceeds the "
                              f"{MAX_TILES} a field can index; lower level or resolution")
-        # static tile records (16 B: word and occupancy) plus, with dynamic meshes, 16 B a tile;
-        # entries come on top
+        # static tile records (16 B: word and occupancy) plus, with dynamic meshes, 16 B a tile
+        # for each stamped grid (the re-tiled one, the instance one); entries come on top
         has_dynamic = any(m.dynamic for m in self.scene.meshes)
-        need = tiles * (16 + (16 if has_dynamic else 0))
+        need = tiles * (16 + (32 if has_dynamic else 0))
         avail = _available_memory()
         if avail is not None and need > 0.8 * avail:
             raise MemoryError(f"a field of {L} directions at resolution {n} needs {need / 2**30:.1f} GiB "
@@ -213,6 +214,10 @@ class VisibilityField:
             self._dyn_ids = ids        # the previous generation's entries are reclaimed here
         else:
             self._dyn_ids = np.zeros(0, np.int32)
+            release = getattr(self._tiler, "release_dynamic", None)
+            if release is not None and self._d_retiled_before:
+                release()           # no mesh is re-tiled any more: their GL buffers go
+        self._d_retiled_before = len(tris) > 0
 
     def close(self) -> None:
         """Release the GL resources the field holds (the dynamic meshes' buffers)."""
@@ -228,8 +233,10 @@ class VisibilityField:
         return False
 
     def update(self) -> None:
-        """Re-tile the dynamic meshes at their current poses; GV += 1. Static lists untouched
-        (unless the static geometry itself changed since the build: then it is rebuilt)."""
+        """Place the dynamic meshes at their current poses (rigid movers: their boxes into the
+        instance grid; deforming or re-tiled ones: their triangles); GV += 1. Static lists
+        untouched (unless the static geometry itself changed since the build: then it is
+        rebuilt). A new rigid geometry gets its own field here, once."""
         if self.scene.static_version != self._static_version:
             log.warning("vlfgl: static meshes changed since the field was built; rebuilding the static lists")
             self._build_static()
