@@ -487,7 +487,7 @@ def compare(field, reference, origins, directions, t_min=0.0, t_max=np.inf, chec
     n = len(o)
     lo, hi = _windows(n, t_min, t_max)
     hits = field.cast_rays(origins, directions, t_min=t_min, t_max=t_max)
-    bf_t = _brute_t(held, o, d, lo, hi)
+    bf_t = _brute_raw(held, o, d, lo, hi)[0]
     problems = []
 
     def report(what, mask):
@@ -610,10 +610,6 @@ def _brute_raw(held, o, d, lo, hi):
         _closest_all(g.tris, g.inst_tris, g.inst_start, g.inst_inv, np.ascontiguousarray(o, float),
                      np.ascontiguousarray(d, float), lo, hi, t, tri, inst, np.zeros((n, 2)))
     return t, np.where(inst >= 0, len(g.tris) + tri, tri)
-
-
-def _brute_t(held, o, d, lo, hi):
-    return _brute_raw(held, o, d, lo, hi)[0]
 
 
 def brute(reference, origins, directions, t_min=0.0, t_max=np.inf, movers="instanced"):

@@ -145,14 +145,14 @@ class VisibilityField:
         self._s_ids, self._s_words, self._s_tris = self._prototypes.static_views
         self._timing["build_seconds"] = time.perf_counter() - t0
 
-    def _refresh_dynamic(self) -> None:
+    def _refresh_dynamic(self, instanced=None) -> None:
         """Place the movers at their current poses: rigid ones as instances (their posed boxes
         tiled into the instance grid), the others' triangles re-tiled into the dynamic grid;
         both grids' written tiles stamped with GV."""
         t0 = time.perf_counter()
         scene = self.scene
         meshes = scene.meshes
-        instanced, poses = self._instanced_ids()
+        instanced, poses = self._instanced_ids() if instanced is None else instanced
         held = set(instanced)
         retiled = [i for i, m in enumerate(meshes) if m.dynamic and len(m.faces) and i not in held]
         if self.generation >= STAMP_LIMIT:
@@ -240,9 +240,9 @@ class VisibilityField:
         if self.scene.static_version != self._static_version:
             log.warning("vlfgl: static meshes changed since the field was built; rebuilding the static lists")
             self._build_static()
-        self._instanced_ids()          # refuses a singular instance pose before anything changes
+        instanced = self._instanced_ids()     # refuses a singular pose before anything changes
         self.generation += 1
-        self._refresh_dynamic()
+        self._refresh_dynamic(instanced)
 
     # -- queries ------------------------------------------------------------------------------
     def _run(self, origins, directions, t_min, t_max, any_hit: bool):

@@ -366,27 +366,12 @@ def gather_rays(order, o, d, lo, hi, ray_dir, o_out, d_out, lo_out, hi_out, ray_
 
 
 @nb.njit(cache=True, inline="always")
-def _slab_entry(o, d, lo, hi, ta, tb):
-    """_slab for one axis of a box, d's reciprocal worked out here (0 for d = 0)."""
-    if d == 0.0:
-        if o < lo or o > hi:
-            return 1.0, 0.0
-        return ta, tb
-    inv = 1.0 / d
-    t0 = (lo - o) * inv
-    t1 = (hi - o) * inv
-    if t0 > t1:
-        t0, t1 = t1, t0
-    return max(ta, t0), min(tb, t1)
-
-
-@nb.njit(cache=True, inline="always")
 def _box_entry(o, d, b, boxes, ta, tb):
     """Where o + t d (tuples), t in [ta, tb], enters box ``boxes[b]`` (inf if it misses):
     _box_window's slabs and T_SLACK margin, with the entry t kept for sorting."""
-    ta, tb = _slab_entry(o[0], d[0], boxes[b, 0, 0], boxes[b, 1, 0], ta, tb)
-    ta, tb = _slab_entry(o[1], d[1], boxes[b, 0, 1], boxes[b, 1, 1], ta, tb)
-    ta, tb = _slab_entry(o[2], d[2], boxes[b, 0, 2], boxes[b, 1, 2], ta, tb)
+    ta, tb = _slab(o[0], d[0], boxes[b, 0, 0], boxes[b, 1, 0], ta, tb)
+    ta, tb = _slab(o[1], d[1], boxes[b, 0, 1], boxes[b, 1, 1], ta, tb)
+    ta, tb = _slab(o[2], d[2], boxes[b, 0, 2], boxes[b, 1, 2], ta, tb)
     if ta > tb + T_SLACK * max(abs(ta), abs(tb)):
         return np.inf
     return ta

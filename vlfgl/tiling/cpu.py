@@ -16,21 +16,34 @@ from ..frames import GridFrames, project_point
 CPU_EPS = 1e-7   # tile units; float64 projection error is ~1e-13 tile units
 
 
+# the edges of a triangle by its corners
+TRIANGLE_EDGES = np.array([[0, 1], [1, 2], [2, 0]], np.int64)
+# the 12 edges of a box by its corners (corner c has x = c & 1, y = c >> 1 & 1, z = c >> 2)
+BOX_EDGES = np.array([[0, 1], [2, 3], [4, 5], [6, 7], [0, 2], [1, 3], [4, 6], [5, 7],
+                      [0, 4], [1, 5], [2, 6], [3, 7]], np.int64)
+
+
 @nb.njit(cache=True, inline="always")
-def _row_span(xs, ys, ylo, yhi):
-    """x-range of the triangle (xs, ys) cut to the strip ylo <= y <= yhi (empty: lo > hi)."""
+def _row_span(xs, ys, edges, ylo, yhi):
+    """x-range of a projected triangle or box (corners (xs, ys), edges ``edges``) cut to the
+    strip ylo <= y <= yhi (empty: lo > hi): the corners inside the strip and the crossings of
+    the strip's borders by the edges. The outline of a projected convex polytope is made of
+    projected edges, so these reach its extremes; an inner edge's crossings lie inside and
+    never widen the range."""
     lo = np.inf
     hi = -np.inf
-    for k in range(3):
-        if ys[k] >= ylo and ys[k] <= yhi:
-            lo = min(lo, xs[k])
-            hi = max(hi, xs[k])
-        k2 = (k + 1) % 3
-        ya, yb = ys[k], ys[k2]
+    for a in range(xs.shape[0]):
+        if ys[a] >= ylo and ys[a] <= yhi:
+            lo = min(lo, xs[a])
+            hi = max(hi, xs[a])
+    for e in range(edges.shape[0]):
+        a = edges[e, 0]
+        b = edges[e, 1]
+        ya, yb = ys[a], ys[b]
         if ya != yb:
             for yc in (ylo, yhi):
                 if (ya - yc) * (yb - yc) <= 0.0:
-                    x = xs[k] + (yc - ya) / (yb - ya) * (xs[k2] - xs[k])
+                    x = xs[a] + (yc - ya) / (yb - ya) * (xs[b] - xs[a])
                     lo = min(lo, x)
                     hi = max(hi, x)
     return lo, hi
@@ -68,7 +81,7 @@ def _scan(tris, basis, centre, origin, inv_size, n, l, eps, counts, offsets, ids
             xs[k], ys[k], _ = project_point(basis, centre, origin, inv_size, l, tris[t, k])
         j0, j1 = _row_range(min(ys[0], min(ys[1], ys[2])), max(ys[0], max(ys[1], ys[2])), eps, n)
         for j in range(j0, j1 + 1):
-            lo, hi = _row_span(xs, ys, j - eps, j + 1.0 + eps)
+            lo, hi = _row_span(xs, ys, TRIANGLE_EDGES, j - eps, j + 1.0 + eps)
             _emit_row(lo, hi, j, n, eps, base, t, counts, offsets, ids, fill)
 
 
@@ -111,36 +124,6 @@ def dynamic_records(meshes) -> list:
     return list(meshes)
 
 
-# the 12 edges of a box by its corners (corner c has x = c & 1, y = c >> 1 & 1, z = c >> 2)
-BOX_EDGES = np.array([[0, 1], [2, 3], [4, 5], [6, 7], [0, 2], [1, 3], [4, 6], [5, 7],
-                      [0, 4], [1, 5], [2, 6], [3, 7]], np.int64)
-
-
-@nb.njit(cache=True, inline="always")
-def _box_row_span(xs, ys, edges, ylo, yhi):
-    """x-range of a projected box (its corners (xs, ys)) cut to the strip ylo <= y <= yhi
-    (empty: lo > hi): the corners inside the strip and the crossings of the strip's borders by
-    the box's edges. The outline of a projected convex polytope is made of projected edges, so
-    these reach its extremes; an inner edge's crossings lie inside and never widen the range."""
-    lo = np.inf
-    hi = -np.inf
-    for a in range(xs.shape[0]):
-        if ys[a] >= ylo and ys[a] <= yhi:
-            lo = min(lo, xs[a])
-            hi = max(hi, xs[a])
-    for e in range(edges.shape[0]):
-        a = edges[e, 0]
-        b = edges[e, 1]
-        ya, yb = ys[a], ys[b]
-        if ya != yb:
-            for yc in (ylo, yhi):
-                if (ya - yc) * (yb - yc) <= 0.0:
-                    x = xs[a] + (yc - ya) / (yb - ya) * (xs[b] - xs[a])
-                    lo = min(lo, x)
-                    hi = max(hi, x)
-    return lo, hi
-
-
 @nb.njit(cache=True)
 def _scan_boxes(corners, edges, basis, centre, origin, inv_size, n, l, eps, counts, offsets, ids, fill):
     """Count or write every (tile, box) entry of direction l: box k (its 8 posed corners
@@ -154,7 +137,7 @@ def _scan_boxes(corners, edges, basis, centre, origin, inv_size, n, l, eps, coun
             xs[c], ys[c], _ = project_point(basis, centre, origin, inv_size, l, corners[k, c])
         j0, j1 = _row_range(ys.min(), ys.max(), eps, n)
         for j in range(j0, j1 + 1):
-            lo, hi = _box_row_span(xs, ys, edges, j - eps, j + 1.0 + eps)
+            lo, hi = _row_span(xs, ys, edges, j - eps, j + 1.0 + eps)
             _emit_row(lo, hi, j, n, eps, base, k, counts, offsets, ids, fill)
 
 
