@@ -34,7 +34,8 @@ MODES = ("instanced", "retile")
 MOVER_RADIUS = 0.22
 # the update's parts as field.stats() reports them (seconds of the last update)
 UPDATE_PARTS = ("update_seconds", "update_pose_seconds", "update_prototype_seconds",
-                "update_retile_seconds", "update_instance_tile_seconds", "dynamic_tile_seconds")
+                "update_retile_seconds", "update_instance_place_seconds", "update_instance_tile_seconds",
+                "dynamic_tile_seconds")
 # counts and sizes of the last update, as field.stats() reports them
 STAT_KEYS = ("movers", "instances", "prototypes", "prototype_triangles", "prototype_build_seconds",
              "proxy_triangles", "instance_entries", "instance_resolution", "dynamic_triangles",
@@ -487,11 +488,16 @@ def mover_size(cfg) -> dict:
                 f"prototype built in {r['stats'].get('prototype_build_seconds') or 0:.2f} s")
         small, big = row["sizes"][0], row["sizes"][-1]
         row["small_triangles"], row["big_triangles"] = small["mover_triangles"], big["mover_triangles"]
-        row["update_small_s"], row["update_big_s"] = small["update"]["median"], big["update"]["median"]
+        # update() places the boxes; the instance grid is tiled at the first query that walks it
+        # (here the stats() after each update): the target counts both
+        for sz in (small, big):
+            sz["update_with_tiling_s"] = sz["update"]["median"] + (
+                _g(sz, "update_parts", "update_instance_tile_seconds", "median") or 0.0)
+        row["update_small_s"], row["update_big_s"] = small["update_with_tiling_s"], big["update_with_tiling_s"]
         row["update_ratio_big_over_small"] = row["update_big_s"] / row["update_small_s"]
         row["update_small_1thread_s"] = small["update_1thread"]["median"]
         row["update_big_1thread_s"] = big["update_1thread"]["median"]
-        log(f"  update {row['big_triangles']} / {row['small_triangles']} triangles: "
+        log(f"  update + instance tiling {row['big_triangles']} / {row['small_triangles']} triangles: "
             f"{row['update_ratio_big_over_small']:.2f}")
         rows.append(row)
     return {"rows": rows, "frames": cfg.update_frames}

@@ -410,15 +410,16 @@ def dynamic_targets(res: dict) -> list[dict]:
             continue
         n, b = r["movers"], r["backend"]
         ratio = r["update_ratio_big_over_small"]
-        out.append({"target": f"update(), {n} instanced movers of {r['big_triangles']:,} vs "
+        out.append({"target": f"update() + instance tiling, {n} instanced movers of {r['big_triangles']:,} vs "
                               f"{r['small_triangles']:,} triangles, {b}",
                     "goal": "ratio <= 1.5", "value": ratio,
                     "measured": f"{ratio:.2f} ({_ms(r['update_small_s'])} -> {_ms(r['update_big_s'])} ms)",
                     "pass": bool(ratio <= 1.5)})
         worst = max(r["update_small_s"], r["update_big_s"])
-        one = (f"; numba on one thread {_ms(r['update_small_1thread_s'])} / {_ms(r['update_big_1thread_s'])} ms"
+        one = (f"; update() alone, numba on one thread {_ms(r['update_small_1thread_s'])} / "
+               f"{_ms(r['update_big_1thread_s'])} ms"
                if r.get("update_big_1thread_s") is not None else "")
-        out.append({"target": f"update(), {n} instanced movers (either size), absolute, {b}",
+        out.append({"target": f"update() + instance tiling, {n} instanced movers (either size), absolute, {b}",
                     "goal": f"a few ms (<= {A_FEW_MS * 1e3:.0f} ms)", "value": worst,
                     "measured": f"{_ms(r['update_small_s'])} / {_ms(r['update_big_s'])} ms{one}",
                     "pass": bool(worst <= A_FEW_MS)})

@@ -364,6 +364,7 @@ def test_gl_objects_are_released_over_many_updates(gl_options, movers):
             scale = [1.0, 8.0, 0.1, 30.0][k % 4] if k % 50 < 25 else 1.0
             scene.set_pose(ball, pose((0, 0, 1), 0.1 * k, (4.0 + 0.01 * k, 0.0, 0.5), scale=scale))
             field.update()
+            field._instance_grid.tiled()    # what the first query walking the instance grid does
     finally:
         for name in originals:
             try:
@@ -442,8 +443,10 @@ def test_stats_have_the_contract_keys(backend, movers):
     else:
         assert st["dynamic_entries"] > 0 and st["instances"] == 0 and st["prototypes"] == 0
     for part in ("update_pose_seconds", "update_prototype_seconds", "update_retile_seconds",
-                 "update_instance_tile_seconds"):
+                 "update_instance_place_seconds"):
         assert 0 <= st[part] <= st["update_seconds"]
+    # the instance grid is tiled at the first query that walks it (here: stats() itself)
+    assert st["update_instance_tile_seconds"] >= 0
     assert st["build_seconds"] >= 0 and st["update_seconds"] >= 0
     if backend == "gl":
         assert isinstance(st["gl_renderer"], str) and st["gl_renderer"]

@@ -31,15 +31,20 @@ from .directions import DirectionSet, nearest_many
 from .frames import GridFrames, direction_bases
 from .hits import RayHits
 from .instances import InstanceGrid, Prototypes
+from .origin_map import OriginMap, shared_origin
 from .lists import TILE_START_MASK, morton_order, order_static_lists, stamp_lists
 from .scene import MOVERS, Scene
 from .tiling import BACKENDS
-from .traversal import counting_order, gather_rays, hit_ids, incoherent, origin_cells, trace, world_box
+from .traversal import (counting_order, gather_rays, hit_ids, incoherent, keep_mover_hits, origin_cells, trace,
+                        trace_movers_from, world_box)
 
 log = logging.getLogger("vlfgl")
 
 MAX_RESOLUTION = 4096
 RAY_CHUNK = 1 << 20          # rays per traversal call: bounds the temporaries of huge batches
+# a chunk of rays from one point gets its movers from an origin map (origin_map.py) when it has
+# at least this many rays: fewer walk the instance grid rather than pay for the map's cells
+ORIGIN_MAP_MIN_RAYS = 4096
 SORT_BLOCK = 1 << 16         # rays of an incoherent batch gathered and traced at a time
 STAMP_LIMIT = 2 ** 31 - 1    # dynamic tile stamps are int32
 MAX_TILES = 2 ** 31          # tile keys are 32-bit on the GPU
@@ -81,8 +86,10 @@ class VisibilityField:
         self.generation = 0
         self._timing = {"build_seconds": 0.0, "update_seconds": 0.0, "static_tile_seconds": 0.0,
                         "dynamic_tile_seconds": 0.0, "update_pose_seconds": 0.0,
-                        "update_prototype_seconds": 0.0, "update_instance_tile_seconds": 0.0,
-                        "update_retile_seconds": 0.0}
+                        "update_prototype_seconds": 0.0, "update_instance_place_seconds": 0.0,
+                        "update_retile_seconds": 0.0, "origin_map_seconds": 0.0}
+        self._origin_map = None     # (the movers' corners it was made for, OriginMap)
+        self._mover_scratch = {}    # any_hit -> (answers, windows) of _trace_movers_from
         self._check_memory()
         self._prototypes = Prototypes(self._basis, self._tiler)
         self._instance_grid = InstanceGrid()
@@ -173,7 +180,7 @@ class VisibilityField:
         self._instance_grid.place(np.asarray(instanced, np.int64), poses, proto_of, self._prototypes,
                                   self._basis, self._centre, self._scale, self.resolution, self._tiler,
                                   self.generation, self._static_frames.n_tiles)
-        self._timing["update_instance_tile_seconds"] = time.perf_counter() - t3
+        self._timing["update_instance_place_seconds"] = time.perf_counter() - t3
         self._dynamic_version = scene.dynamic_version
         self._timing["update_seconds"] = time.perf_counter() - t0
 
@@ -256,15 +263,69 @@ class VisibilityField:
         for a in range(0, n, RAY_CHUNK):
             b = min(n, a + RAY_CHUNK)
             o, d, lo, hi = rays.chunk(a, b)
+            omap = self._origin_map_for(o)
+            movers = None
+            if omap is not None:
+                # rays from one point: their movers first, through the origin map, then the
+                # scene's grids with each window cut at the ray's mover hit
+                movers, cut = self._trace_movers_from(omap, d, lo, hi, any_hit)
+                if any_hit:
+                    np.copyto(cut, hi)
+                    cut[movers[5]] = -np.inf        # occluded already: nothing left to search
+                else:
+                    np.minimum(hi, movers[0], out=cut)
+                hi = cut
             ray_dir = np.empty(b - a, np.int64)
             nearest_many(d, ds._grid, ds._cell_offsets, ds._cell_items, ds.vectors, ray_dir)
+            with_movers = movers is None
             if incoherent(ray_dir):
-                self._trace_sorted(o, d, lo, hi, any_hit, ray_dir, out, a)
+                self._trace_sorted(o, d, lo, hi, any_hit, ray_dir, out, a, with_movers)
             else:
-                self._trace(o, d, lo, hi, any_hit, ray_dir, _rows(out, a, b, any_hit))
+                self._trace(o, d, lo, hi, any_hit, ray_dir, _rows(out, a, b, any_hit), with_movers)
+            if movers is not None:
+                rows = _rows(out, a, b, any_hit)
+                if any_hit:
+                    np.logical_or(rows[5], movers[5], out=rows[5])
+                else:
+                    keep_mover_hits(*movers[:5], *rows[:5])
         return out
 
-    def _trace_sorted(self, o, d, lo, hi, any_hit, ray_dir, out, a):
+    def _trace_movers_from(self, omap, d, lo, hi, any_hit):
+        """Answers (as _answers holds them) of the movers alone for rays d from omap's origin,
+        and an array for the windows the scene's grids are then searched over. Both are
+        scratch kept on the field from call to call: fresh pages cost more to fault in than this
+        pass takes (the same reason _run allocates only the answers a query returns)."""
+        n = len(d)
+        scratch = self._mover_scratch.get(any_hit)
+        if scratch is None or len(scratch[1]) < n:
+            scratch = (_answers(0 if any_hit else n, n if any_hit else 0), np.empty(n))
+            self._mover_scratch[any_hit] = scratch
+        res = _rows(scratch[0], 0, n, any_hit)
+        cut = scratch[1][:n]
+        store = self._prototypes
+        trace_movers_from(omap.origin, d, lo, hi, any_hit, self._basis, self.directions.lookup, omap.cells,
+                          self._instance_grid.trace_arrays(store, walk=False), store.tiles, store.ids, store.words,
+                          store.tris, *res)
+        return res, cut
+
+    def _origin_map_for(self, o):
+        """An origin map of the movers around the common origin of rays o (a chunk) when they
+        have one and are many enough to pay for it (kept while the movers and the origin stay);
+        None: the chunk walks the instance grid."""
+        grid = self._instance_grid
+        if len(grid.mesh) == 0 or len(o) < ORIGIN_MAP_MIN_RAYS or not shared_origin(o):
+            return None
+        cache = self._origin_map
+        # the grid's corners are a new array at every placing of the movers (held here, so that
+        # the identity cannot be reused)
+        if cache is None or cache[0] is not grid.corners or cache[1].origin.tolist() != o[0].tolist():
+            t0 = time.perf_counter()
+            omap = OriginMap(o[0], grid.corners, grid.local_lo, grid.local_hi, grid.inv)
+            self._timing["origin_map_seconds"] = time.perf_counter() - t0
+            self._origin_map = cache = (grid.corners, omap)
+        return cache[1]
+
+    def _trace_sorted(self, o, d, lo, hi, any_hit, ray_dir, out, a, with_movers=True):
         """Trace an incoherent chunk (rows a.. of ``out``) in direction and origin-cell order
         (see traversal.INCOHERENT_FRACTION), SORT_BLOCK rays at a time gathered into buffers
         reused block after block, the answers put back after each block. (Gathering a whole
@@ -285,7 +346,7 @@ class VisibilityField:
             view = [x[:k] for x in bufs]
             gather_rays(idx, o, d, lo, hi, ray_dir, *view)
             res = _rows(block_out, 0, k, any_hit)
-            self._trace(*view[:4], any_hit, view[4], res)
+            self._trace(*view[:4], any_hit, view[4], res, with_movers)
             rows = idx + a
             if any_hit:
                 out[5][rows] = res[5]
@@ -293,13 +354,13 @@ class VisibilityField:
                 for dst, src in zip(out[:5], res[:5]):
                     dst[rows] = src
 
-    def _trace(self, o, d, lo, hi, any_hit, ray_dir, res):
+    def _trace(self, o, d, lo, hi, any_hit, ray_dir, res, with_movers=True):
         sf, df, store = self._static_frames, self._dynamic_frames, self._prototypes
         trace(o, d, lo, hi, any_hit, ray_dir, self._basis, self._centre, self.resolution, self.directions.lookup,
               self._s_box, sf.origin, sf.inv_size, sf.depth, store.tiles, store.ids, store.words, store.tris,
               self._d_box, df.n, df.origin, df.inv_size, df.depth, self._dyn_offsets, self._dyn_counts, self._dyn_ids,
               self._dyn_stamps, self.generation, self._d_tris,
-              self._instance_grid.trace_arrays(store), *res)
+              self._instance_grid.trace_arrays(store, with_movers), *res)
 
     def cast_rays(self, origins, directions, t_min=0.0, t_max=np.inf) -> RayHits:
         t, tri, inst, uv, normal, _ = self._run(origins, directions, t_min, t_max, False)
@@ -321,7 +382,9 @@ class VisibilityField:
 
     # -- reporting ----------------------------------------------------------------------------
     def stats(self) -> dict:
-        protos, grid = self._prototypes, self._instance_grid
+        """Sizes and timings of the field (the movers' instance grid is tiled first if no query
+        has walked it since the last update, so that its entries are counted)."""
+        protos, grid = self._prototypes, self._instance_grid.tiled()
         static_bytes = self._s_tiles.nbytes + self._s_ids.nbytes + self._s_words.nbytes
         dyn_bytes = (self._dyn_stamps.nbytes + self._dyn_offsets.nbytes + self._dyn_counts.nbytes
                      + self._dyn_ids.nbytes)
@@ -356,10 +419,14 @@ class VisibilityField:
             "prototype_build_seconds": protos.build_seconds,
             "instance_resolution": int(grid.frames.n) if grid.frames is not None else 0,
             "instance_entries": int(len(grid.ids)),
+            "origin_map_entries": int(len(self._origin_map[1].items)) if self._origin_map is not None else 0,
             "proxy_triangles": int(grid.proxy_triangles),
             "retiled_meshes": int(len(np.unique(self._d_mesh))),
         }
         out.update(self._timing)
+        # the movers' boxes' last tiling, at the first query that walked the instance grid after
+        # an update (or at this call; see InstanceGrid.tiled)
+        out["update_instance_tile_seconds"] = grid.tile_seconds
         st = self._timing["static_tile_seconds"]
         out["static_tiler_tri_dirs_per_second"] = (n_static * L / st) if st > 0 else None
         out.update(self._tiler.stats())

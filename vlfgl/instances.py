@@ -173,10 +173,11 @@ class Prototypes:
         return sum(p.nbytes for p in self.items)
 
 
-def proxy_boxes(local_boxes: np.ndarray, poses: np.ndarray, inv: np.ndarray) -> np.ndarray:
+def proxy_boxes(local_boxes: np.ndarray, poses: np.ndarray, inv: np.ndarray):
     """(M, 8, 3) world corners of each instance's local box, padded so that its posed image
     grows by at least PROXY_PAD x (diagonal + distance from the world origin) in every
-    direction (a local axis grows by that distance times its row of the inverse)."""
+    direction (a local axis grows by that distance times its row of the inverse), and the
+    padded local boxes' (M, 3) lo and hi."""
     lo, hi = local_boxes[:, 0], local_boxes[:, 1]
     diag = np.linalg.norm(np.einsum("mij,mj->mi", poses[:, :3, :3], hi - lo), axis=1)
     reach = diag + np.linalg.norm(np.einsum("mij,mj->mi", poses[:, :3, :3], lo) + poses[:, :3, 3], axis=1)
@@ -186,7 +187,16 @@ def proxy_boxes(local_boxes: np.ndarray, poses: np.ndarray, inv: np.ndarray) -> 
     local = np.stack([np.where((c & 1)[None], hi[:, None, 0], lo[:, None, 0]),
                       np.where((c >> 1 & 1)[None], hi[:, None, 1], lo[:, None, 1]),
                       np.where((c >> 2 & 1)[None], hi[:, None, 2], lo[:, None, 2])], axis=2)
-    return np.einsum("mij,mcj->mci", poses[:, :3, :3], local) + poses[:, None, :3, 3]
+    return np.einsum("mij,mcj->mci", poses[:, :3, :3], local) + poses[:, None, :3, 3], lo, hi
+
+
+def box_depths(corners: np.ndarray, frames: GridFrames) -> np.ndarray:
+    """(L, M, 2) each box's depth range [lo, hi] along every direction of ``frames`` (its
+    corners' extremes of s = v.(p - c)): what the traversal checks a tile's movers against
+    before it maps the ray into their frames."""
+    v = frames.basis[:, 2, :]                                   # (L, 3)
+    s = (corners - frames.centre) @ v.T                         # (M, 8, L)
+    return np.ascontiguousarray(np.stack([s.min(axis=1).T, s.max(axis=1).T], axis=2))
 
 
 class InstanceGrid:
@@ -199,9 +209,14 @@ class InstanceGrid:
         self.sign = np.zeros(0)
         self.proto = np.zeros(0, np.int64)
         self.ids = np.zeros(0, np.int64)
+        self.depth = np.zeros((0, 0, 2))
+        self.corners = np.zeros((0, 8, 3))
+        self.local_lo = self.local_hi = np.zeros((0, 3))
         self.box = world_box(np.zeros((0, 3, 3)))
         self.frames = None
         self.proxy_triangles = 0
+        self.tile_seconds = 0.0
+        self._pending = None
 
     def reset(self) -> None:
         """Every tile stale (first use, or the generation wrapped)."""
@@ -211,23 +226,40 @@ class InstanceGrid:
 
     def place(self, mesh_ids, poses, proto_of, prototypes, basis, centre, scale, resolution, tiler,
               generation, n_tiles_alloc) -> None:
-        """Tile the instances' padded posed boxes into a grid fitted to them, stamped GV."""
+        """Place the instances at their poses: their padded posed boxes, to be tiled into a grid
+        fitted to them, stamped GV, when a query first walks it (``tiled``): rays from one point
+        read their movers from an origin map instead (origin_map.py), and a frame of camera rays
+        then never pays for the tiling."""
         M = len(mesh_ids)
+        self._pending = None
         self.mesh = mesh_ids
         self.proto = proto_of
         self.inv = world_to_local(poses) if M else np.zeros((0, 3, 4))
         self.sign = np.sign(np.linalg.det(poses[:, :3, :3])) if M else np.zeros(0)
+        self.corners = np.zeros((0, 8, 3))
+        self.local_lo = self.local_hi = np.zeros((0, 3))
         if M == 0:
             self.ids = np.zeros(0, np.int64)
+            self.depth = np.zeros((len(basis), 0, 2))
             self.box = world_box(np.zeros((0, 3, 3)))
             self.frames = GridFrames.fit(basis, centre, np.zeros((0, 3)), 1, scale)
             self.proxy_triangles = 0
             return
-        corners = proxy_boxes(prototypes.box[proto_of], poses, self.inv)
+        corners, self.local_lo, self.local_hi = proxy_boxes(prototypes.box[proto_of], poses, self.inv)
+        self.corners = corners
         self.proxy_triangles = M * PROXY_TRIANGLES
         self.box = world_box(corners)
-        self.frames = GridFrames.fit(basis, centre, corners.reshape(-1, 3), instance_resolution(M, resolution),
-                                     scale, hull_points=True)
+        self._pending = (basis, centre, scale, instance_resolution(M, resolution), tiler, generation, n_tiles_alloc)
+
+    def tiled(self) -> "InstanceGrid":
+        """The grid with the boxes placed last tiled into it (tiled now if they were not yet)."""
+        if self._pending is None:
+            return self
+        t0 = time.perf_counter()
+        basis, centre, scale, n, tiler, generation, n_tiles_alloc = self._pending
+        corners = self.corners
+        self.frames = GridFrames.fit(basis, centre, corners.reshape(-1, 3), n, scale, hull_points=True)
+        self.depth = box_depths(corners, self.frames)
         inst_offsets, inst_ids = tiler.tile_boxes(corners, self.frames)
         if len(self.stamps) == 0:
             self.stamps = np.full(n_tiles_alloc, -1, np.int32)
@@ -235,15 +267,26 @@ class InstanceGrid:
             self.counts = np.zeros(n_tiles_alloc, np.int32)
         stamp_lists(self.stamps, self.starts, self.counts, inst_offsets, generation)
         self.ids = inst_ids
+        self._pending = None
+        self.tile_seconds = time.perf_counter() - t0
+        return self
 
     @property
     def nbytes(self) -> int:
         return (self.stamps.nbytes + self.starts.nbytes + self.counts.nbytes + self.ids.nbytes
-                + self.inv.nbytes)
+                + self.inv.nbytes + self.depth.nbytes)
 
-    def trace_arrays(self, prototypes) -> tuple:
-        """The ``instances`` bundle traversal.trace takes."""
-        f = self.frames
-        return (self.box, f.n, f.origin, f.inv_size, f.depth, self.starts, self.counts, self.ids, self.stamps,
-                self.inv, self.sign, self.proto, prototypes.frames, prototypes.n, prototypes.tile_base,
-                prototypes.centre, prototypes.box)
+    def trace_arrays(self, prototypes, movers: bool = True, walk: bool = True) -> tuple:
+        """The ``instances`` bundle the traversal takes: the grid's part (tiled first, if it was
+        not yet), then the instances' and their prototypes'. movers=False: a bundle that holds
+        no instance, for the scene's part of a batch whose movers were traced apart;
+        walk=False: the instances without their grid (an empty one in its place), for a batch
+        that reads its movers from an origin map."""
+        grid = self.tiled() if movers and walk else InstanceGrid()
+        f = grid.frames
+        if f is None:       # nothing placed: a grid of no tiles
+            f = GridFrames.fit(prototypes.basis, np.zeros(3), np.zeros((0, 3)), 1, 1.0)
+        owner = self if movers else grid
+        return (grid.box, f.n, f.origin, f.inv_size, f.depth, grid.starts, grid.counts, grid.ids, grid.stamps,
+                grid.depth, owner.inv, owner.sign, owner.proto, prototypes.frames, prototypes.n,
+                prototypes.tile_base, prototypes.centre, prototypes.box)

@@ -28,6 +28,7 @@ from .directions import nearest_direction
 from .geometry import barycentric, intersect_sheared_at, map_point, map_vector, normal_to_world, ray_shear, unit_normal
 from .lists import (COVER_SHIFT, ENTRY_FAR_SHIFT, ENTRY_Q_MAX, Q_MAX, TILE_FAR_SHIFT, TILE_NEAR_SHIFT,
                     TILE_START_MASK, occupancy_bins, sub_cover)
+from .origin_map import ray_cell
 
 WALK_EPS = 1e-9   # tile units; << CPU_EPS, the widening every stored list already has
 BOX_PAD = 1e-9    # x (diagonal + largest |coordinate|): how far every corner lies inside its box
@@ -378,7 +379,7 @@ def _box_entry(o, d, b, boxes, ta, tb):
 
 
 @nb.njit(cache=True, inline="always")
-def _instance_candidates(o, d, l, basis, frame, offsets, counts, ids, stamps, generation,
+def _instance_candidates(o, d, l, basis, frame, offsets, counts, ids, stamps, generation, inst_depth,
                          inst_inv, inst_proto, p_box, t_lo, t_hi, r, seen, cand_t, cand_m):
     """The movers whose boxes the ray (o, d: tuples) meets in [t_lo, t_hi], sorted by where it
     enters them, into cand_t / cand_m; returns how many.
@@ -386,7 +387,11 @@ def _instance_candidates(o, d, l, basis, frame, offsets, counts, ids, stamps, ge
     A 2D DDA over the instance grid (the movers' boxes tiled at their poses, lists stamped
     like the dynamic ones) in the frame of ``frame`` (as in _walk). Each mover listed in a tile
     of the ray's path is looked at once (``seen[m] == r`` once it was): the ray mapped into
-    its frame, clipped to its box there."""
+    its frame, clipped to its box there; before that, a mover whose depth range along the
+    grid's direction (inst_depth[l, m]: its posed box's) misses the ray's depth window in the
+    tile is passed over, and looked at again in the next tile that lists it. (The tile that
+    holds a point of the ray in the mover's box lists it, and that point's depth lies in both
+    ranges; the ray's window there is padded as the walk's is, the depths by pad_s.)"""
     u0, w0, inv_du, inv_dw, s_lo, s_hi, n, _, _, cx, cy, cz = frame
     x0, y0, s0 = project_point_in(basis, cx, cy, cz, u0, w0, inv_du, inv_dw, l, o)
     dx = (basis[l, 0, 0] * d[0] + basis[l, 0, 1] * d[1] + basis[l, 0, 2] * d[2]) * inv_du
@@ -402,10 +407,13 @@ def _instance_candidates(o, d, l, basis, frame, offsets, counts, ids, stamps, ge
         return n_cand
     inv_dx = 1.0 / dx if dx != 0.0 else 0.0
     inv_dy = 1.0 / dy if dy != 0.0 else 0.0
+    pad_t = eps / max(abs(dx), abs(dy)) if (dx != 0.0 or dy != 0.0) else 0.0
+    pad_s += 1e-15 * abs(s0)    # the ray's depth rounds with its origin's
     i = min(max(int(np.floor(x0 + ta * dx)), 0), n - 1)
     j = min(max(int(np.floor(y0 + ta * dy)), 0), n - 1)
     step_i = 1 if dx > 0.0 else -1
     step_j = 1 if dy > 0.0 else -1
+    t_cur = ta
     t_x = np.inf
     t_y = np.inf
     for step in range(2 * n + 2):
@@ -416,15 +424,23 @@ def _instance_candidates(o, d, l, basis, frame, offsets, counts, ids, stamps, ge
             i, j = _step_tile(t_x, t_y, i, j, step_i, step_j)
             if i < 0 or i >= n or j < 0 or j >= n:
                 break
+            t_cur = t_next
         t_x = _border_t(i + (dx > 0.0), x0, dx, inv_dx)
         t_y = _border_t(j + (dy > 0.0), y0, dy, inv_dy)
         tile = (l * n + j) * n + i
         if stamps[tile] != generation:
             continue
+        # the ray's depth window in the tile (as _walk's t window, widened by pad_t)
+        c0 = max(ta, t_cur - pad_t)
+        c1 = min(tb, min(t_x, t_y) + pad_t)
+        s_a = s0 + c0 * dsd
+        s_b = s0 + c1 * dsd
+        s_min = min(s_a, s_b) - pad_s
+        s_max = max(s_a, s_b) + pad_s
         a = offsets[tile]
         for k in range(a, a + counts[tile]):
             m = ids[k]
-            if seen[m] == r:
+            if seen[m] == r or inst_depth[l, m, 1] < s_min or inst_depth[l, m, 0] > s_max:
                 continue
             seen[m] = r
             lo_o = map_point(inst_inv, m, o[0], o[1], o[2])
@@ -504,7 +520,7 @@ def trace(origins, dirs, t_min, t_max, any_hit, ray_dir,
     in s_tiles, s_ids, s_words, s_tris). out_inst[r] is the instance hit (-1: a triangle of the
     static or dynamic grid); out_tri[r] indexes the stored triangles (static and the movers'
     own, then the dynamic ones)."""
-    (i_box, i_n, i_origin, i_inv, i_depth, i_offsets, i_counts, i_ids, i_stamps,
+    (i_box, i_n, i_origin, i_inv, i_depth, i_offsets, i_counts, i_ids, i_stamps, inst_depth,
      inst_inv, inst_sign, inst_proto, p_frame, p_n, p_tile_base, p_centre, p_box) = instances
     grid, cell_offsets, cell_items, vectors = lookup
     n_inst = inst_sign.shape[0]
@@ -542,7 +558,7 @@ def trace(origins, dirs, t_min, t_max, any_hit, ray_dir,
                 i_frame = (i_origin[l, 0], i_origin[l, 1], i_inv[l, 0], i_inv[l, 1], i_depth[l, 0], i_depth[l, 1],
                            i_n, 0, 0, cx, cy, cz)
                 n_cand = _instance_candidates(ot, dt, l, basis, i_frame, i_offsets, i_counts, i_ids, i_stamps,
-                                              generation, inst_inv, inst_proto, p_box, t_lo, best_t, r, seen,
+                                              generation, inst_depth, inst_inv, inst_proto, p_box, t_lo, best_t, r, seen,
                                               cand_t, cand_m)
                 if n_cand > 0:
                     best_t, best_i, best_u, best_v, best_inst, hit = _visit_instances(
@@ -631,3 +647,89 @@ def hit_ids(tri, inst, store_mesh, store_prim, d_mesh, d_prim, inst_mesh, out_me
         else:
             out_mesh[r] = inst_mesh[inst[r]] if inst[r] >= 0 else store_mesh[k]
             out_prim[r] = store_prim[k]
+
+
+@nb.njit(parallel=True, cache=True)
+def trace_movers_from(origin, dirs, t_min, t_max, any_hit, basis, lookup, cells, instances,
+                      s_tiles, s_ids, s_words, s_tris, out_t, out_tri, out_inst, out_uv, out_normal, out_occluded):
+    """The movers' part of trace for rays that all leave ``origin``, their movers read from the
+    origin map's ``cells`` (origin_map.py: resolution, cell starts, counts, mover ids) instead of
+    the instance grid's walk: the nearest hit on a mover (or occlusion by one) of every ray,
+    answers as trace writes them. The field then traces the scene's grids with each window
+    cut at its mover hit, and keeps the mover's where they find nothing (a world triangle at
+    the same t wins, as in trace)."""
+    (_, _, _, _, _, _, _, _, _, _, inst_inv, inst_sign, inst_proto, p_frame, p_n, p_tile_base, p_centre,
+     p_box) = instances
+    grid, cell_offsets, cell_items, vectors = lookup
+    res, c_start, c_count, c_ids = cells
+    n_inst = inst_sign.shape[0]
+    n_rays = dirs.shape[0]
+    o = (origin[0], origin[1], origin[2])
+    for blk in nb.prange((n_rays + RAY_BLOCK - 1) // RAY_BLOCK):
+        cand_t = np.empty(max(n_inst, 1))
+        cand_m = np.empty(max(n_inst, 1), np.int64)
+        for r in range(blk * RAY_BLOCK, min(n_rays, (blk + 1) * RAY_BLOCK)):
+            d = (dirs[r, 0], dirs[r, 1], dirs[r, 2])
+            t_lo = t_min[r]
+            best_t = t_max[r]
+            cell = ray_cell(d[0], d[1], d[2], res)
+            n_cand = 0
+            for k in range(c_start[cell], c_start[cell] + c_count[cell]):
+                m = c_ids[k]
+                lo_o = map_point(inst_inv, m, o[0], o[1], o[2])
+                lo_d = map_vector(inst_inv, m, d[0], d[1], d[2])
+                te = _box_entry(lo_o, lo_d, inst_proto[m], p_box, t_lo, best_t)
+                if te == np.inf:
+                    continue
+                c = n_cand
+                while c > 0 and cand_t[c - 1] > te:
+                    cand_t[c] = cand_t[c - 1]
+                    cand_m[c] = cand_m[c - 1]
+                    c -= 1
+                cand_t[c] = te
+                cand_m[c] = m
+                n_cand += 1
+            best_i = -1
+            best_u = 0.0
+            best_v = 0.0
+            best_inst = -1
+            hit = False
+            if n_cand > 0:
+                best_t, best_i, best_u, best_v, best_inst, hit = _visit_instances(
+                    o, d, 0, n_cand, basis, grid, cell_offsets, cell_items, vectors, inst_inv, inst_proto,
+                    p_frame, p_n, p_tile_base, p_centre, s_tiles, s_words, s_ids, s_tris,
+                    t_lo, best_t, best_i, best_u, best_v, best_inst, any_hit, cand_t, cand_m)
+            if any_hit:
+                out_occluded[r] = hit
+                continue
+            out_inst[r] = best_inst
+            if hit:
+                out_t[r] = best_t
+                out_tri[r] = best_i
+                lo_o = map_point(inst_inv, best_inst, o[0], o[1], o[2])
+                lo_d = map_vector(inst_inv, best_inst, d[0], d[1], d[2])
+                nx, ny, nz = unit_normal(s_tris, best_i)
+                nx, ny, nz = normal_to_world(inst_inv, best_inst, inst_sign[best_inst], nx, ny, nz)
+                best_u, best_v = barycentric(s_tris, best_i, lo_o, lo_d, best_t)
+                out_uv[r, 0] = best_u
+                out_uv[r, 1] = best_v
+                out_normal[r, 0] = nx
+                out_normal[r, 1] = ny
+                out_normal[r, 2] = nz
+            else:
+                out_t[r] = np.inf
+                out_tri[r] = -1
+
+
+@nb.njit(parallel=True, cache=True)
+def keep_mover_hits(m_t, m_tri, m_inst, m_uv, m_normal, out_t, out_tri, out_inst, out_uv, out_normal):
+    """Where the scene's grids found nothing (out_tri < 0), the mover's hit (if any) stands."""
+    for r in nb.prange(out_t.shape[0]):
+        if out_tri[r] < 0 and m_tri[r] >= 0:
+            out_t[r] = m_t[r]
+            out_tri[r] = m_tri[r]
+            out_inst[r] = m_inst[r]
+            out_uv[r, 0] = m_uv[r, 0]
+            out_uv[r, 1] = m_uv[r, 1]
+            for c in range(3):
+                out_normal[r, c] = m_normal[r, c]

@@ -12,15 +12,13 @@ import numba as nb
 import numpy as np
 
 from ..frames import GridFrames, project_point
+from .boxes import BOX_EDGES
 
 CPU_EPS = 1e-7   # tile units; float64 projection error is ~1e-13 tile units
 
 
 # the edges of a triangle by its corners
 TRIANGLE_EDGES = np.array([[0, 1], [1, 2], [2, 0]], np.int64)
-# the 12 edges of a box by its corners (corner c has x = c & 1, y = c >> 1 & 1, z = c >> 2)
-BOX_EDGES = np.array([[0, 1], [2, 3], [4, 5], [6, 7], [0, 2], [1, 3], [4, 6], [5, 7],
-                      [0, 4], [1, 5], [2, 6], [3, 7]], np.int64)
 
 
 @nb.njit(cache=True, inline="always")
