@@ -5,15 +5,19 @@ Data flow::
 
     Scene --static_triangles--> GridFrames.fit --tiler--> raw CSR --lists.order--> static lists
     rigid mover geometry -----> the same, in its own frame, once per geometry --> its own lists
-    rigid movers' boxes, posed -> GridFrames.fit --tiler--> raw CSR --stamp GV--> instance lists
+    rigid movers' boxes, posed -> (at the first query that walks them) GridFrames.fit --tiler-->
+                      raw CSR --stamp GV--> instance lists
     deforming meshes (and, with movers="retile", every mover), posed
                       --------> GridFrames.fit --tiler--> raw CSR --stamp GV--> dynamic lists
     rays --traversal.trace(static, movers' own, instance, dynamic lists)--> RayHits / occluded
+    rays from one point --OriginMap(movers' boxes)--> traversal.trace_movers_from, then
+                      traversal.trace(static, dynamic lists) with windows cut at the movers' hits
 
 The static part is built once, and each distinct geometry that moves rigidly gets its own
 ordered field once (shared by all its instances), stored after the static lists in the same
-arrays. Every ``update()`` increments the generation GV; it tiles the movers' posed bounding
-boxes (12 triangles each) into the instance grid, and the deforming meshes' triangles into the
+arrays. Every ``update()`` increments the generation GV; it places the movers' posed bounding
+boxes (tiled, 12 triangles each, into the instance grid when a query first needs it), and tiles
+the deforming meshes' triangles into the
 dynamic grid, each fitted to where they are now (so a mover may leave the static cuboid and
 stay exact); each tile written gets the stamp V = GV, and tiles not written keep an older
 stamp, so their stale entries are ignored without being visited.

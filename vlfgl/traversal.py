@@ -379,52 +379,6 @@ def _box_entry(o, d, b, boxes, ta, tb):
 
 
 @nb.njit(cache=True, inline="always")
-def _instance_surface(o, d, m, k, t, inst_inv, inst_sign, tris):
-    """(u, v, normal) of a hit at t on triangle k of instance m by the ray (o, d): uv from the
-    mover's own triangle and the ray in its frame (affine maps keep barycentric coordinates),
-    the normal mapped back to the world (normal_to_world)."""
-    lo_o = map_point(inst_inv, m, o[0], o[1], o[2])
-    lo_d = map_vector(inst_inv, m, d[0], d[1], d[2])
-    nx, ny, nz = unit_normal(tris, k)
-    nx, ny, nz = normal_to_world(inst_inv, m, inst_sign[m], nx, ny, nz)
-    u, v = barycentric(tris, k, lo_o, lo_d, t)
-    return u, v, nx, ny, nz
-
-
-@nb.njit(cache=True, inline="always")
-def _store_hit(out_t, out_tri, out_inst, out_uv, out_normal, r, t, tri, inst, u, v, nx, ny, nz):
-    """Ray r's answer into the closest-hit outputs."""
-    out_t[r] = t
-    out_tri[r] = tri
-    out_inst[r] = inst
-    out_uv[r, 0] = u
-    out_uv[r, 1] = v
-    out_normal[r, 0] = nx
-    out_normal[r, 1] = ny
-    out_normal[r, 2] = nz
-
-
-@nb.njit(cache=True, inline="always")
-def _add_candidate(o, d, m, inst_inv, inst_proto, p_box, t_lo, t_hi, cand_t, cand_m, n_cand):
-    """Mover m among the ray's candidates (cand_t / cand_m: sorted by where the ray, mapped
-    into m's frame, enters m's box) if it meets the box in [t_lo, t_hi]; returns their count.
-    Insertion: a ray meets few movers."""
-    lo_o = map_point(inst_inv, m, o[0], o[1], o[2])
-    lo_d = map_vector(inst_inv, m, d[0], d[1], d[2])
-    te = _box_entry(lo_o, lo_d, inst_proto[m], p_box, t_lo, t_hi)
-    if te == np.inf:
-        return n_cand
-    c = n_cand
-    while c > 0 and cand_t[c - 1] > te:
-        cand_t[c] = cand_t[c - 1]
-        cand_m[c] = cand_m[c - 1]
-        c -= 1
-    cand_t[c] = te
-    cand_m[c] = m
-    return n_cand + 1
-
-
-@nb.njit(cache=True, inline="always")
 def _instance_candidates(o, d, l, basis, frame, offsets, counts, ids, stamps, generation, inst_depth,
                          inst_inv, inst_proto, p_box, t_lo, t_hi, r, seen, cand_t, cand_m):
     """The movers whose boxes the ray (o, d: tuples) meets in [t_lo, t_hi], sorted by where it
@@ -489,7 +443,20 @@ def _instance_candidates(o, d, l, basis, frame, offsets, counts, ids, stamps, ge
             if seen[m] == r or inst_depth[l, m, 1] < s_min or inst_depth[l, m, 0] > s_max:
                 continue
             seen[m] = r
-            n_cand = _add_candidate(o, d, m, inst_inv, inst_proto, p_box, t_lo, t_hi, cand_t, cand_m, n_cand)
+            lo_o = map_point(inst_inv, m, o[0], o[1], o[2])
+            lo_d = map_vector(inst_inv, m, d[0], d[1], d[2])
+            te = _box_entry(lo_o, lo_d, inst_proto[m], p_box, t_lo, t_hi)
+            if te == np.inf:
+                continue
+            # insertion into the sorted candidates (a ray meets few movers)
+            c = n_cand
+            while c > 0 and cand_t[c - 1] > te:
+                cand_t[c] = cand_t[c - 1]
+                cand_m[c] = cand_m[c - 1]
+                c -= 1
+            cand_t[c] = te
+            cand_m[c] = m
+            n_cand += 1
     return n_cand
 
 
@@ -629,20 +596,38 @@ def trace(origins, dirs, t_min, t_max, any_hit, ray_dir,
             if any_hit:
                 out_occluded[r] = hit
                 continue
-            nx = ny = nz = 0.0
-            if not hit:
-                best_t, best_i, best_inst, best_u, best_v = np.inf, -1, -1, 0.0, 0.0
-            elif best_inst >= 0:
-                best_u, best_v, nx, ny, nz = _instance_surface(o, d, best_inst, best_i, best_t, inst_inv, inst_sign,
-                                                               s_tris)
-            elif best_i < n_static:
-                nx, ny, nz = unit_normal(s_tris, best_i)
-                best_u, best_v = barycentric(s_tris, best_i, o, d, best_t)
+            if hit:
+                out_t[r] = best_t
+                out_tri[r] = best_i
+                out_inst[r] = best_inst
+                if best_inst >= 0:
+                    # uv from the mover's own triangle and the ray in its frame (affine maps keep
+                    # barycentric coordinates); the normal mapped back to the world
+                    lo_o = map_point(inst_inv, best_inst, o[0], o[1], o[2])
+                    lo_d = map_vector(inst_inv, best_inst, d[0], d[1], d[2])
+                    nx, ny, nz = unit_normal(s_tris, best_i)
+                    nx, ny, nz = normal_to_world(inst_inv, best_inst, inst_sign[best_inst], nx, ny, nz)
+                    best_u, best_v = barycentric(s_tris, best_i, lo_o, lo_d, best_t)
+                elif best_i < n_static:
+                    nx, ny, nz = unit_normal(s_tris, best_i)
+                    best_u, best_v = barycentric(s_tris, best_i, o, d, best_t)
+                else:
+                    nx, ny, nz = unit_normal(d_tris, best_i - n_static)
+                    best_u, best_v = barycentric(d_tris, best_i - n_static, o, d, best_t)
+                out_uv[r, 0] = best_u
+                out_uv[r, 1] = best_v
+                out_normal[r, 0] = nx
+                out_normal[r, 1] = ny
+                out_normal[r, 2] = nz
             else:
-                nx, ny, nz = unit_normal(d_tris, best_i - n_static)
-                best_u, best_v = barycentric(d_tris, best_i - n_static, o, d, best_t)
-            _store_hit(out_t, out_tri, out_inst, out_uv, out_normal, r, best_t, best_i, best_inst, best_u, best_v,
-                       nx, ny, nz)
+                out_t[r] = np.inf
+                out_tri[r] = -1
+                out_inst[r] = -1
+                out_uv[r, 0] = 0.0
+                out_uv[r, 1] = 0.0
+                out_normal[r, 0] = 0.0
+                out_normal[r, 1] = 0.0
+                out_normal[r, 2] = 0.0
 
 
 @nb.njit(parallel=True, cache=True)
@@ -672,7 +657,12 @@ def trace_movers_from(origin, dirs, t_min, t_max, any_hit, basis, lookup, cells,
     the instance grid's walk: the nearest hit on a mover (or occlusion by one) of every ray,
     answers as trace writes them. The field then traces the scene's grids with each window
     cut at its mover hit, and keeps the mover's where they find nothing (a world triangle at
-    the same t wins, as in trace)."""
+    the same t wins, as in trace).
+
+    The box test and insertion of a candidate, and the instance hit's uv and normal, repeat
+    trace's lines on purpose: as helpers inlined into trace they cost numba one more pass of
+    type inference over trace each (cold compile 4.5 -> 9.5 minutes on 2 cores), and a call
+    that is not inlined updates the shared reference counts of its arrays once a ray."""
     (_, _, _, _, _, _, _, _, _, _, inst_inv, inst_sign, inst_proto, p_frame, p_n, p_tile_base, p_centre,
      p_box) = instances
     grid, cell_offsets, cell_items, vectors = lookup
@@ -690,8 +680,20 @@ def trace_movers_from(origin, dirs, t_min, t_max, any_hit, basis, lookup, cells,
             cell = ray_cell(d[0], d[1], d[2], res)
             n_cand = 0
             for k in range(c_start[cell], c_start[cell] + c_count[cell]):
-                n_cand = _add_candidate(o, d, c_ids[k], inst_inv, inst_proto, p_box, t_lo, best_t, cand_t, cand_m,
-                                        n_cand)
+                m = c_ids[k]
+                lo_o = map_point(inst_inv, m, o[0], o[1], o[2])
+                lo_d = map_vector(inst_inv, m, d[0], d[1], d[2])
+                te = _box_entry(lo_o, lo_d, inst_proto[m], p_box, t_lo, best_t)
+                if te == np.inf:
+                    continue
+                c = n_cand
+                while c > 0 and cand_t[c - 1] > te:
+                    cand_t[c] = cand_t[c - 1]
+                    cand_m[c] = cand_m[c - 1]
+                    c -= 1
+                cand_t[c] = te
+                cand_m[c] = m
+                n_cand += 1
             best_i = -1
             best_u = 0.0
             best_v = 0.0
@@ -705,14 +707,23 @@ def trace_movers_from(origin, dirs, t_min, t_max, any_hit, basis, lookup, cells,
             if any_hit:
                 out_occluded[r] = hit
                 continue
-            nx = ny = nz = 0.0
+            out_inst[r] = best_inst
             if hit:
-                best_u, best_v, nx, ny, nz = _instance_surface(o, d, best_inst, best_i, best_t, inst_inv, inst_sign,
-                                                               s_tris)
+                out_t[r] = best_t
+                out_tri[r] = best_i
+                lo_o = map_point(inst_inv, best_inst, o[0], o[1], o[2])
+                lo_d = map_vector(inst_inv, best_inst, d[0], d[1], d[2])
+                nx, ny, nz = unit_normal(s_tris, best_i)
+                nx, ny, nz = normal_to_world(inst_inv, best_inst, inst_sign[best_inst], nx, ny, nz)
+                best_u, best_v = barycentric(s_tris, best_i, lo_o, lo_d, best_t)
+                out_uv[r, 0] = best_u
+                out_uv[r, 1] = best_v
+                out_normal[r, 0] = nx
+                out_normal[r, 1] = ny
+                out_normal[r, 2] = nz
             else:
-                best_t = np.inf
-            _store_hit(out_t, out_tri, out_inst, out_uv, out_normal, r, best_t, best_i, best_inst, best_u, best_v,
-                       nx, ny, nz)
+                out_t[r] = np.inf
+                out_tri[r] = -1
 
 
 @nb.njit(parallel=True, cache=True)
