@@ -217,6 +217,7 @@ class InstanceGrid:
         self.proxy_triangles = 0
         self.tile_seconds = 0.0
         self._pending = None
+        self._no_grid = None        # an empty grid, for the bundles that walk none
 
     def reset(self) -> None:
         """Every tile stale (first use, or the generation wrapped)."""
@@ -282,10 +283,15 @@ class InstanceGrid:
         no instance, for the scene's part of a batch whose movers were traced apart;
         walk=False: the instances without their grid (an empty one in its place), for a batch
         that reads its movers from an origin map."""
-        grid = self.tiled() if movers and walk else InstanceGrid()
+        if movers and walk:
+            grid = self.tiled()
+        else:
+            if self._no_grid is None:       # made once: these queries come a chunk at a time
+                self._no_grid = InstanceGrid()
+            grid = self._no_grid
         f = grid.frames
         if f is None:       # nothing placed: a grid of no tiles
-            f = GridFrames.fit(prototypes.basis, np.zeros(3), np.zeros((0, 3)), 1, 1.0)
+            f = grid.frames = GridFrames.fit(prototypes.basis, np.zeros(3), np.zeros((0, 3)), 1, 1.0)
         owner = self if movers else grid
         return (grid.box, f.n, f.origin, f.inv_size, f.depth, grid.starts, grid.counts, grid.ids, grid.stamps,
                 grid.depth, owner.inv, owner.sign, owner.proto, prototypes.frames, prototypes.n,

@@ -660,9 +660,11 @@ def trace_movers_from(origin, dirs, t_min, t_max, any_hit, basis, lookup, cells,
     the same t wins, as in trace).
 
     The box test and insertion of a candidate, and the instance hit's uv and normal, repeat
-    trace's lines on purpose: as helpers inlined into trace they cost numba one more pass of
-    type inference over trace each (cold compile 4.5 -> 9.5 minutes on 2 cores), and a call
-    that is not inlined updates the shared reference counts of its arrays once a ray."""
+    trace's lines on purpose: as helpers inlined into trace each costs numba one more pass of
+    type inference over trace (three of them: trace's cold compile 9.5 minutes against 8.8
+    without, two fresh CI runs of the same hour on 2 cores, where the suite's budget is 15),
+    and a call that is not inlined updates the shared reference counts of its arrays once a
+    ray."""
     (_, _, _, _, _, _, _, _, _, _, inst_inv, inst_sign, inst_proto, p_frame, p_n, p_tile_base, p_centre,
      p_box) = instances
     grid, cell_offsets, cell_items, vectors = lookup
