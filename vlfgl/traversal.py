@@ -149,8 +149,9 @@ def _walk(o, d, shear, l, basis, frame, ordered,
 
     Both grids' arrays come in and each branch reads its own: handing one grid's arrays to a
     shared set of variables per ray costs a reference-count update of each (measured: ~80 ns a
-    ray on the room, a sixth of a shadow ray), and a second inlined copy of this function would
-    cost numba half a minute more to compile.
+    ray on the room, a sixth of a shadow ray), and every inlined copy of this function costs
+    numba a full pass of type inference over its caller (trace holds two: the scene's grids and
+    the movers' visit).
 
     Returns the updated (best_t, best_i, best_u, best_v, found). With any_hit, returns at the
     first hit in [t_lo, best_t].
@@ -515,9 +516,10 @@ def trace(origins, dirs, t_min, t_max, any_hit, ray_dir,
     """Closest hit (any_hit=False) or occlusion (any_hit=True) for every ray; ray_dir[r] is ray
     r's stored direction (nearest_many).
 
-    Per ray: the static grid, the dynamic grid (triangles re-tiled at every update), then the
-    movers held as instances (_visit_instances; their own fields are stored after the static one
-    in s_tiles, s_ids, s_words, s_tris). out_inst[r] is the instance hit (-1: a triangle of the
+    Per ray: the nearest of the movers held as instances whose boxes it meets, the static grid,
+    the dynamic grid (triangles re-tiled at every update), then the other movers
+    (_visit_instances; their own fields are stored after the static one in s_tiles, s_ids,
+    s_words, s_tris). out_inst[r] is the instance hit (-1: a triangle of the
     static or dynamic grid); out_tri[r] indexes the stored triangles (static and the movers'
     own, then the dynamic ones)."""
     (i_box, i_n, i_origin, i_inv, i_depth, i_offsets, i_counts, i_ids, i_stamps, inst_depth,
@@ -547,52 +549,53 @@ def trace(origins, dirs, t_min, t_max, any_hit, ray_dir,
             best_v = 0.0
             best_inst = -1
             hit = False
-            # the movers whose boxes the ray meets, and the nearest of them searched first: a
-            # mover in front of the scene then cuts the static walk short (seen from inside a room
-            # full of movers, most rays that meet one hit it), and one behind a wall costs one
-            # search at most
+            # the movers whose boxes the ray meets, sorted by where they enter them
             n_cand = 0
+            ot = (o[0], o[1], o[2])
+            dt = (d[0], d[1], d[2])
             if n_inst > 0 and _box_window(o, d, inv_d, i_box, t_lo, best_t):
-                ot = (o[0], o[1], o[2])
-                dt = (d[0], d[1], d[2])
                 i_frame = (i_origin[l, 0], i_origin[l, 1], i_inv[l, 0], i_inv[l, 1], i_depth[l, 0], i_depth[l, 1],
                            i_n, 0, 0, cx, cy, cz)
                 n_cand = _instance_candidates(ot, dt, l, basis, i_frame, i_offsets, i_counts, i_ids, i_stamps,
                                               generation, inst_depth, inst_inv, inst_proto, p_box, t_lo, best_t, r, seen,
                                               cand_t, cand_m)
-                if n_cand > 0:
-                    best_t, best_i, best_u, best_v, best_inst, hit = _visit_instances(
-                        ot, dt, 0, 1, basis, grid, cell_offsets, cell_items, vectors, inst_inv, inst_proto,
+            # Two phases: the nearest mover, then the static grid and the dynamic one; then the
+            # other movers. A mover in front of the scene cuts the static walk short (seen from
+            # inside a room full of movers, most rays that meet one hit it), and one behind a
+            # wall costs one search at most. The movers' visit has one call site, and so does the
+            # scene's walk: each inlined copy of the walk costs numba a full pass of type
+            # inference over trace.
+            for phase in range(2):
+                k0 = 0 if phase == 0 else 1
+                k1 = min(n_cand, 1) if phase == 0 else n_cand
+                if k1 > k0 and not (any_hit and hit):
+                    best_t, best_i, best_u, best_v, best_inst, found = _visit_instances(
+                        ot, dt, k0, k1, basis, grid, cell_offsets, cell_items, vectors, inst_inv, inst_proto,
                         p_frame, p_n, p_tile_base, p_centre, s_tiles, s_words, s_ids, s_tris,
                         t_lo, best_t, best_i, best_u, best_v, best_inst, any_hit, cand_t, cand_m)
-            # the static grid, then the dynamic one; a single call site of the inlined walk keeps
-            # compile time down (each inlined copy costs numba a full pass of type inference)
-            for g in range(2):
-                if any_hit and hit:
+                    hit = hit or found
+                if phase == 1:
                     break
-                if g == 0:
-                    if n_static == 0 or not _box_window(o, d, inv_d, s_box, t_lo, best_t):
-                        continue
-                    frame = (s_origin[l, 0], s_origin[l, 1], s_inv[l, 0], s_inv[l, 1], s_depth[l, 0], s_depth[l, 1],
-                             n, 0, 0, cx, cy, cz)
-                else:
-                    if d_tris.shape[0] == 0 or not _box_window(o, d, inv_d, d_box, t_lo, best_t):
+                for g in range(2):
+                    if any_hit and hit:
                         break
-                    frame = (d_origin[l, 0], d_origin[l, 1], d_inv[l, 0], d_inv[l, 1], d_depth[l, 0], d_depth[l, 1],
-                             d_n, n_static, 0, cx, cy, cz)
-                best_t, best_i, best_u, best_v, found = _walk(
-                    o, d, shear, l, basis, frame, g == 0,
-                    s_tiles, s_words, s_ids, s_tris, d_offsets, d_counts, d_stamps, d_ids, d_tris, generation,
-                    t_lo, best_t, best_i, best_u, best_v, any_hit)
-                if found:
-                    hit = True
-                    best_inst = -1
-            if n_cand > 1 and not (any_hit and hit):
-                best_t, best_i, best_u, best_v, best_inst, found = _visit_instances(
-                    (o[0], o[1], o[2]), (d[0], d[1], d[2]), 1, n_cand, basis, grid, cell_offsets, cell_items,
-                    vectors, inst_inv, inst_proto, p_frame, p_n, p_tile_base, p_centre, s_tiles, s_words, s_ids,
-                    s_tris, t_lo, best_t, best_i, best_u, best_v, best_inst, any_hit, cand_t, cand_m)
-                hit = hit or found
+                    if g == 0:
+                        if n_static == 0 or not _box_window(o, d, inv_d, s_box, t_lo, best_t):
+                            continue
+                        frame = (s_origin[l, 0], s_origin[l, 1], s_inv[l, 0], s_inv[l, 1], s_depth[l, 0], s_depth[l, 1],
+                                 n, 0, 0, cx, cy, cz)
+                    else:
+                        if d_tris.shape[0] == 0 or not _box_window(o, d, inv_d, d_box, t_lo, best_t):
+                            break
+                        frame = (d_origin[l, 0], d_origin[l, 1], d_inv[l, 0], d_inv[l, 1], d_depth[l, 0], d_depth[l, 1],
+                                 d_n, n_static, 0, cx, cy, cz)
+                    best_t, best_i, best_u, best_v, found = _walk(
+                        o, d, shear, l, basis, frame, g == 0,
+                        s_tiles, s_words, s_ids, s_tris, d_offsets, d_counts, d_stamps, d_ids, d_tris, generation,
+                        t_lo, best_t, best_i, best_u, best_v, any_hit)
+                    if found:
+                        hit = True
+                        best_inst = -1
             if any_hit:
                 out_occluded[r] = hit
                 continue
@@ -661,10 +664,9 @@ def trace_movers_from(origin, dirs, t_min, t_max, any_hit, basis, lookup, cells,
 
     The box test and insertion of a candidate, and the instance hit's uv and normal, repeat
     trace's lines on purpose: as helpers inlined into trace each costs numba one more pass of
-    type inference over trace (three of them: trace's cold compile 9.5 minutes against 8.8
-    without, two fresh CI runs of the same hour on 2 cores, where the suite's budget is 15),
-    and a call that is not inlined updates the shared reference counts of its arrays once a
-    ray."""
+    type inference over trace, the largest compile of the suite (bench/README.md has the
+    times), and a call that is not inlined updates the shared reference counts of its arrays
+    once a ray."""
     (_, _, _, _, _, _, _, _, _, _, inst_inv, inst_sign, inst_proto, p_frame, p_n, p_tile_base, p_centre,
      p_box) = instances
     grid, cell_offsets, cell_items, vectors = lookup
