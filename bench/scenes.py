@@ -3,8 +3,8 @@
 Every builder returns a :class:`BenchScene`: the ``vlfgl.Scene``, the world-space triangles the
 peers get (one ``(vertices, faces)`` pair per mesh, at the current poses), a pinhole camera of its
 own (this module does not depend on vlfgl's renderer), a point light and the scene size (the
-diagonal of its bounds). The shared meshes come from ``/work/shared/scenes`` (or ``$VLFGL_SCENES``,
-or ``../shared/scenes`` next to the checkout).
+diagonal of its bounds). The shared meshes come from ``$VLFGL_SCENES``, or else ``../shared/scenes``
+next to the checkout.
 """
 from __future__ import annotations
 
@@ -22,10 +22,7 @@ import vlfgl
 
 
 def scenes_dir() -> Path:
-    cands = [os.environ.get("VLFGL_SCENES"),
-             Path(__file__).resolve().parents[1].parent / "shared" / "scenes",
-             Path(__file__).resolve().parents[1] / ".." / "shared" / "scenes",
-             "/work/shared/scenes"]
+    cands = [os.environ.get("VLFGL_SCENES"), Path(__file__).resolve().parents[2] / "shared" / "scenes"]
     for c in cands:
         if c and Path(c).is_dir() and (Path(c) / "bunny.ply").is_file():
             return Path(c).resolve()

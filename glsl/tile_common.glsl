@@ -51,7 +51,7 @@ ivec2 atlas_offset(int local_dir) {
 // The entries go out as one stream of 32-bit words: a triangle's header (ENTRY_TRIANGLE | its
 // id) followed by the tile keys, (direction * n + row) * n + column, of the entries that follow
 // it. Keys are below 2^31 (the host refuses bigger grids), so the top bit tells the two apart.
-// One header a run of keys, where (key, triangle) pairs took two words an entry.
+// One header a run of keys: a triangle's entries cost one word each, not two.
 uniform uint capacity;    // words
 layout(std430, binding = 5) coherent buffer Counter { uint appended; };   // words
 layout(std430, binding = 6) writeonly buffer Entries { uint entry_words[]; };

@@ -1,12 +1,7 @@
 """Fixtures shared by the correctness suite (see helpers.py for the builders and the compare)."""
-import sys
-from pathlib import Path
-
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-from helpers import gl_unavailable_reason  # noqa: E402
+from helpers import gl_unavailable_reason
 
 
 @pytest.fixture(params=["cpu", "gl"])

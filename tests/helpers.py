@@ -57,16 +57,21 @@ def scenes_dir() -> Path:
     return Path(__file__).resolve().parents[2] / "shared" / "scenes"
 
 
-def load_real_mesh(name: str):
-    """A trimesh.Trimesh from the shared scenes folder, or pytest.skip with the reason."""
+def shared_scene(name: str) -> Path:
+    """The path of a file of the shared scenes folder, or pytest.skip with the reason."""
     import pytest
-    import trimesh
 
     path = scenes_dir() / name
     if not path.is_file():
-        pytest.skip(f"real mesh {name} not found: {path} is absent (set VLFGL_SCENES to the folder)")
-    mesh = trimesh.load(path, force="mesh")
-    return mesh
+        pytest.skip(f"{path} is absent (the shared test scenes are not checked out; set VLFGL_SCENES)")
+    return path
+
+
+def load_real_mesh(name: str):
+    """A trimesh.Trimesh from the shared scenes folder, or pytest.skip with the reason."""
+    import trimesh
+
+    return trimesh.load(shared_scene(name), force="mesh")
 
 
 def repo_root() -> Path:

@@ -1,20 +1,15 @@
 """`vlfgl render`, `vlfgl demo` and `vlfgl compare` run headless and write real pictures."""
 import json
-import os
-from pathlib import Path
 
 import imageio.v3 as iio
 import numpy as np
 import pytest
 
+from helpers import shared_scene
 from vlfgl.cli import main
 
 # Small and quick everywhere: exactness does not depend on the field's size.
 FIELD = ["--backend", "cpu", "--level", "2", "--resolution", "32"]
-
-
-def _scenes_dir() -> Path:
-    return Path(os.environ.get("VLFGL_SCENES") or Path(__file__).resolve().parents[1].parent / "shared" / "scenes")
 
 
 def _assert_picture(path, shape=None, needs_background=False):
@@ -32,9 +27,7 @@ def _assert_picture(path, shape=None, needs_background=False):
 
 @pytest.mark.parametrize("name", ["Duck.glb", "fuze.obj", "teapot.stl", "bunny.ply", "CesiumMilkTruck.glb"])
 def test_render_files(name, tmp_path):
-    path = _scenes_dir() / name
-    if not path.is_file():
-        pytest.skip(f"{path} is absent (the shared test scenes are not checked out)")
+    path = shared_scene(name)
     out = tmp_path / "img.png"
     assert main(["render", str(path), "--out", str(out), "--width", "64", "--height", "48", *FIELD]) == 0
     _assert_picture(out, (48, 64), needs_background=True)
@@ -56,9 +49,19 @@ def test_render_builtin_with_options(tmp_path, capsys):
     assert not np.array_equal(iio.imread(out2), img)
 
 
-def test_render_rejects_a_missing_file(tmp_path):
-    with pytest.raises(ValueError, match="scene"):
-        main(["render", str(tmp_path / "nope.glb"), "--out", str(tmp_path / "x.png"), *FIELD])
+def test_render_rejects_a_missing_file_in_one_line(tmp_path, capsys):
+    rc = main(["render", str(tmp_path / "nope.glb"), "--out", str(tmp_path / "x.png"), *FIELD])
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert err.startswith("vlfgl render: error: scene: no such file") and err.count("\n") == 1, err
+    assert not (tmp_path / "x.png").exists()
+
+
+def test_a_bad_value_is_one_line_not_a_traceback(tmp_path, capsys):
+    rc = main(["render", "builtin", "--out", str(tmp_path / "x.png"), "--yfov", "200", *FIELD])
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert err.startswith("vlfgl render: error: yfov") and err.count("\n") == 1, err
 
 
 def test_demo_writes_still_animation_and_timings(tmp_path, capsys):

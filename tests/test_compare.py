@@ -1,8 +1,6 @@
 """vlfgl's images against pyrender's on real scenes, and the metrics' own behaviour."""
 import json
 import math
-import os
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,15 +10,11 @@ from vlfgl import Scene, VisibilityField
 from vlfgl.camera import frame_bounds
 from vlfgl.compare import compare, depth_metrics, psnr
 
-
-def _scenes_dir() -> Path:
-    return Path(os.environ.get("VLFGL_SCENES") or Path(__file__).resolve().parents[1].parent / "shared" / "scenes")
+from helpers import shared_scene
 
 
 def _load(name):
-    path = _scenes_dir() / name
-    if not path.is_file():
-        pytest.skip(f"{path} is absent (the shared test scenes are not checked out)")
+    path = shared_scene(name)
     return Scene.from_trimesh(trimesh.load(path, force="scene"))
 
 

@@ -12,7 +12,7 @@ import pytest
 import trimesh.creation as tc
 
 import vlfgl
-from helpers import (Snapshot, assert_exact, brute, load_real_mesh, needles_and_specks, plane_grid,
+from helpers import (Snapshot, assert_exact, brute, load_real_mesh, shared_scene, needles_and_specks, plane_grid,
                      pose, procedural_meshes, random_directions, random_rays, room_scene,
                      scaled_copy, scene_of, soup, standard_ray_cases, translate, world_from_tile)
 
@@ -241,9 +241,7 @@ def test_scene_from_a_trimesh_scene_with_node_transforms(backend):
     """Scene.from_trimesh(trimesh.Scene): one mesh per geometry node, node transforms as poses."""
     import trimesh
 
-    path = load_real_mesh.__globals__["scenes_dir"]() / "CesiumMilkTruck.glb"
-    if not path.is_file():
-        pytest.skip(f"{path} is absent (set VLFGL_SCENES)")
+    path = shared_scene("CesiumMilkTruck.glb")
     tm = trimesh.load(path)
     assert isinstance(tm, trimesh.Scene) and len(tm.graph.nodes_geometry) > 1
     scene = vlfgl.Scene.from_trimesh(tm)

@@ -93,6 +93,7 @@ print("RESULT " + json.dumps({"calls": calls, "loaded": sorted(m for m in sys.mo
 """
     out = _run(code)
     assert out["calls"] == [], "import vlfgl (or a Scene/DirectionSet) created a GL context"
+    assert out["loaded"] == [], f"import vlfgl (or a Scene/DirectionSet) imported {out['loaded']}"
 
 
 def test_osmesa_library_missing_gives_a_clear_message():

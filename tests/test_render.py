@@ -2,8 +2,6 @@
 shadows, mirrors, ambient occlusion, face/vertex colours, textures (tiny known ones and the
 real files' texels), dynamic updates, bad input."""
 import math
-import os
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,9 +14,7 @@ from vlfgl.materials import (Material, encode_srgb8, mesh_surface, mip_pyramid, 
                              set_material)
 from vlfgl.rendering import AmbientLight, DirectionalLight, PointLight, render
 
-
-def _scenes_dir() -> Path:
-    return Path(os.environ.get("VLFGL_SCENES") or Path(__file__).resolve().parents[1].parent / "shared" / "scenes")
+from helpers import shared_scene
 
 
 def _field(scene):
@@ -215,9 +211,7 @@ def test_minified_texture_is_filtered_not_aliased():
 
 @pytest.mark.parametrize("name", ["fuze.obj", "Duck.glb", "CesiumMilkTruck.glb"])
 def test_real_textures_sampled_as_trimesh_reads_them(name):
-    path = _scenes_dir() / name
-    if not path.is_file():
-        pytest.skip(f"{path} is absent (the shared test scenes are not checked out)")
+    path = shared_scene(name)
     scene = Scene.from_trimesh(trimesh.load(path, force="scene"))
     checked = 0
     for mid, rec in enumerate(scene.meshes):

@@ -208,10 +208,11 @@ def test_gl_dynamic_lists_contain_cpu_lists(gl_tiler, poses):
     gl_tiler.release_dynamic()
 
 
-def test_gl_pooled_index_buffers_are_drawn_to_their_current_length(gl_tiler):
-    """The dynamic pass keeps its GL buffers between updates, and a pooled index buffer can be
-    longer than the current selection (16 bytes at least, headroom after growth): every draw
-    must stop at the selection's end, or stale indices append triangles twice."""
+def test_gl_pooled_selection_buffers_are_drawn_to_their_current_length(gl_tiler):
+    """The dynamic pass keeps its GL buffers between updates, and a pooled buffer of the
+    triangles a pass selects can be longer than the current selection (16 bytes at least,
+    headroom after growth): every draw must stop at the selection's end, or stale entries
+    append triangles twice."""
     ds = vlfgl.DirectionSet(2)
     scene = vlfgl.Scene()
     one = scene.add((np.array([[0.0, 0, 0], [0.3, 0, 0], [0, 0.3, 0.1]]), np.array([[0, 1, 2]])),

@@ -7,8 +7,9 @@ import numpy as np
 def transform_rows(v: np.ndarray, m: np.ndarray) -> np.ndarray:
     """``v @ m.T`` for (N, 3) rows and a 3x3 matrix.
 
-    einsum, because numpy's matmul with an inner dimension of 3 ran about 6x slower on these
-    machines (0.17 s for 307k rows: the OpenBLAS core type forced here).
+    einsum, because numpy's matmul hands (N, 3) @ (3, 3) to BLAS, whose kernels are slow for an
+    output 3 columns wide (GridFrames.fit's product is 3 L columns wide, where BLAS wins;
+    bench/README.md has the times of both).
     """
     return np.einsum("ij,kj->ik", v, m)
 

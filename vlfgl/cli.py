@@ -30,7 +30,15 @@ def main(argv=None) -> int:
             importlib.import_module(module_name).add_arguments(p)
     args = parser.parse_args(argv)
     module = importlib.import_module(_SUBCOMMANDS[args.command][0])
-    return int(module.main(args) or 0)
+    from .glcontext import GLUnavailable
+
+    try:
+        return int(module.main(args) or 0)
+    except (ValueError, OSError, GLUnavailable) as e:
+        # a user's mistake (a missing file, a bad value, no GL for --backend gl): one line, as
+        # argparse reports a bad option, not a traceback
+        print(f"vlfgl {args.command}: error: {e}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

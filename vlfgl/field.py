@@ -132,9 +132,8 @@ class VisibilityField:
         self._scale = float(np.linalg.norm(bounds[1] - bounds[0])) or 1.0
         tris, mesh_of, prim_of = scene.static_triangles()
         # stored in Morton order of their centroids, so that triangles near in space lie near in
-        # memory (a tile's entries index them); hits map back to (mesh, face) through _s_mesh and
-        # _s_prim. A/B on the 261k bunny, two threads, same answers: AO 1.05-1.06x, shadow
-        # 1.01-1.04x, primary 1.0-1.04x against the order the meshes came in
+        # memory (a tile's entries index them, and a ray's tests then read nearby lines); hits
+        # map back to (mesh, face) through _s_mesh and _s_prim
         order = morton_order(tris)
         tris, mesh_of, prim_of = tris[order], mesh_of[order], prim_of[order]
         self._s_tris, self._s_mesh, self._s_prim = tris, mesh_of, prim_of
@@ -260,8 +259,8 @@ class VisibilityField:
         rays = RayBatch(origins, directions, t_min, t_max)
         n = rays.n
         # only the answers the query returns are allocated (the trace writes either the hit
-        # arrays or the occlusion flags): fresh pages are dear here (44 MB of new arrays took
-        # 5-72 ms to fault in), and the unused hit arrays of the bench's 617k AO rays are 35 MB
+        # arrays or the occlusion flags): faulting in fresh pages costs a fair part of a query,
+        # and an occlusion query would never read the hit arrays
         out = _answers(0 if any_hit else n, n if any_hit else 0)
         ds = self.directions
         for a in range(0, n, RAY_CHUNK):
@@ -280,7 +279,7 @@ class VisibilityField:
                     np.minimum(hi, movers[0], out=cut)
                 hi = cut
             ray_dir = np.empty(b - a, np.int64)
-            nearest_many(d, ds._grid, ds._cell_offsets, ds._cell_items, ds.vectors, ray_dir)
+            nearest_many(d, *ds.lookup, ray_dir)
             with_movers = movers is None
             if incoherent(ray_dir):
                 self._trace_sorted(o, d, lo, hi, any_hit, ray_dir, out, a, with_movers)
@@ -332,8 +331,8 @@ class VisibilityField:
     def _trace_sorted(self, o, d, lo, hi, any_hit, ray_dir, out, a, with_movers=True):
         """Trace an incoherent chunk (rows a.. of ``out``) in direction and origin-cell order
         (see traversal.INCOHERENT_FRACTION), SORT_BLOCK rays at a time gathered into buffers
-        reused block after block, the answers put back after each block. (Gathering a whole
-        1M-ray chunk into fresh arrays took 86-130 ms here; 617k rays into warm ones, 9 ms.)"""
+        reused block after block, the answers put back after each block (gathering a whole
+        chunk into fresh arrays would cost more in page faults than the gather itself)."""
         m = len(ray_dir)
         sf = self._static_frames
         keys = np.empty(m, np.int64)
@@ -460,12 +459,9 @@ def scene_auto_resolution(scene: Scene) -> int:
 def auto_resolution(n_static_triangles: int) -> int:
     """Tiles a side for ``resolution="auto"``: 64 up to ~80k static triangles, then growing as
     their square root (a tile's list grows as triangles / n^2, and its length is what a ray pays
-    for), in steps of 16, up to 128.
-
-    Measured here (one thread, bench rays): the 261k-triangle bunny traces shadow rays in 520,
-    464, 430, 414, 405 ns at n = 64, 96, 128, 160, 192 and primary rays in 186, 172, 165, 166,
-    165 ns, for 352, 418, 491 MiB at 64, 96, 128; the 23k-triangle room is fastest at 32 to 64
-    and slower at 128 (bench curves), where its lists are short already."""
+    for), in steps of 16, up to 128: beyond that a large scene's rays gain little more while its
+    memory keeps growing, and a small scene, whose lists are short already, is slower at a high
+    n (bench/README.md has the curves behind these constants)."""
     n = AUTO_BASE_RESOLUTION * np.sqrt(max(n_static_triangles, 1) / AUTO_BASE_TRIANGLES)
     return int(min(AUTO_MAX_RESOLUTION, max(AUTO_BASE_RESOLUTION, 16 * round(n / 16))))
 
