@@ -15,7 +15,7 @@ def out_dir(default="examples_out") -> Path:
 def make_field(scene, **kwargs) -> VisibilityField:
     """The GL backend (rasterised tiles) when an OpenGL 4.5 context can be made, else the CPU
     scan-line backend; both give the same, exact answers."""
-    from vlfgl.glcontext import GLUnavailable
+    from vlfgl.tiling.context import GLUnavailable
 
     try:
         return VisibilityField(scene, backend="gl", **kwargs)

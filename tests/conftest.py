@@ -1,7 +1,7 @@
-"""Fixtures shared by the correctness suite (see helpers.py for the builders and the compare)."""
+"""Fixtures shared by the correctness suite (see support/ for the builders and the compare)."""
 import pytest
 
-from helpers import gl_unavailable_reason
+from support.gl import gl_unavailable_reason
 
 
 @pytest.fixture(params=["cpu", "gl"])

@@ -7,8 +7,9 @@ import pytest
 import trimesh.creation as tc
 
 import vlfgl
-from helpers import (Snapshot, assert_exact, degenerate_triangles, random_rays, soup, tris_mesh,
-                     translate)
+from support.oracle import Snapshot, assert_exact
+from support.rays import random_rays
+from support.scenes import degenerate_triangles, soup, translate, tris_mesh
 
 
 def _raises(fn, *names, row=None):
@@ -33,7 +34,7 @@ def scene():
 
 @pytest.fixture(scope="module")
 def fields(scene):
-    from helpers import gl_unavailable_reason
+    from support.gl import gl_unavailable_reason
 
     out = {"cpu": vlfgl.VisibilityField(scene, level=1, resolution=8, backend="cpu")}
     if gl_unavailable_reason() is None:

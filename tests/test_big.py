@@ -5,7 +5,9 @@ import trimesh.creation as tc
 
 import vlfgl
 import vlfgl.field as vfield
-from helpers import Snapshot, assert_exact, random_directions, random_rays, soup, translate
+from support.oracle import Snapshot, assert_exact
+from support.rays import random_directions, random_rays
+from support.scenes import soup, translate
 
 
 @pytest.fixture(scope="module")

@@ -5,7 +5,7 @@ import imageio.v3 as iio
 import numpy as np
 import pytest
 
-from helpers import shared_scene
+from support.scenes import shared_scene
 from vlfgl.cli import main
 
 # Small and quick everywhere: exactness does not depend on the field's size.

@@ -10,7 +10,7 @@ from vlfgl import Scene, VisibilityField
 from vlfgl.camera import frame_bounds
 from vlfgl.compare import compare, depth_metrics, psnr
 
-from helpers import shared_scene
+from support.scenes import shared_scene
 
 
 def _load(name):
@@ -121,7 +121,7 @@ def test_psnr():
 def test_compare_leaves_the_gl_backend_working():
     # pyrender terminates the EGL device display that vlfgl's GL backend shares; the reference
     # renderer must leave the field's context alive and current.
-    from helpers import gl_unavailable_reason
+    from support.gl import gl_unavailable_reason
     from vlfgl.builtin import demo_camera, demo_lights, demo_scene
     from vlfgl.rendering import render
 

@@ -4,8 +4,10 @@ import pytest
 import trimesh.creation as tc
 
 import vlfgl
-from helpers import (Snapshot, aimed_targets, aimed_rays, brute, edge_points, random_rays, skip_unless_gl,
-                     soup, translate)
+from support.gl import skip_unless_gl
+from support.oracle import Snapshot, brute
+from support.rays import aimed_rays, aimed_targets, edge_points, random_rays
+from support.scenes import soup, translate
 
 
 def _scene(dynamic=False):

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import vlfgl
-from helpers import repo_root
+from support.scenes import repo_root
 
 LEVELS = [0, 1, 2, 3, 4, 5]
 

@@ -7,8 +7,9 @@ import pytest
 import trimesh.creation as tc
 
 import vlfgl
-from helpers import (Snapshot, aimed_rays, assert_exact, brute, pose, random_directions,
-                     random_rays, rotation, soup, translate)
+from support.oracle import Snapshot, assert_exact
+from support.rays import aimed_rays, random_directions, random_rays
+from support.scenes import pose, soup, translate
 
 LEVEL, RES = 2, 24
 
@@ -337,7 +338,7 @@ def test_memory_stays_flat_over_300_updates(backend, movers):
 
 @pytest.mark.parametrize("gl_options", [{}, {"initial_capacity": 16}])
 def test_gl_objects_are_released_over_many_updates(gl_options, movers):
-    from helpers import skip_unless_gl
+    from support.gl import skip_unless_gl
 
     skip_unless_gl()
     scene, ball, crate = _static_plus_movers()
@@ -411,7 +412,7 @@ def _gl_objects_held(obj, depth=0, seen=None):
 
 
 def test_gl_tiler_close_releases_dynamic_buffers():
-    from helpers import skip_unless_gl
+    from support.gl import skip_unless_gl
 
     skip_unless_gl()
     scene, ball, crate = _static_plus_movers()
@@ -490,7 +491,7 @@ def test_rays_at_a_movers_bounding_box(backend, movers):
 def test_gl_buffers_of_retiled_meshes_go_when_none_is_retiled():
     """Instanced movers need no per-triangle GL buffers; a deforming mesh brings them, and they
     are released at the first update at which no mesh is re-tiled any more."""
-    from helpers import skip_unless_gl
+    from support.gl import skip_unless_gl
 
     skip_unless_gl()
     scene, ball, crate = _static_plus_movers()

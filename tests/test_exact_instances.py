@@ -1,7 +1,7 @@
 """Rigid movers held as instances (movers="instanced", the default): brute-force exactness of the
 two-level path, both backends, compared where meaningful with movers="retile".
 
-Every check goes through helpers.assert_exact (float64 brute force over every triangle, an
+Every check goes through support.oracle.assert_exact (float64 brute force over every triangle, an
 instance's triangles tested against the ray mapped into its frame as the field does; hit/miss,
 t, the named triangle, uv, normal and occluded()).
 """
@@ -10,8 +10,9 @@ import pytest
 import trimesh.creation as tc
 
 import vlfgl
-from helpers import (Snapshot, aimed_rays, assert_exact, brute, edge_points, plane_grid, pose,
-                     random_directions, random_rays, rotation, soup, translate)
+from support.oracle import Snapshot, assert_exact, brute
+from support.rays import aimed_rays, edge_points, random_directions, random_rays
+from support.scenes import plane_grid, pose, rotation, soup, translate
 
 LEVEL, RES = 2, 20
 

@@ -12,9 +12,11 @@ import pytest
 import trimesh.creation as tc
 
 import vlfgl
-from helpers import (Snapshot, assert_exact, brute, load_real_mesh, shared_scene, needles_and_specks, plane_grid,
-                     pose, procedural_meshes, random_directions, random_rays, room_scene,
-                     scaled_copy, scene_of, soup, standard_ray_cases, translate, world_from_tile)
+from support.oracle import Snapshot, assert_exact, brute
+from support.rays import random_directions, random_rays, standard_ray_cases
+from support.scenes import (load_real_mesh, needles_and_specks, plane_grid, pose, procedural_meshes, room_scene,
+                            scaled_copy, scene_of, shared_scene, soup, translate)
+from support.tiles import world_from_tile
 
 LEVEL, RES = 2, 32
 
@@ -80,11 +82,14 @@ def get_field(name, backend, level=LEVEL, n=RES):
     return _field_cache[key]
 
 
+def field_and_snapshot(name, backend):
+    """The cached field of scene ``name`` and the brute-force snapshot of that scene."""
+    return get_field(name, backend), Snapshot(get_scene(name))
+
+
 @pytest.mark.parametrize("name", SCENES)
 def test_scene_is_exact(name, backend):
-    scene = get_scene(name)
-    field = get_field(name, backend)
-    snap = Snapshot(scene)
+    field, snap = field_and_snapshot(name, backend)
     tris = snap.tris
     n_rays = 800 if len(tris) > 5000 else 2000
     rng = np.random.default_rng(zlib.crc32(name.encode()))
@@ -127,9 +132,7 @@ def test_levels_and_resolutions(level, n, backend):
 
 def test_windows(backend):
     name = "procedural_torus"
-    scene = get_scene(name)
-    field = get_field(name, backend)
-    snap = Snapshot(scene)
+    field, snap = field_and_snapshot(name, backend)
     rng = np.random.default_rng(11)
     o, d = random_rays(snap.tris, 3000, rng, outside=0.8)
     t_hit = brute(snap, o, d)[0]
@@ -165,9 +168,7 @@ def test_windows(backend):
 @pytest.mark.parametrize("length", [1e-6, 1e6, "mixed", 1e-150, 1e150, 1e300])
 def test_direction_length_sets_the_unit_of_t(length, backend):
     name = "procedural_capsule"
-    scene = get_scene(name)
-    field = get_field(name, backend)
-    snap = Snapshot(scene)
+    field, snap = field_and_snapshot(name, backend)
     rng = np.random.default_rng(12)
     o, d = random_rays(snap.tris, 3000, rng, outside=0.7)
     d = d / np.linalg.norm(d, axis=1)[:, None]
@@ -188,9 +189,7 @@ def test_direction_length_sets_the_unit_of_t(length, backend):
 @pytest.mark.parametrize("distance", [1e2, 1e3, 1e6, 1e8])
 def test_origins_far_outside(distance, backend):
     name = "procedural_icosphere"
-    scene = get_scene(name)
-    field = get_field(name, backend)
-    snap = Snapshot(scene)
+    field, snap = field_and_snapshot(name, backend)
     rng = np.random.default_rng(13)
     u = random_directions(rng, 3000)
     targets = snap.tris.reshape(-1, 3)[rng.integers(0, snap.tris.size // 3, len(u))]
@@ -208,9 +207,7 @@ def test_grazing_hits_are_on_the_triangle(name, backend):
     (The shared watertight test sees a coplanar triangle as a segment; rounding of its edge
     functions must not turn that into a 'hit' at an arbitrary t.)
     """
-    scene = get_scene(name)
-    field = get_field(name, backend)
-    snap = Snapshot(scene)
+    field, snap = field_and_snapshot(name, backend)
     rng = np.random.default_rng(zlib.crc32(name.encode()) + 1)
     o, d = standard_ray_cases(snap.tris, field.directions, rng, 2000)["grazing"]
     assert_exact(field, snap, o, d, label=f"{name}/grazing", check_geometry=True)
@@ -393,14 +390,12 @@ def test_incoherent_batches_are_traced_by_direction_with_the_same_answers(backen
     direction is traced as it comes. Both give the same answers, bit for bit, and agree with
     brute force. (block: rays gathered and traced at a time; 700 splits the batch unevenly.)"""
     import vlfgl.field
-    from vlfgl.traversal import counting_order, incoherent, origin_cells
+    from vlfgl.ray_order import counting_order, incoherent, origin_cells
 
     monkeypatch.setattr(vlfgl.field, "SORT_BLOCK", block)
 
     name = "procedural_torus"
-    scene = get_scene(name)
-    field = get_field(name, backend)
-    snap = Snapshot(scene)
+    field, snap = field_and_snapshot(name, backend)
     rng = np.random.default_rng(21)
     o, d = random_rays(snap.tris, 4000, rng, outside=0.3)
     ds = field.directions

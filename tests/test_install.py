@@ -10,7 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from helpers import gl_unavailable_reason, repo_root
+from support.gl import gl_unavailable_reason
+from support.scenes import repo_root
 
 SHADERS = ["tile_append.frag", "tile_points.vert", "tile_triangles.vert", "tile_common.glsl"]
 

@@ -10,7 +10,7 @@ import textwrap
 
 import pytest
 
-from helpers import repo_root
+from support.scenes import repo_root
 
 PRELUDE = """
 import json, sys
@@ -19,7 +19,7 @@ import numpy as np
 
 # Make every context path fail the way a machine without the libraries does.
 NO_GL = """
-import vlfgl.glcontext as glc
+import vlfgl.tiling.context as glc
 def _no_gl(path):
     raise glc.GLUnavailable(f"{path}: simulated, the library is not installed")
 glc._create = _no_gl
@@ -27,7 +27,7 @@ glc._create = _no_gl
 
 BODY = """
 import vlfgl
-from vlfgl.glcontext import GLUnavailable
+from vlfgl.tiling.context import GLUnavailable
 out = {}
 s = vlfgl.Scene()
 s.add((np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1.0]]), np.array([[0, 1, 2], [0, 1, 3]])))
@@ -81,7 +81,7 @@ def test_without_gl_cpu_works_and_gl_says_what_to_install(gl_path):
 
 def test_import_vlfgl_does_not_touch_gl():
     code = PRELUDE + """
-import vlfgl.glcontext as glc
+import vlfgl.tiling.context as glc
 calls = []
 def _spy(path):
     calls.append(path)
@@ -174,7 +174,7 @@ def test_osmesa_backend_is_exact():
 
 
 def test_info_command_with_gl_names_the_renderer():
-    from helpers import skip_unless_gl
+    from support.gl import skip_unless_gl
 
     skip_unless_gl()
     code = PRELUDE + """

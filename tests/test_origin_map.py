@@ -3,7 +3,7 @@ of directions around that point instead of the instance grid's walk.
 
 Two kinds of check: the map itself is conservative (every direction from the origin towards a
 point of a mover's padded box falls in a cell that lists the mover), and a field answering
-camera-style batches through it is exact against float64 brute force (helpers.assert_exact),
+camera-style batches through it is exact against float64 brute force (support.oracle.assert_exact),
 with the origin outside every mover, inside one's box, a hair from one's face, and among movers
 that straddle the cube's faces.
 """
@@ -16,7 +16,9 @@ from vlfgl.field import ORIGIN_MAP_MIN_RAYS
 from vlfgl.instances import proxy_boxes
 from vlfgl._linalg import world_to_local
 from vlfgl.origin_map import OriginMap, ray_cell
-from helpers import Snapshot, assert_exact, edge_points, rotation, soup, translate
+from support.oracle import Snapshot, assert_exact
+from support.rays import edge_points
+from support.scenes import rotation, soup, translate
 
 LEVEL, RES = 2, 20
 

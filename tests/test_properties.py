@@ -5,12 +5,12 @@ sanity of the shared intersection test itself (phantom hits, zero-area triangles
 test_exact_static.py / test_bad_input.py.
 """
 import numpy as np
-import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import vlfgl
-from helpers import Snapshot, assert_exact, pose
+from support.oracle import Snapshot, assert_exact
+from support.scenes import pose
 
 SETTINGS = dict(deadline=None, derandomize=True, print_blob=True,
                 suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow,

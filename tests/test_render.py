@@ -14,7 +14,7 @@ from vlfgl.materials import (Material, encode_srgb8, mesh_surface, mip_pyramid, 
                              set_material)
 from vlfgl.rendering import AmbientLight, DirectionalLight, PointLight, render
 
-from helpers import shared_scene
+from support.scenes import shared_scene
 
 
 def _field(scene):

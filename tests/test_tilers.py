@@ -1,15 +1,15 @@
 """Tile lists: the CPU scan-line tiler is exact, the GL rasteriser a superset within its slack.
 
-Every check is against an independent float64 separating-axis test written here (helpers.sat_*):
+Every check is against an independent float64 separating-axis test written here (support.tiles.sat_*):
     SAT(eps=0) <= CPU <= SAT(eps=CPU_EPS)   and   CPU <= GL <= SAT(eps=GL slack).
 """
 import numpy as np
 import pytest
 
 import vlfgl
-from helpers import (gl_unavailable_reason, csr_keys, degenerate_triangles, direction_field_arrays, frames_for,
-                     needles_and_specks, not_in, pose, strictly_ascending_per_tile, procedural_meshes, sat_entries, sat_keys,
-                     project_all, skip_unless_gl, soup, translate, world_from_tile)
+from support.gl import gl_unavailable_reason, skip_unless_gl
+from support.scenes import degenerate_triangles, needles_and_specks, pose, procedural_meshes, soup, translate
+from support.tiles import csr_keys, direction_field_arrays, frames_for, not_in, project_all, sat_entries, sat_keys, strictly_ascending_per_tile, world_from_tile
 from vlfgl.tiling.cpu import CPU_EPS, tile_cpu
 
 
@@ -305,7 +305,8 @@ def test_overflow_rerun_gives_identical_lists():
 
 def test_overflow_rerun_on_dynamic_updates():
     skip_unless_gl()
-    from helpers import assert_exact, random_rays
+    from support.oracle import assert_exact
+    from support.rays import random_rays
 
     scene = vlfgl.Scene()
     scene.add(soup(50, 25))

@@ -1,21 +1,24 @@
 """vlfgl: exact ray tracing of static and moving triangle scenes through a visibility field.
 
 The pipeline, one module a stage:
-    scene -> directions -> tiling (gl | cpu) -> field (static + dynamic) -> traversal
-          -> rendering / reference
+    scene -> directions -> tiling (gl | cpu, tiling/context: the GL context) -> lists
+          -> field (static + dynamic: instances, origin_map) -> traversal
+          -> rendering (camera, materials) / reference and compare (pyrender)
+    cli/: the `vlfgl` command (info, demo, render, compare), on top of all of it.
 """
 from .directions import DirectionSet
 from .scene import Scene
 from .hits import RayHits
 
 # name -> module, imported on first use
-_RENDERING = {
+_LAZY = {
     "Camera": ".camera", "frame_bounds": ".camera",
     "render": ".rendering", "RenderResult": ".rendering", "PointLight": ".rendering",
     "DirectionalLight": ".rendering", "AmbientLight": ".rendering",
     "Material": ".materials", "set_material": ".materials",
+    "GLUnavailable": ".tiling.context",
 }
-__all__ = ["DirectionSet", "Scene", "RayHits", "VisibilityField", *_RENDERING]
+__all__ = ["DirectionSet", "Scene", "RayHits", "VisibilityField", *_LAZY]
 __version__ = "0.1.0"
 
 
@@ -25,8 +28,8 @@ def __getattr__(name):
         from .field import VisibilityField
 
         return VisibilityField
-    if name in _RENDERING:
+    if name in _LAZY:
         import importlib
 
-        return getattr(importlib.import_module(_RENDERING[name], __name__), name)
+        return getattr(importlib.import_module(_LAZY[name], __name__), name)
     raise AttributeError(f"module 'vlfgl' has no attribute {name!r}")

@@ -35,12 +35,12 @@ from .directions import DirectionSet, nearest_many
 from .frames import GridFrames, direction_bases
 from .hits import RayHits
 from .instances import InstanceGrid, Prototypes
-from .origin_map import OriginMap, shared_origin
 from .lists import TILE_START_MASK, morton_order, order_static_lists, stamp_lists
+from .origin_map import OriginMap, shared_origin
+from .ray_order import counting_order, gather_rays, incoherent, origin_cells
 from .scene import MOVERS, Scene
-from .tiling import BACKENDS
-from .traversal import (counting_order, gather_rays, hit_ids, incoherent, keep_mover_hits, origin_cells, trace,
-                        trace_movers_from, world_box)
+from .tiling import BACKENDS, make_tiler
+from .traversal import hit_ids, keep_mover_hits, trace, trace_movers_from, world_box
 
 log = logging.getLogger("vlfgl")
 
@@ -86,7 +86,8 @@ class VisibilityField:
         self.backend = backend
         self.progress = progress
         self._basis = direction_bases(directions.vectors)
-        self._tiler = _make_tiler(backend, gl_options or {})
+        # gl_options concern the GL tiler alone (a CPU field accepts and ignores them)
+        self._tiler = make_tiler(backend, **(gl_options or {})) if backend == "gl" else make_tiler(backend)
         self.generation = 0
         self._timing = {"build_seconds": 0.0, "update_seconds": 0.0, "static_tile_seconds": 0.0,
                         "dynamic_tile_seconds": 0.0, "update_pose_seconds": 0.0,
@@ -224,16 +225,13 @@ class VisibilityField:
             self._dyn_ids = ids        # the previous generation's entries are reclaimed here
         else:
             self._dyn_ids = np.zeros(0, np.int32)
-            release = getattr(self._tiler, "release_dynamic", None)
-            if release is not None and self._d_retiled_before:
-                release()           # no mesh is re-tiled any more: their GL buffers go
+            if self._d_retiled_before:
+                self._tiler.release_dynamic()    # no mesh is re-tiled any more: their GL buffers go
         self._d_retiled_before = len(tris) > 0
 
     def close(self) -> None:
         """Release the GL resources the field holds (the dynamic meshes' buffers)."""
-        close = getattr(self._tiler, "close", None)
-        if close is not None:
-            close()
+        self._tiler.close()
 
     def __enter__(self):
         return self
@@ -330,7 +328,7 @@ class VisibilityField:
 
     def _trace_sorted(self, o, d, lo, hi, any_hit, ray_dir, out, a, with_movers=True):
         """Trace an incoherent chunk (rows a.. of ``out``) in direction and origin-cell order
-        (see traversal.INCOHERENT_FRACTION), SORT_BLOCK rays at a time gathered into buffers
+        (see ray_order.py), SORT_BLOCK rays at a time gathered into buffers
         reused block after block, the answers put back after each block (gathering a whole
         chunk into fresh arrays would cost more in page faults than the gather itself)."""
         m = len(ray_dir)
@@ -397,8 +395,8 @@ class VisibilityField:
         static_entries = int(len(self._s_ids))
         out = {
             "backend": self.backend,
-            "gl_renderer": self._tiler.renderer,
-            "context": self._tiler.context_path,
+            "gl_renderer": None,          # the GL tiler's stats() say which
+            "context": None,
             "directions": L,
             "level": self.directions.level,
             "resolution": self.resolution,
@@ -500,13 +498,3 @@ def _available_memory():
     except OSError:
         return None
     return None
-
-
-def _make_tiler(backend: str, gl_options: dict):
-    if backend == "cpu":
-        from .tiling.cpu import CpuTiler
-
-        return CpuTiler()
-    from .tiling.gl import GLTiler
-
-    return GLTiler(**gl_options)

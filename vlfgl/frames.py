@@ -15,6 +15,12 @@ import numpy as np
 
 from ._linalg import transform_rows
 
+# tile units: every stored list holds each triangle in every tile it comes within this margin of
+# (the CPU fill exactly this, the GL tiler's float32 slack more), far above float64 projection
+# error (~1e-13 tile units); the ordered lists' depth and sub-cell ranges are widened by it too,
+# and the traversal's own margins (traversal.WALK_EPS) stay far inside it
+LIST_EPS = 1e-7
+
 
 @nb.njit(cache=True, inline="always")
 def project_point(basis, centre, origin, inv_size, l, p):
@@ -97,8 +103,9 @@ class GridFrames:
             origin = np.zeros((L, 2))
             return cls(basis, centre, origin, np.ones((L, 2)), np.zeros((L, 2)), n)
         rel = (np.asarray(points, np.float64) if hull_points else extreme_points(points)) - centre
-        # (P, L, 3) per chunk of points: one product with the L bases stacked (12-30x faster
-        # than the einsum it replaced; refitted at every dynamic update), in chunks so that the
+        # (P, L, 3) per chunk of points: one BLAS product with the L bases stacked (3 L columns
+        # wide, where BLAS is much faster than einsum; refitted at every dynamic update), in
+        # chunks so that the
         # hulls of many movers never make a temporary of hundreds of MiB
         stacked = basis.reshape(-1, 3).T
         lo = np.full((L, 3), np.inf)

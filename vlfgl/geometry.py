@@ -68,7 +68,7 @@ def intersect_sheared_at(okx, oky, okz, kx, ky, kz, sx, sy, sz, tris, i, t_lo, t
     ev = ax * cy - ay * cx
     ew = bx * ay - by * ax
     # bitwise, not short-circuit: each sign alone is a coin toss that a branch would mispredict,
-    # while the combined answer (mostly "miss") predicts well (measured: 35 -> 17 ns a test)
+    # while the combined answer (mostly "miss") predicts well: about half the time of a test
     if ((eu < 0.0) | (ev < 0.0) | (ew < 0.0)) & ((eu > 0.0) | (ev > 0.0) | (ew > 0.0)):
         return NO_HIT, 0.0, 0.0
     det = eu + ev + ew

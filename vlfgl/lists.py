@@ -32,12 +32,11 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from .frames import GridFrames, project_point
-from .tiling.cpu import CPU_EPS
+from .frames import LIST_EPS, GridFrames, project_point
 
 Q_MAX = 65535          # tile words: depth quantised to 16 bits over the direction's range
 ENTRY_Q_MAX = 255      # entry words: depth quantised to 8 bits over the tile's own range
-COVER_EPS = 1e-6       # tile units (>> CPU_EPS): a box within this of a sub-cell covers it
+COVER_EPS = 1e-6       # tile units (>> LIST_EPS): a box within this of a sub-cell covers it
 # entry word (uint32): near | running-max far << ENTRY_FAR_SHIFT | cover << COVER_SHIFT
 ENTRY_FAR_SHIFT = 8
 COVER_SHIFT = 16
@@ -295,7 +294,7 @@ def order_static_lists(tris: np.ndarray, frames: GridFrames, offsets: np.ndarray
     cover = np.empty(E, np.uint16)
     if E:
         _clip_depths(tris, frames.basis, frames.centre, frames.origin, frames.inv_size, frames.depth,
-                     frames.n, offsets, ids, CPU_EPS, near, far, cover)
+                     frames.n, offsets, ids, LIST_EPS, near, far, cover)
     counts = np.zeros(frames.n_tiles, np.int64)
     _count_kept(offsets, near, far, counts)
     new_offsets = np.zeros(frames.n_tiles + 1, np.int64)

@@ -327,9 +327,9 @@ def _smooth_faces(vertices, faces, vertex_normals):
     return (ln > 0) & np.all(cosines >= math.cos(math.radians(SMOOTH_CREASE_DEG)), axis=1)
 
 
-# -- cache and overrides, kept beside the scene (Scene itself knows nothing of shading) ----------
+# -- the surfaces' cache, kept beside the scene (Scene itself knows nothing of shading); the
+# overrides live on the scene's mesh records ----------------------------------------------------
 _SURFACES: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
-_OVERRIDES: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 
 
 def set_material(scene, mesh_id, material: Material | None = None, **fields) -> Material:
@@ -337,24 +337,19 @@ def set_material(scene, mesh_id, material: Material | None = None, **fields) -> 
 
     ``set_material(scene, mid, reflectivity=0.8)`` or ``set_material(scene, mid, Material(...))``.
     """
-    scene.mesh(mesh_id)  # raises ValueError on an unknown id
+    rec = scene.mesh(mesh_id)  # raises ValueError on an unknown id
     new = (material or Material()).merged(Material(**fields))
-    table = _OVERRIDES.setdefault(scene, {})
-    table[int(mesh_id)] = table.get(int(mesh_id), Material()).merged(new)
-    return table[int(mesh_id)]
+    rec.material = (rec.material or Material()).merged(new)
+    return rec.material
 
 
 def get_material(scene, mesh_id) -> Material:
-    scene.mesh(mesh_id)
-    return _OVERRIDES.get(scene, {}).get(int(mesh_id), Material())
+    return scene.mesh(mesh_id).material or Material()
 
 
 def clear_material(scene, mesh_id=None) -> None:
-    table = _OVERRIDES.get(scene, {})
-    if mesh_id is None:
-        table.clear()
-    else:
-        table.pop(int(mesh_id), None)
+    for rec in scene.meshes if mesh_id is None else [scene.mesh(mesh_id)]:
+        rec.material = None
 
 
 def mesh_surface(scene, mesh_id) -> MeshSurface:

@@ -34,6 +34,7 @@ class MeshRecord:
     name: str
     source: object = None         # the trimesh.Trimesh it came from, if any (visuals for shading)
     deforming: bool = False       # set_vertices was called on this dynamic mesh (re-tiled, not instanced)
+    material: object = None       # its vlfgl.Material override (materials.set_material); shading reads it
     world_cache: tuple = dc_field(default=None, repr=False)
     hull_cache: np.ndarray = dc_field(default=None, repr=False)
 

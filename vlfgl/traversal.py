@@ -4,7 +4,7 @@ Per ray: the nearest stored direction v (O(1) lookup), the ray in that direction
 window [t_min, t_max] clipped to the cuboid, and a 2D DDA over every tile the projected segment
 crosses, in ray order, each tile's window widened by WALK_EPS tile units (the windows chain over
 the whole segment, and every point of a window lies within WALK_EPS of its tile, far inside the
-CPU_EPS the lists were built with: rounding cannot lose a hit while the projected origin's own
+LIST_EPS the lists were built with: rounding cannot lose a hit while the projected origin's own
 rounding, about |x0| 2^-52 tile units, stays below that margin, i.e. for origins within some
 4e8 tile units of the grid). A static tile whose occupancy bins miss the ray's depth window
 there is passed over on that word alone; in the others the static entries are searched through
@@ -30,25 +30,15 @@ from .lists import (COVER_SHIFT, ENTRY_FAR_SHIFT, ENTRY_Q_MAX, Q_MAX, TILE_FAR_S
                     TILE_START_MASK, occupancy_bins, sub_cover)
 from .origin_map import ray_cell
 
-WALK_EPS = 1e-9   # tile units; << CPU_EPS, the widening every stored list already has
+WALK_EPS = 1e-9   # tile units; << frames.LIST_EPS, the widening every stored list already has
 BOX_PAD = 1e-9    # x (diagonal + largest |coordinate|): how far every corner lies inside its box
 T_SLACK = 1e-12   # relative: the box slabs' t rounds by a few ulps; accept within this margin
 # a tile with more entries than this filters them by sub-cell cover (lists.py); in sparser tiles
-# working out the ray's own cover costs more than the few tests it would save (room: measured)
+# working out the ray's own cover costs more than the few tests it would save
 COVER_MIN_ENTRIES = 8
-# A batch in which more than INCOHERENT_FRACTION of consecutive rays change stored direction
-# (AO rays: 0.99; camera and shadow rays: ~0.01) is traced sorted by direction, then by the cell
-# of ORDER_CELL x ORDER_CELL tiles its origin lies in: each direction's lists are a region of their
-# own, and rays that hop between directions, or across a direction's grid, miss the caches on
-# every ray. One thread, the 261k bunny's AO rays at n = 128 (8 a hit, as the bench makes them):
-# 789 ns a ray as they come, 624 sorted by direction (field.occluded); in the kernel alone, sorted
-# by direction 600, by direction and 2 x 2-tile cell 465 (cells of 1, 4, 8 tiles: 475, 488, 515).
-# Its shadow rays, coherent already, 387 -> 364 in the kernel alone: not worth the gather.
-INCOHERENT_FRACTION = 0.25
 # rays a parallel iteration of trace takes in turn, sharing the scratch of the movers' part
 # (allocated once a block, not once a ray)
 RAY_BLOCK = 256
-ORDER_CELL = 2
 
 
 def world_box(tris: np.ndarray) -> np.ndarray:
@@ -148,8 +138,8 @@ def _walk(o, d, shear, l, basis, frame, ordered,
     the ray in the mover's frame.
 
     Both grids' arrays come in and each branch reads its own: handing one grid's arrays to a
-    shared set of variables per ray costs a reference-count update of each (measured: ~80 ns a
-    ray on the room, a sixth of a shadow ray), and every inlined copy of this function costs
+    shared set of variables per ray costs a reference-count update of each, a sizeable part of
+    a shadow ray, and every inlined copy of this function costs
     numba a full pass of type inference over its caller (trace holds two: the scene's grids and
     the movers' visit).
 
@@ -181,7 +171,7 @@ def _walk(o, d, shear, l, basis, frame, ordered,
     # a 2D DDA over the tiles in the order the ray crosses them. Each tile's window runs from
     # where the ray enters it to where it leaves, widened by eps tile units (pad_t in t): the
     # windows chain over [ta, tb], and the points of each lie within eps of its tile, far inside
-    # the CPU_EPS every list was built with, so a hit is found in whichever tile holds it even
+    # the LIST_EPS every list was built with, so a hit is found in whichever tile holds it even
     # where rounding steps a corner the other way
     pad_t = eps / max(abs(dx), abs(dy)) if (dx != 0.0 or dy != 0.0) else 0.0
     i = min(max(int(np.floor(x0 + ta * dx)), 0), n - 1)
@@ -302,69 +292,6 @@ def _walk(o, d, shear, l, basis, frame, ordered,
                     if any_hit:
                         return best_t, best_i, best_u, best_v, found
     return best_t, best_i, best_u, best_v, found
-
-
-@nb.njit(cache=True)
-def incoherent(ray_dir):
-    """Do more than INCOHERENT_FRACTION of consecutive rays change stored direction?"""
-    changes = 0
-    for r in range(1, ray_dir.shape[0]):
-        changes += ray_dir[r] != ray_dir[r - 1]
-    return changes > INCOHERENT_FRACTION * ray_dir.shape[0]
-
-
-@nb.njit(cache=True, inline="always")
-def _cell_of(x, m):
-    """Cell 0..m-1 of grid coordinate x (cell 1 starts at 0), clamped as a float first: a huge
-    coordinate, or a NaN one (inf - inf from an origin near 1e308), must not reach int()."""
-    f = x / ORDER_CELL + 1.0
-    if not f > 0.0:
-        return 0
-    if not f < m - 1.0:
-        return m - 1
-    return int(f)
-
-
-@nb.njit(parallel=True, cache=True)
-def origin_cells(origins, ray_dir, basis, centre, grid_origin, inv_size, n, out_key):
-    """Sort key of every ray: its stored direction, then the cell of ORDER_CELL x ORDER_CELL
-    tiles of that direction's grid its origin projects into (row by row; origins off the grid
-    fall into a border cell). Returns the number of keys."""
-    m = n // ORDER_CELL + 3           # cells a side: the grid's, rounded up, and one border each side
-    for r in nb.prange(origins.shape[0]):
-        l = ray_dir[r]
-        x, y, _ = project_point_in(basis, centre[0], centre[1], centre[2], grid_origin[l, 0], grid_origin[l, 1],
-                                   inv_size[l, 0], inv_size[l, 1], l, origins[r])
-        out_key[r] = (l * m + _cell_of(y, m)) * m + _cell_of(x, m)
-    return basis.shape[0] * m * m
-
-
-@nb.njit(cache=True)
-def counting_order(keys, n_keys, order):
-    """order = the rays sorted by key (stable), by counting."""
-    start = np.zeros(n_keys + 1, np.int64)
-    for r in range(keys.shape[0]):
-        start[keys[r] + 1] += 1
-    for k in range(n_keys):
-        start[k + 1] += start[k]
-    for r in range(keys.shape[0]):
-        order[start[keys[r]]] = r
-        start[keys[r]] += 1
-
-
-@nb.njit(parallel=True, cache=True)
-def gather_rays(order, o, d, lo, hi, ray_dir, o_out, d_out, lo_out, hi_out, ray_dir_out):
-    """Row k of each output = row order[k] of its input: the rays laid out in the order they
-    are traced (reading them through ``order`` inside the trace, one cache miss per array per
-    ray, cost as much as the order saved)."""
-    for k in nb.prange(order.shape[0]):
-        r = order[k]
-        for c in range(3):
-            o_out[k, c] = o[r, c]
-            d_out[k, c] = d[r, c]
-        lo_out[k] = lo[r]
-        hi_out[k] = hi[r]
-        ray_dir_out[k] = ray_dir[r]
 
 
 @nb.njit(cache=True, inline="always")

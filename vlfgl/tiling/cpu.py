@@ -11,10 +11,10 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from ..frames import GridFrames, project_point
+from ..frames import LIST_EPS, GridFrames, project_point
 from .boxes import BOX_EDGES
 
-CPU_EPS = 1e-7   # tile units; float64 projection error is ~1e-13 tile units
+CPU_EPS = LIST_EPS   # the scan-line fill widens each triangle by exactly the lists' margin
 
 
 # the edges of a triangle by its corners
@@ -178,10 +178,7 @@ def tile_boxes_cpu(corners: np.ndarray, frames: GridFrames, eps: float = CPU_EPS
 
 
 class CpuTiler:
-    """Backend "cpu": the scan-line tiler behind the same interface as the GL one."""
-
-    renderer = None
-    context_path = None
+    """Backend "cpu": the scan-line tiler behind the Tiler protocol (tiling/__init__.py)."""
 
     def tile(self, tris, frames, what="static", progress=False, ascending=True):
         return tile_cpu(tris, frames)       # ascending by construction, whatever is asked
@@ -198,6 +195,12 @@ class CpuTiler:
         """CSR lists of posed boxes (corners (K, 8, 3)): each box once, ascending, in every
         tile its outline overlaps (the scan-line fill of the projected box)."""
         return tile_boxes_cpu(corners, frames)
+
+    def release_dynamic(self) -> None:
+        pass        # nothing is kept between updates
+
+    def close(self) -> None:
+        pass
 
     def stats(self) -> dict:
         return {}

@@ -32,7 +32,7 @@ import numba as nb
 import numpy as np
 
 from ..frames import GridFrames, project_point
-from ..glcontext import get_context
+from .context import get_context
 from .boxes import BOX_FACES, boxes_per_tile
 from .cpu import dynamic_records
 
@@ -41,8 +41,8 @@ F32_ERROR = 2.0 ** -24
 SLACK_MIN = 1e-3           # tile units: float32 rounding of the projection stays far below this
 DIRECTIONS_PER_DRAW = 128  # draws are split so that long builds can show progress
 FRAME_BYTES = 64           # one DirectionFrame (4 vec4), the same in std430 and std140
-# footprints of up to this many tiles a side are resolved without rasterising: 8 made llvmpipe's
-# static pass 4-22% faster than 4 on the bench scenes (beyond 8, no further gain was measured)
+# footprints of up to this many tiles a side are resolved without rasterising (a rasterised draw
+# costs llvmpipe more than the exact test of a small footprint's tiles; bench/README.md)
 VERTEX_TILES = 8
 MASK_SIDE = 8              # tile_common.glsl: a compute invocation keeps a box's tiles in 64 bits
 COMPUTE_GROUP = 64         # tile_in_compute.comp's local size
@@ -271,7 +271,7 @@ class GLTiler:
         self.last = {}
         self._dyn = None
 
-    # -- public interface (same as CpuTiler) ---------------------------------------------------
+    # -- the Tiler protocol (tiling/__init__.py) --------------------------------------------------
     @_with_context_current
     def tile(self, tris, frames: GridFrames, what="static", progress=False, ascending=True):
         """CSR lists (offsets, ids) of the triangles over every direction's tiles. ascending=False
@@ -350,7 +350,8 @@ class GLTiler:
             pass
 
     def stats(self) -> dict:
-        return {"gl_reruns": self.reruns, "gl_last_pass": dict(self.last)}
+        return {"gl_renderer": self.renderer, "context": self.context_path, "gl_reruns": self.reruns,
+                "gl_last_pass": dict(self.last)}
 
     # -- internals -----------------------------------------------------------------------------
     def _upload(self, corners32: np.ndarray, pose_of: np.ndarray) -> dict:

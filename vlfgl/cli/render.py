@@ -17,12 +17,12 @@ BUILTIN_NAMES = ("builtin", "demo")
 def load_scene(path, dynamic: bool = False):
     """A vlfgl Scene from a file trimesh loads, or the built-in demo scene for 'builtin'."""
     if str(path) in BUILTIN_NAMES:
-        from .builtin import demo_scene
+        from ..builtin import demo_scene
 
         return demo_scene()[0]
     import trimesh
 
-    from .scene import Scene
+    from ..scene import Scene
 
     p = Path(path)
     if not p.is_file():
@@ -41,7 +41,7 @@ def scene_lights(path):
     """The lights a scene comes with: the built-in room's ceiling light, else None (the
     renderer's default headlight)."""
     if str(path) in BUILTIN_NAMES:
-        from .builtin import demo_lights
+        from ..builtin import demo_lights
 
         return demo_lights()
     return None
@@ -90,7 +90,7 @@ def camera_from_args(args, scene):
     built-in scene, its own camera)."""
     import numpy as np
 
-    from .camera import Camera, frame_bounds
+    from ..camera import Camera, frame_bounds
 
     yfov = math.radians(args.yfov)
     if not 0 < yfov < math.pi:
@@ -98,7 +98,7 @@ def camera_from_args(args, scene):
     bounds = scene.bounds()
     if args.eye is None and args.target is None:
         if str(getattr(args, "scene", "")) in BUILTIN_NAMES:
-            from .builtin import demo_camera
+            from ..builtin import demo_camera
 
             return demo_camera(args.width, args.height, yfov=yfov)
         return frame_bounds(bounds, yfov, args.width, args.height, up=args.up)
@@ -128,8 +128,8 @@ def add_arguments(parser) -> None:
 def main(args) -> int:
     import imageio.v3 as iio
 
-    from .field import VisibilityField
-    from .rendering import depth_image, render
+    from ..field import VisibilityField
+    from ..rendering import depth_image, render
 
     t0 = time.perf_counter()
     scene = load_scene(args.scene)

@@ -1,8 +1,8 @@
 """The `vlfgl` command: info, demo, render, compare.
 
-Each subcommand's options and handler live beside the code they drive (``add_arguments`` and
-``main`` in vlfgl.demo, vlfgl.render_cli and vlfgl.compare); this file only wires them up, so
-that `vlfgl info` never imports pyrender or builds anything.
+Each subcommand is a module of this package with ``add_arguments(parser)`` and ``main(args)``;
+this file only wires them up, importing the chosen one alone, so that `vlfgl info` never
+imports pyrender or builds anything. The library's own modules never import this package.
 """
 from __future__ import annotations
 
@@ -11,10 +11,10 @@ import importlib
 import sys
 
 _SUBCOMMANDS = {
-    "info": ("vlfgl.glcontext", "GL vendor, renderer, version, context path and capabilities used"),
-    "demo": ("vlfgl.demo", "the built-in static + dynamic scene: a still PNG, an animation, timings"),
-    "render": ("vlfgl.render_cli", "ray-trace a mesh or scene file to a PNG"),
-    "compare": ("vlfgl.compare", "vlfgl against pyrender: side-by-side image + metrics JSON"),
+    "info": ("vlfgl.cli.info", "GL vendor, renderer, version, context path and capabilities used"),
+    "demo": ("vlfgl.cli.demo", "the built-in static + dynamic scene: a still PNG, an animation, timings"),
+    "render": ("vlfgl.cli.render", "ray-trace a mesh or scene file to a PNG"),
+    "compare": ("vlfgl.cli.compare", "vlfgl against pyrender: side-by-side image + metrics JSON"),
 }
 
 
@@ -30,7 +30,7 @@ def main(argv=None) -> int:
             importlib.import_module(module_name).add_arguments(p)
     args = parser.parse_args(argv)
     module = importlib.import_module(_SUBCOMMANDS[args.command][0])
-    from .glcontext import GLUnavailable
+    from ..tiling.context import GLUnavailable
 
     try:
         return int(module.main(args) or 0)

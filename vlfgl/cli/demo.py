@@ -16,7 +16,7 @@ import numpy as np
 
 
 def add_arguments(parser) -> None:
-    from .render_cli import add_field_arguments
+    from .render import add_field_arguments
 
     parser.add_argument("--out", default="vlfgl-demo", help="output folder (default: vlfgl-demo)")
     parser.add_argument("--width", type=int, default=320, help="image width (default 320)")
@@ -49,9 +49,9 @@ def run_demo(out="vlfgl-demo", width=320, height=240, frames=24, fps=12.0, level
     import imageio.v3 as iio
     from tqdm import tqdm
 
-    from .builtin import demo_camera, demo_lights, demo_scene
-    from .field import VisibilityField
-    from .rendering import depth_image, normal_image, render
+    from ..builtin import demo_camera, demo_lights, demo_scene
+    from ..field import VisibilityField
+    from ..rendering import depth_image, normal_image, render
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
