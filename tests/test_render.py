@@ -10,8 +10,9 @@ from PIL import Image
 
 from vlfgl import Scene, VisibilityField
 from vlfgl.camera import Camera
-from vlfgl.materials import (Material, encode_srgb8, mesh_surface, mip_pyramid, sample_texture,
-                             set_material)
+from vlfgl.colour import encode_srgb8
+from vlfgl.materials import Material, mesh_surface, set_material
+from vlfgl.textures import mip_pyramid, sample_texture
 from vlfgl.rendering import AmbientLight, DirectionalLight, PointLight, render
 
 from support.scenes import shared_scene

@@ -20,7 +20,8 @@ from dataclasses import dataclass, field as dc_field
 import numpy as np
 
 from .camera import Camera
-from .materials import encode_srgb8, srgb_to_linear, surface_at
+from .colour import encode_srgb8, srgb_to_linear
+from .materials import surface_at
 
 
 # -- lights ---------------------------------------------------------------------------------------
