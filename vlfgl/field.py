@@ -40,7 +40,8 @@ from .origin_map import OriginMap, shared_origin
 from .ray_order import counting_order, gather_rays, incoherent, origin_cells
 from .scene import MOVERS, Scene
 from .tiling import BACKENDS, make_tiler
-from .traversal import hit_ids, keep_mover_hits, trace, trace_movers_from, world_box
+from .traversal import (Answers, DynamicGrid, StaticGrid, hit_ids, keep_mover_hits, trace, trace_movers_from,
+                        world_box)
 
 log = logging.getLogger("vlfgl")
 
@@ -303,10 +304,9 @@ class VisibilityField:
             self._mover_scratch[any_hit] = scratch
         res = _rows(scratch[0], 0, n, any_hit)
         cut = scratch[1][:n]
-        store = self._prototypes
         trace_movers_from(omap.origin, d, lo, hi, any_hit, self._basis, self.directions.lookup, omap.cells,
-                          self._instance_grid.trace_arrays(store, walk=False), store.tiles, store.ids, store.words,
-                          store.tris, *res)
+                          self._instance_grid.trace_arrays(self._prototypes, walk=False), self._static_grid(),
+                          Answers(*res))
         return res, cut
 
     def _origin_map_for(self, o):
@@ -355,13 +355,17 @@ class VisibilityField:
                 for dst, src in zip(out[:5], res[:5]):
                     dst[rows] = src
 
+    def _static_grid(self) -> StaticGrid:
+        sf, store = self._static_frames, self._prototypes
+        return StaticGrid(self._s_box, sf.origin, sf.inv_size, sf.depth, store.tiles, store.ids, store.words, store.tris)
+
     def _trace(self, o, d, lo, hi, any_hit, ray_dir, res, with_movers=True):
-        sf, df, store = self._static_frames, self._dynamic_frames, self._prototypes
+        df = self._dynamic_frames
+        dynamic = DynamicGrid(self._d_box, df.n, df.origin, df.inv_size, df.depth, self._dyn_offsets, self._dyn_counts,
+                              self._dyn_ids, self._dyn_stamps, self.generation, self._d_tris)
         trace(o, d, lo, hi, any_hit, ray_dir, self._basis, self._centre, self.resolution, self.directions.lookup,
-              self._s_box, sf.origin, sf.inv_size, sf.depth, store.tiles, store.ids, store.words, store.tris,
-              self._d_box, df.n, df.origin, df.inv_size, df.depth, self._dyn_offsets, self._dyn_counts, self._dyn_ids,
-              self._dyn_stamps, self.generation, self._d_tris,
-              self._instance_grid.trace_arrays(store, with_movers), *res)
+              self._static_grid(), dynamic, self._instance_grid.trace_arrays(self._prototypes, with_movers),
+              Answers(*res))
 
     def cast_rays(self, origins, directions, t_min=0.0, t_max=np.inf) -> RayHits:
         t, tri, inst, uv, normal, _ = self._run(origins, directions, t_min, t_max, False)

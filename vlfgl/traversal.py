@@ -20,6 +20,8 @@ This module knows nothing of OpenGL.
 """
 from __future__ import annotations
 
+from collections import namedtuple
+
 import numba as nb
 import numpy as np
 
@@ -39,6 +41,18 @@ COVER_MIN_ENTRIES = 8
 # rays a parallel iteration of trace takes in turn, sharing the scratch of the movers' part
 # (allocated once a block, not once a ray)
 RAY_BLOCK = 256
+
+# The bundles trace and trace_movers_from take (numba reads them as typed tuples, unpacked before
+# the parallel loop: an array read out of a tuple inside it would update its reference count,
+# shared by the threads, once a ray).
+# The static grid's frames and box, and the ordered lists' store: the static field's, then every
+# mover's own field (instances.Prototypes).
+StaticGrid = namedtuple("StaticGrid", "box origin inv_size depth tiles ids words tris")
+# The grid of the triangles re-tiled at every update: stamped linear lists (generation: GV).
+DynamicGrid = namedtuple("DynamicGrid", "box n origin inv_size depth offsets counts ids stamps generation tris")
+# What a trace writes: the hit arrays (t, tri, inst, uv, normal) or the occlusion flags; the
+# others may be empty.
+Answers = namedtuple("Answers", "t tri inst uv normal occluded")
 
 
 def world_box(tris: np.ndarray) -> np.ndarray:
@@ -434,12 +448,7 @@ def _visit_instances(o, d, k0, k1, basis, grid, cell_offsets, cell_items, vector
 
 
 @nb.njit(parallel=True, cache=True)
-def trace(origins, dirs, t_min, t_max, any_hit, ray_dir,
-          basis, centre, n, lookup,
-          s_box, s_origin, s_inv, s_depth, s_tiles, s_ids, s_words, s_tris,
-          d_box, d_n, d_origin, d_inv, d_depth, d_offsets, d_counts, d_ids, d_stamps, generation, d_tris,
-          instances,
-          out_t, out_tri, out_inst, out_uv, out_normal, out_occluded):
+def trace(origins, dirs, t_min, t_max, any_hit, ray_dir, basis, centre, n, lookup, static, dynamic, instances, out):
     """Closest hit (any_hit=False) or occlusion (any_hit=True) for every ray; ray_dir[r] is ray
     r's stored direction (nearest_many).
 
@@ -448,7 +457,11 @@ def trace(origins, dirs, t_min, t_max, any_hit, ray_dir,
     (_visit_instances; their own fields are stored after the static one in s_tiles, s_ids,
     s_words, s_tris). out_inst[r] is the instance hit (-1: a triangle of the
     static or dynamic grid); out_tri[r] indexes the stored triangles (static and the movers'
-    own, then the dynamic ones)."""
+    own, then the dynamic ones). ``static``: a StaticGrid, ``dynamic``: a DynamicGrid,
+    ``instances``: instances.InstanceGrid.trace_arrays, ``out``: Answers."""
+    s_box, s_origin, s_inv, s_depth, s_tiles, s_ids, s_words, s_tris = static
+    d_box, d_n, d_origin, d_inv, d_depth, d_offsets, d_counts, d_ids, d_stamps, generation, d_tris = dynamic
+    out_t, out_tri, out_inst, out_uv, out_normal, out_occluded = out
     (i_box, i_n, i_origin, i_inv, i_depth, i_offsets, i_counts, i_ids, i_stamps, inst_depth,
      inst_inv, inst_sign, inst_proto, p_frame, p_n, p_tile_base, p_centre, p_box) = instances
     grid, cell_offsets, cell_items, vectors = lookup
@@ -580,8 +593,7 @@ def hit_ids(tri, inst, store_mesh, store_prim, d_mesh, d_prim, inst_mesh, out_me
 
 
 @nb.njit(parallel=True, cache=True)
-def trace_movers_from(origin, dirs, t_min, t_max, any_hit, basis, lookup, cells, instances,
-                      s_tiles, s_ids, s_words, s_tris, out_t, out_tri, out_inst, out_uv, out_normal, out_occluded):
+def trace_movers_from(origin, dirs, t_min, t_max, any_hit, basis, lookup, cells, instances, static, out):
     """The movers' part of trace for rays that all leave ``origin``, their movers read from the
     origin map's ``cells`` (origin_map.py: resolution, cell starts, counts, mover ids) instead of
     the instance grid's walk: the nearest hit on a mover (or occlusion by one) of every ray,
@@ -594,6 +606,8 @@ def trace_movers_from(origin, dirs, t_min, t_max, any_hit, basis, lookup, cells,
     type inference over trace, the largest compile of the suite (bench/README.md has the
     times), and a call that is not inlined updates the shared reference counts of its arrays
     once a ray."""
+    _, _, _, _, s_tiles, s_ids, s_words, s_tris = static
+    out_t, out_tri, out_inst, out_uv, out_normal, out_occluded = out
     (_, _, _, _, _, _, _, _, _, _, inst_inv, inst_sign, inst_proto, p_frame, p_n, p_tile_base, p_centre,
      p_box) = instances
     grid, cell_offsets, cell_items, vectors = lookup
