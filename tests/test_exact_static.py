@@ -82,6 +82,17 @@ def get_field(name, backend, level=LEVEL, n=RES):
     return _field_cache[key]
 
 
+def assert_standard_cases_exact(field, scene, seed, label, n=1500):
+    """Every standard ray case except the grazing one, exact against brute force; returns the
+    snapshot and the random generator (for the caller's further rays)."""
+    snap = Snapshot(scene)
+    rng = np.random.default_rng(seed)
+    for case, (o, d) in standard_ray_cases(snap.tris, field.directions, rng, n).items():
+        if case != "grazing":
+            assert_exact(field, snap, o, d, label=f"{label}/{case}")
+    return snap, rng
+
+
 def field_and_snapshot(name, backend):
     """The cached field of scene ``name`` and the brute-force snapshot of that scene."""
     return get_field(name, backend), Snapshot(get_scene(name))
@@ -252,11 +263,7 @@ def test_scene_from_a_trimesh_scene_with_node_transforms(backend):
         want.append(v[np.asarray(g.faces)])
     assert np.allclose(scene.all_triangles()[0], np.concatenate(want), rtol=0, atol=1e-12)
     field = vlfgl.VisibilityField(scene, level=LEVEL, resolution=RES, backend=backend)
-    snap = Snapshot(scene)
-    rng = np.random.default_rng(14)
-    for case, (o, d) in standard_ray_cases(snap.tris, field.directions, rng, 1500).items():
-        if case != "grazing":
-            assert_exact(field, snap, o, d, label=f"milk truck/{case}")
+    snap, rng = assert_standard_cases_exact(field, scene, 14, "milk truck")
     ids = field.cast_rays(*random_rays(snap.tris, 3000, rng)).mesh_id
     assert len(set(ids[ids >= 0].tolist())) > 1, "hits should name several of the scene's meshes"
     single = vlfgl.Scene.from_trimesh(tc.icosphere(), dynamic=True)
@@ -314,11 +321,7 @@ def test_high_resolution(backend, level, n):
     scene.add(tc.icosphere(subdivisions=2))
     scene.add(tc.box(extents=(0.3, 0.3, 3.0)))
     field = vlfgl.VisibilityField(scene, level=level, resolution=n, backend=backend)
-    snap = Snapshot(scene)
-    rng = np.random.default_rng(17)
-    for case, (o, d) in standard_ray_cases(snap.tris, field.directions, rng, 1500).items():
-        if case != "grazing":
-            assert_exact(field, snap, o, d, label=f"n={n}/{case}")
+    assert_standard_cases_exact(field, scene, 17, f"n={n}")
 
 
 def test_occluded_argument_order(backend):
