@@ -9,6 +9,7 @@ animation.gif and timings.json into --out (default vlfgl-demo).
 from __future__ import annotations
 
 import json
+import sys
 import time
 from pathlib import Path
 
@@ -53,9 +54,16 @@ def run_demo(out="vlfgl-demo", width=320, height=240, frames=24, fps=12.0, level
     from ..field import VisibilityField
     from ..rendering import depth_image, normal_image, render
 
+    def say(msg):
+        # long stages announce themselves (on stderr, beside tqdm's bar): the first run of vlfgl
+        # on a machine spends minutes compiling its numba kernels with nothing else to show
+        if progress:
+            print(f"vlfgl demo: {msg}", file=sys.stderr, flush=True)
+
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
+    say(f"building the visibility field of the demo room ({backend} tiler)")
     scene, dyn, animate = demo_scene(detail)
     t_scene = time.perf_counter() - t0
     t0 = time.perf_counter()
@@ -64,10 +72,13 @@ def run_demo(out="vlfgl-demo", width=320, height=240, frames=24, fps=12.0, level
     cam = demo_camera(width, height)
     lights = demo_lights()
 
+    say(f"field built in {t_build:.1f} s; rendering the still {width}x{height} (the first run of vlfgl "
+        "also compiles its ray kernels: several minutes on 2 cores, cached beside the package afterwards)")
     still = render(field, cam, lights=lights, shadows=shadows, reflections=reflections, ao_samples=ao)
     iio.imwrite(out / "still.png", still.color)
     iio.imwrite(out / "depth_normal.png", np.concatenate([depth_image(still), normal_image(still)], axis=1))
 
+    say(f"still in {still.timings['total']:.1f} s -> {out / 'still.png'}; animating {frames} frames")
     per_frame = []
     images = []
     for f in tqdm(range(frames), desc="vlfgl demo", unit="frame", disable=not progress):
