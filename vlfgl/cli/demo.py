@@ -63,7 +63,7 @@ def run_demo(out="vlfgl-demo", width=320, height=240, frames=24, fps=12.0, level
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    say(f"building the visibility field of the demo room ({backend} tiler)")
+    say(f"building the demo room and its visibility field ({backend} tiler)")
     scene, dyn, animate = demo_scene(detail)
     t_scene = time.perf_counter() - t0
     t0 = time.perf_counter()
