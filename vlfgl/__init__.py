@@ -3,7 +3,7 @@
 The pipeline, one module a stage:
     scene -> directions -> tiling (gl | cpu, tiling/context: the GL context) -> lists
           -> field (static + dynamic: instances, origin_map) -> traversal
-          -> rendering (camera, materials) / reference and compare (pyrender)
+          -> rendering (camera, lights, materials) / compare (interop/pyrender: the reference)
     cli/: the `vlfgl` command (info, demo, render, compare), on top of all of it.
 """
 from .directions import DirectionSet
@@ -13,8 +13,8 @@ from .hits import RayHits
 # name -> module, imported on first use
 _LAZY = {
     "Camera": ".camera", "frame_bounds": ".camera",
-    "render": ".rendering", "RenderResult": ".rendering", "PointLight": ".rendering",
-    "DirectionalLight": ".rendering", "AmbientLight": ".rendering",
+    "render": ".rendering", "RenderResult": ".rendering", "PointLight": ".lights",
+    "DirectionalLight": ".lights", "AmbientLight": ".lights",
     "Material": ".materials", "set_material": ".materials",
     "GLUnavailable": ".tiling.context",
 }

@@ -13,8 +13,8 @@ import numpy as np
 import trimesh
 
 from .camera import Camera
+from .lights import AmbientLight, PointLight
 from .materials import set_material
-from .rendering import AmbientLight, PointLight
 from .scene import Scene
 
 ROOM_MIN = np.array([-5.0, 0.0, -4.0])

@@ -215,40 +215,15 @@ class Camera:
         width, height: pyrender cameras carry no image size; when only one is given (or neither)
         the other follows from the camera's aspectRatio, and 640x480 is the default.
         """
-        import pyrender  # lazily: only this method needs it
+        from .interop.pyrender import camera_from_pyrender
 
-        cam = node_or_camera
-        if isinstance(node_or_camera, pyrender.Node):
-            cam = node_or_camera.camera
-            if cam is None:
-                raise ValueError("node_or_camera: the node holds no camera")
-            if pose is None:
-                pose = node_or_camera.matrix
-        if not isinstance(cam, pyrender.PerspectiveCamera):
-            raise ValueError("node_or_camera: expected a pyrender.PerspectiveCamera or a Node with one, "
-                             f"got {type(cam).__name__}")
-        if pose is None:
-            raise ValueError("pose: required when a bare camera (not a Node) is given")
-        ar = cam.aspectRatio
-        if width is None and height is None:
-            height = 480
-        if width is None:
-            width = int(round(height * ar)) if ar else int(round(height * 4 / 3))
-        elif height is None:
-            height = int(round(width / ar)) if ar else int(round(width * 3 / 4))
-        width = as_int_in_range("width", width, 1, 1 << 16)
-        height = as_int_in_range("height", height, 1, 1 << 16)
-        if ar and abs(ar - width / height) > 0.01 * ar:
-            raise ValueError(f"width: {width}x{height} disagrees with the camera's aspectRatio {ar} "
-                             "(vlfgl cameras have square pixels)")
-        return cls(cam.yfov, width, height, pose, znear=cam.znear, zfar=cam.zfar)
+        return camera_from_pyrender(node_or_camera, pose, width, height)
 
     def to_pyrender(self):
         """The equivalent pyrender.PerspectiveCamera (its pose is ``self.pose``)."""
-        import pyrender
+        from .interop.pyrender import camera_to_pyrender
 
-        return pyrender.PerspectiveCamera(yfov=self.yfov, znear=self.znear, zfar=self.zfar,
-                                          aspectRatio=self.aspect)
+        return camera_to_pyrender(self)
 
 
 def _as_bounds(bounds) -> np.ndarray:

@@ -124,7 +124,7 @@ def compare(scene, cam, field=None, *, lights=None, out=None, level=3, resolutio
     out: a folder for side_by_side.png and metrics.json (nothing is written when None).
     """
     from .camera import Camera
-    from .reference import render_reference
+    from .interop.pyrender import render_reference
     from .rendering import default_lights, render
 
     if not isinstance(cam, Camera):

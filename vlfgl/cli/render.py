@@ -2,7 +2,7 @@
 
 The file is loaded with ``trimesh.load(path, force="scene")`` (node transforms become mesh
 poses), the camera frames the whole scene unless --eye/--target are given, and the default
-light is vlfgl.rendering.default_lights' headlight.  The camera, field and loading helpers here
+light is vlfgl.lights.default_lights' headlight.  The camera, field and loading helpers here
 are shared with `vlfgl compare`.
 """
 from __future__ import annotations

@@ -24,7 +24,8 @@ import os
 
 import numpy as np
 
-from .camera import Camera
+from .._validate import as_int_in_range
+from ..camera import Camera
 
 
 def _pyrender():
@@ -32,6 +33,42 @@ def _pyrender():
     import pyrender
 
     return pyrender
+
+
+def camera_from_pyrender(node_or_camera, pose=None, width=None, height=None) -> Camera:
+    """Camera.from_pyrender: a vlfgl Camera equal to a pyrender PerspectiveCamera (or a Node holding one)."""
+    pyrender = _pyrender()
+    cam = node_or_camera
+    if isinstance(node_or_camera, pyrender.Node):
+        cam = node_or_camera.camera
+        if cam is None:
+            raise ValueError("node_or_camera: the node holds no camera")
+        if pose is None:
+            pose = node_or_camera.matrix
+    if not isinstance(cam, pyrender.PerspectiveCamera):
+        raise ValueError("node_or_camera: expected a pyrender.PerspectiveCamera or a Node with one, "
+                         f"got {type(cam).__name__}")
+    if pose is None:
+        raise ValueError("pose: required when a bare camera (not a Node) is given")
+    ar = cam.aspectRatio
+    if width is None and height is None:
+        height = 480
+    if width is None:
+        width = int(round(height * ar)) if ar else int(round(height * 4 / 3))
+    elif height is None:
+        height = int(round(width / ar)) if ar else int(round(width * 3 / 4))
+    width = as_int_in_range("width", width, 1, 1 << 16)
+    height = as_int_in_range("height", height, 1, 1 << 16)
+    if ar and abs(ar - width / height) > 0.01 * ar:
+        raise ValueError(f"width: {width}x{height} disagrees with the camera's aspectRatio {ar} "
+                         "(vlfgl cameras have square pixels)")
+    return Camera(cam.yfov, width, height, pose, znear=cam.znear, zfar=cam.zfar)
+
+
+def camera_to_pyrender(cam: Camera):
+    """Camera.to_pyrender: the equivalent pyrender.PerspectiveCamera (its pose is ``cam.pose``)."""
+    pyrender = _pyrender()
+    return pyrender.PerspectiveCamera(yfov=cam.yfov, znear=cam.znear, zfar=cam.zfar, aspectRatio=cam.aspect)
 
 
 @contextlib.contextmanager
@@ -96,7 +133,7 @@ def _roughness(shininess: float) -> float:
 def _pyrender_mesh(pyrender, scene, mid, overrides):
     import trimesh
 
-    from .materials import resolve
+    from ..materials import resolve
 
     rec = scene.mesh(mid)
     surf, mat = resolve(scene, mid, overrides)
@@ -136,11 +173,11 @@ def _pyrender_mesh(pyrender, scene, mid, overrides):
 
 def build_pyrender_scene(scene, cam: Camera, lights=None, background=(0.0, 0.0, 0.0), materials=None):
     """A pyrender.Scene holding ``scene``'s meshes at their current poses, ``cam`` and ``lights``
-    (vlfgl light objects; None: vlfgl.rendering.default_lights)."""
+    (vlfgl light objects; None: vlfgl.lights.default_lights)."""
     pyrender = _pyrender()
-    from .rendering import AmbientLight, DirectionalLight, PointLight, _check_lights, default_lights
+    from ..lights import AmbientLight, DirectionalLight, PointLight, check_lights, default_lights
 
-    lights = default_lights(scene, cam) if lights is None else _check_lights(lights)
+    lights = default_lights(scene, cam) if lights is None else check_lights(lights)
     ambient = np.zeros(3)
     for light in lights:
         if isinstance(light, AmbientLight):
