@@ -66,6 +66,16 @@ class _Holding:
                  if len(g.inst_tris) else np.zeros((0, 3, 3)))
         # the same triangles in the world (instances posed): the geometric checks' yardstick
         self.world = np.ascontiguousarray(np.concatenate([g.tris, posed]))
+        # their unit geometric normals; an instance's from its edges posed by the linear part
+        # alone (a posed corner rounds with the translation, which a far pose makes large
+        # against the edges, and the edges' differences would keep that rounding)
+        edges = np.stack([g.tris[:, 1] - g.tris[:, 0], g.tris[:, 2] - g.tris[:, 0]], axis=1)
+        if len(g.inst_tris):
+            local = np.stack([g.inst_tris[:, 1] - g.inst_tris[:, 0], g.inst_tris[:, 2] - g.inst_tris[:, 0]], axis=1)
+            edges = np.concatenate([edges, np.einsum("kij,kcj->kci", poses[inst_of, :3, :3], local)])
+        nrm = np.cross(edges[:, 0], edges[:, 1]) if len(edges) else np.zeros((0, 3))
+        self.world_cross = np.linalg.norm(nrm, axis=1)       # twice the area; 0: no normal
+        self.world_normal = nrm / np.where(self.world_cross > 0, self.world_cross, 1.0)[:, None]
         self.mesh_of = np.concatenate([g.mesh_of, g.inst_mesh[inst_of]]).astype(np.int64)
         self.prim_of = np.concatenate([g.prim_of, g.inst_prim]).astype(np.int64)
         self.index = {(int(a), int(b)): k for k, (a, b) in enumerate(zip(self.mesh_of, self.prim_of))}
@@ -210,9 +220,7 @@ def compare(field, reference, origins, directions, t_min=0.0, t_max=np.inf, chec
             mask = np.zeros(n, bool)
             mask[hi_idx[bad_uv & ~bad_t]] = True
             report("uv is not the barycentric (u, v) of the named triangle", mask)
-            nrm = np.cross(own[:, 1] - own[:, 0], own[:, 2] - own[:, 0])
-            ln = np.linalg.norm(nrm, axis=1)
-            nrm = nrm / np.where(ln > 0, ln, 1.0)[:, None]
+            nrm, ln = held.world_normal[k], held.world_cross[k]
             bad_n = ~np.all(np.abs(nrm - hits.normal[hi_idx]) <= 1e-9, axis=1)
             mask = np.zeros(n, bool)
             mask[hi_idx[bad_n]] = True
