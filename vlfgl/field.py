@@ -36,7 +36,8 @@ from .frames import GridFrames, direction_bases
 from .hits import RayHits
 from .instances import InstanceGrid, Prototypes
 from .lists import TILE_START_MASK, morton_order, order_static_lists, stamp_lists
-from .origin_map import OriginMap, shared_origin
+from .mover_pencils import MoverPencils, PencilScratch
+from .origin_map import OriginMap, shared_origin, static_near
 from .ray_order import counting_order, gather_rays, incoherent, origin_cells
 from .scene import MOVERS, Scene
 from .tiling import BACKENDS, make_tiler
@@ -47,6 +48,8 @@ log = logging.getLogger("vlfgl")
 
 MAX_RESOLUTION = 4096
 RAY_CHUNK = 1 << 20          # rays per traversal call: bounds the temporaries of huge batches
+_NO_BOUND = np.zeros(0)      # trace_movers_from's `near` when the scene's grids get no bound
+STATIC_NEAR_KEPT = 4         # points (a camera, its point lights) whose static bound a field keeps
 # a chunk of rays from one point gets its movers from an origin map (origin_map.py) when it has
 # at least this many rays: fewer walk the instance grid rather than pay for the map's cells
 ORIGIN_MAP_MIN_RAYS = 4096
@@ -93,9 +96,14 @@ class VisibilityField:
         self._timing = {"build_seconds": 0.0, "update_seconds": 0.0, "static_tile_seconds": 0.0,
                         "dynamic_tile_seconds": 0.0, "update_pose_seconds": 0.0,
                         "update_prototype_seconds": 0.0, "update_instance_place_seconds": 0.0,
-                        "update_retile_seconds": 0.0, "origin_map_seconds": 0.0}
+                        "update_retile_seconds": 0.0, "origin_map_seconds": 0.0,
+                        "static_near_seconds": 0.0, "pencils_seconds": 0.0}
         self._origin_map = None     # (the movers' corners it was made for, OriginMap)
         self._mover_scratch = {}    # any_hit -> (answers, windows) of _trace_movers_from
+        self._pencil_scratch = PencilScratch()
+        # (origin, resolution, static version) -> its static_near bound, None until its second use
+        self._static_near = {}
+        self._static_near_last = None   # the bound the last batch from one point used
         self._check_memory()
         self._prototypes = Prototypes(self._basis, self._tiler)
         self._instance_grid = InstanceGrid()
@@ -270,13 +278,7 @@ class VisibilityField:
             if omap is not None:
                 # rays from one point: their movers first, through the origin map, then the
                 # scene's grids with each window cut at the ray's mover hit
-                movers, cut = self._trace_movers_from(omap, d, lo, hi, any_hit)
-                if any_hit:
-                    np.copyto(cut, hi)
-                    cut[movers[5]] = -np.inf        # occluded already: nothing left to search
-                else:
-                    np.minimum(hi, movers[0], out=cut)
-                hi = cut
+                movers, hi = self._trace_movers_from(omap, d, lo, hi, any_hit)
             ray_dir = np.empty(b - a, np.int64)
             nearest_many(d, *ds.lookup, ray_dir)
             with_movers = movers is None
@@ -294,9 +296,10 @@ class VisibilityField:
 
     def _trace_movers_from(self, omap, d, lo, hi, any_hit):
         """Answers (as _answers holds them) of the movers alone for rays d from omap's origin,
-        and an array for the windows the scene's grids are then searched over. Both are
-        scratch kept on the field from call to call: fresh pages cost more to fault in than this
-        pass takes (the same reason _run allocates only the answers a query returns)."""
+        and the ends of the windows the scene's grids are then searched over (-inf: nothing
+        left to search). Both are scratch kept on the field from call to call: fresh pages cost
+        more to fault in than this pass takes (the same reason _run allocates only the answers
+        a query returns)."""
         n = len(d)
         scratch = self._mover_scratch.get(any_hit)
         if scratch is None or len(scratch[1]) < n:
@@ -305,9 +308,46 @@ class VisibilityField:
         res = _rows(scratch[0], 0, n, any_hit)
         cut = scratch[1][:n]
         trace_movers_from(omap.origin, d, lo, hi, any_hit, self._basis, self.directions.lookup, omap.cells,
+                          self._static_near_for(omap), self._pencils_for(omap).arrays,
                           self._instance_grid.trace_arrays(self._prototypes, walk=False), self._static_grid(),
-                          Answers(*res))
+                          Answers(*res), cut)
         return res, cut
+
+    def _pencils_for(self, omap):
+        """The movers' pencils around omap's origin (mover_pencils.py), made at its first batch:
+        kept with the map while the poses and the origin stay (the field holds one map, and so
+        one set of pencils, at a time: they share one scratch)."""
+        if omap.pencils is None:
+            t0 = time.perf_counter()
+            grid, protos = self._instance_grid, self._prototypes
+            omap.pencils = MoverPencils(omap.origin, grid.inv, grid.proto, protos.box, protos.tri_start,
+                                        protos.tri_count, protos.tris, self._pencil_scratch)
+            self._timing["pencils_seconds"] = time.perf_counter() - t0
+        return omap.pencils
+
+    def _static_near_for(self, omap):
+        """origin_map.static_near of the static triangles around omap's origin, built the second
+        time rays leave that point (a camera that stays for a frame more; one that moves every
+        frame would pay for a bound it uses once) and kept for the last few such points (a
+        camera and its lights) while the static scene stays; an empty array (no bound) before
+        that, and while triangles are re-tiled into the dynamic grid (the bound does not cover
+        them)."""
+        self._static_near_last = None
+        if len(self._d_tris) or not len(self._s_tris):
+            return _NO_BOUND
+        key = (omap.origin.tobytes(), omap.resolution, self._static_version)
+        kept = self._static_near
+        if key not in kept:
+            kept[key] = None
+            while len(kept) > STATIC_NEAR_KEPT:
+                kept.pop(next(iter(kept)))
+            return _NO_BOUND
+        if kept[key] is None:
+            t0 = time.perf_counter()
+            kept[key] = static_near(omap.origin, self._s_tris, omap.resolution)
+            self._timing["static_near_seconds"] = time.perf_counter() - t0
+        self._static_near_last = kept[key]
+        return kept[key]
 
     def _origin_map_for(self, o):
         """An origin map of the movers around the common origin of rays o (a chunk) when they
@@ -390,6 +430,7 @@ class VisibilityField:
         """Sizes and timings of the field (the movers' instance grid is tiled first if no query
         has walked it since the last update, so that its entries are counted)."""
         protos, grid = self._prototypes, self._instance_grid.tiled()
+        pencils = self._origin_map[1].pencils if self._origin_map is not None else None
         static_bytes = self._s_tiles.nbytes + self._s_ids.nbytes + self._s_words.nbytes
         dyn_bytes = (self._dyn_stamps.nbytes + self._dyn_offsets.nbytes + self._dyn_counts.nbytes
                      + self._dyn_ids.nbytes)
@@ -425,6 +466,12 @@ class VisibilityField:
             "instance_resolution": int(grid.frames.n) if grid.frames is not None else 0,
             "instance_entries": int(len(grid.ids)),
             "origin_map_entries": int(len(self._origin_map[1].items)) if self._origin_map is not None else 0,
+            # the movers' pencils around the last origin map's point (mover_pencils.py)
+            "pencils": pencils.n_pencils if pencils is not None else 0,
+            "pencil_entries": pencils.n_entries if pencils is not None else 0,
+            # whether the last batch from one point had the static scene's bound around it
+            # (origin_map.static_near)
+            "static_near_bound": self._static_near_last is not None,
             "proxy_triangles": int(grid.proxy_triangles),
             "retiled_meshes": int(len(np.unique(self._d_mesh))),
         }

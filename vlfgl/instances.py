@@ -25,8 +25,8 @@ import numpy as np
 
 from ._linalg import world_to_local
 from .frames import GridFrames
+from .geometry import BOX_FACES
 from .lists import morton_order, order_static_lists, stamp_lists
-from .tiling.boxes import BOX_FACES
 from .traversal import world_box
 
 PROXY_TRIANGLES = len(BOX_FACES)
@@ -159,6 +159,9 @@ class Prototypes:
             [np.concatenate([p.frames.origin, p.frames.inv_size, p.frames.depth], axis=1) for p in self.items]))
             if P else np.zeros((0, 6)))
         self.n = np.array([p.frames.n for p in self.items], np.int64)
+        # prototype p's triangles are the store's tri_start[p] .. + tri_count[p]
+        self.tri_count = np.array([len(p.tris) for p in self.items], np.int64)
+        self.tri_start = self.n_static_tris + np.concatenate([[0], np.cumsum(self.tri_count)[:-1]]).astype(np.int64)
         self.centre = np.array([p.centre for p in self.items], np.float64).reshape(P, 3)
         self.box = np.array([p.box for p in self.items], np.float64).reshape(P, 2, 3)
         assert self.frames.shape == (P * L, 6)

@@ -18,14 +18,19 @@ rectangle of cells. No point of the box nearer than delta in depth lies in the f
 (|other components| <= z) as long as delta < dist / sqrt(3), dist being a lower bound of the
 box's distance from the origin; delta = dist / 2. A box that holds the origin (or nearly:
 dist too small to bound a projection) is listed in every cell.
+
+The same cells also carry the static scene seen from that point (static_near): a lower bound of
+how near a static triangle can be through each cell. A ray whose hit on a mover is nearer than
+its cell's bound has found its answer, and skips the scene's grids.
 """
 from __future__ import annotations
+
+import functools
 
 import numba as nb
 import numpy as np
 
-from .geometry import map_point
-from .tiling.boxes import BOX_EDGES
+from .geometry import BOX_EDGES, map_point
 
 # cells a side of each cube face: a cell subtends ~1.8 degrees, so that a mover's box is listed
 # in few cells outside its own image
@@ -39,6 +44,8 @@ UV_MARGIN = 1e-9
 # box's frame, which rounds by up to the pose's condition number (_linalg.MAX_POSE_CONDITION)
 # times an ulp of that size, and must stay far below the distance it bounds
 NEAR = 1e-6
+# a triangle's three edges by their corners
+TRI_EDGES = np.array([[0, 1], [1, 2], [2, 0]], np.int64)
 
 
 @nb.njit(parallel=True, cache=True)
@@ -79,6 +86,57 @@ def ray_cell(d0, d1, d2, res):
 
 
 @nb.njit(cache=True)
+def _convex_rects(o, pts, edges, dist, size, res, rects):
+    """rects[f] = (i_lo, i_hi, j_lo, j_hi) of the cells of face f through which a point of the
+    convex hull of pts (k, 3; its edges by their corners) may be seen from o (i_lo > i_hi: none).
+    dist: a lower bound of the hull's distance from o, > NEAR * size; size: the largest
+    |coordinate| of o and pts (the module's docstring has the argument)."""
+    delta = 0.5 * dist
+    margin = UV_MARGIN + 1e-13 * size / delta
+    for f in range(6):
+        a = f >> 1
+        sign = 1.0 if f & 1 == 0 else -1.0
+        b = 1 if a == 0 else 0
+        c2 = 1 if a == 2 else 2
+        u_lo = np.inf
+        u_hi = -np.inf
+        v_lo = np.inf
+        v_hi = -np.inf
+        for c in range(pts.shape[0]):
+            z = sign * (pts[c, a] - o[a])
+            if z >= delta:
+                u = (pts[c, b] - o[b]) / z
+                v = (pts[c, c2] - o[c2]) / z
+                u_lo = min(u_lo, u)
+                u_hi = max(u_hi, u)
+                v_lo = min(v_lo, v)
+                v_hi = max(v_hi, v)
+        for e in range(edges.shape[0]):
+            p, q = edges[e, 0], edges[e, 1]
+            zp = sign * (pts[p, a] - o[a])
+            zq = sign * (pts[q, a] - o[a])
+            if (zp < delta) != (zq < delta):
+                w = (delta - zp) / (zq - zp)
+                pb = pts[p, b] + w * (pts[q, b] - pts[p, b]) - o[b]
+                pc = pts[p, c2] + w * (pts[q, c2] - pts[p, c2]) - o[c2]
+                u_lo = min(u_lo, pb / delta)
+                u_hi = max(u_hi, pb / delta)
+                v_lo = min(v_lo, pc / delta)
+                v_hi = max(v_hi, pc / delta)
+        if not (u_lo <= u_hi and u_lo <= 1.0 + margin and u_hi >= -1.0 - margin
+                and v_lo <= 1.0 + margin and v_hi >= -1.0 - margin):
+            rects[f, 0] = 1      # empty in both axes
+            rects[f, 1] = 0
+            rects[f, 2] = 1
+            rects[f, 3] = 0
+            continue
+        rects[f, 0] = min(max(int(np.floor((max(u_lo - margin, -1.0) + 1.0) * 0.5 * res)), 0), res - 1)
+        rects[f, 1] = min(max(int(np.floor((min(u_hi + margin, 1.0) + 1.0) * 0.5 * res)), 0), res - 1)
+        rects[f, 2] = min(max(int(np.floor((max(v_lo - margin, -1.0) + 1.0) * 0.5 * res)), 0), res - 1)
+        rects[f, 3] = min(max(int(np.floor((min(v_hi + margin, 1.0) + 1.0) * 0.5 * res)), 0), res - 1)
+
+
+@nb.njit(cache=True)
 def _face_rects(o, corners, local_lo, local_hi, inv, edges, res, rects):
     """rects[m, f] = (i_lo, i_hi, j_lo, j_hi) of the cells of face f that may see box m
     (i_lo > i_hi: none)."""
@@ -108,49 +166,7 @@ def _face_rects(o, corners, local_lo, local_hi, inv, edges, res, rects):
                 rects[m, f, 2] = 0
                 rects[m, f, 3] = res - 1
             continue
-        delta = 0.5 * dist
-        margin = UV_MARGIN + 1e-13 * size / delta
-        for f in range(6):
-            a = f >> 1
-            sign = 1.0 if f & 1 == 0 else -1.0
-            b = 1 if a == 0 else 0
-            c2 = 1 if a == 2 else 2
-            u_lo = np.inf
-            u_hi = -np.inf
-            v_lo = np.inf
-            v_hi = -np.inf
-            for c in range(8):
-                z = sign * (corners[m, c, a] - o[a])
-                if z >= delta:
-                    u = (corners[m, c, b] - o[b]) / z
-                    v = (corners[m, c, c2] - o[c2]) / z
-                    u_lo = min(u_lo, u)
-                    u_hi = max(u_hi, u)
-                    v_lo = min(v_lo, v)
-                    v_hi = max(v_hi, v)
-            for e in range(edges.shape[0]):
-                p, q = edges[e, 0], edges[e, 1]
-                zp = sign * (corners[m, p, a] - o[a])
-                zq = sign * (corners[m, q, a] - o[a])
-                if (zp < delta) != (zq < delta):
-                    w = (delta - zp) / (zq - zp)
-                    pb = corners[m, p, b] + w * (corners[m, q, b] - corners[m, p, b]) - o[b]
-                    pc = corners[m, p, c2] + w * (corners[m, q, c2] - corners[m, p, c2]) - o[c2]
-                    u_lo = min(u_lo, pb / delta)
-                    u_hi = max(u_hi, pb / delta)
-                    v_lo = min(v_lo, pc / delta)
-                    v_hi = max(v_hi, pc / delta)
-            if not (u_lo <= u_hi and u_lo <= 1.0 + margin and u_hi >= -1.0 - margin
-                    and v_lo <= 1.0 + margin and v_hi >= -1.0 - margin):
-                rects[m, f, 0] = 1      # empty in both axes
-                rects[m, f, 1] = 0
-                rects[m, f, 2] = 1
-                rects[m, f, 3] = 0
-                continue
-            rects[m, f, 0] = min(max(int(np.floor((max(u_lo - margin, -1.0) + 1.0) * 0.5 * res)), 0), res - 1)
-            rects[m, f, 1] = min(max(int(np.floor((min(u_hi + margin, 1.0) + 1.0) * 0.5 * res)), 0), res - 1)
-            rects[m, f, 2] = min(max(int(np.floor((max(v_lo - margin, -1.0) + 1.0) * 0.5 * res)), 0), res - 1)
-            rects[m, f, 3] = min(max(int(np.floor((min(v_hi + margin, 1.0) + 1.0) * 0.5 * res)), 0), res - 1)
+        _convex_rects(o, corners[m], edges, dist, size, res, rects[m])
 
 
 @nb.njit(cache=True)
@@ -164,6 +180,128 @@ def _fill(rects, res, start, items, fill):
                     if fill:
                         items[start[cell]] = m
                     start[cell] += 1
+
+
+@functools.lru_cache(maxsize=4)
+def _cell_cones(res: int):
+    """Per cell of the cube map: its centre direction (unit) and the cosine and sine of an
+    angular radius that holds every direction ray_cell puts in it (the widest corner's angle
+    from the centre, widened for the rounding of ray_cell's u and v and of this computation)."""
+    g = np.arange(res + 1) / res * 2.0 - 1.0
+    uc = 0.5 * (g[:-1] + g[1:])
+    centre = np.empty((6, res, res, 3))
+    rho = np.zeros((6, res, res))
+    for f in range(6):
+        a, sign = f >> 1, 1.0 if f & 1 == 0 else -1.0
+        b, c = (1 if a == 0 else 0), (1 if a == 2 else 2)
+
+        def unit(u, v):
+            d = np.zeros(np.broadcast(u, v).shape + (3,))
+            d[..., a], d[..., b], d[..., c] = sign, u, v
+            return d / np.linalg.norm(d, axis=-1, keepdims=True)
+
+        cen = unit(uc[None, :], uc[:, None])          # [j, i]: row v, column u
+        centre[f] = cen
+        for dj in (0, 1):
+            for di in (0, 1):
+                corner = unit(g[None, di:res + di], g[dj:res + dj, None])
+                angle = np.arctan2(np.linalg.norm(np.cross(cen, corner), axis=-1), np.sum(cen * corner, axis=-1))
+                rho[f] = np.maximum(rho[f], angle)
+    rho = rho * (1.0 + 1e-6) + 1e-9
+    return centre.reshape(-1, 3), np.cos(rho).reshape(-1), np.sin(rho).reshape(-1)
+
+
+@nb.njit(cache=True)
+def _static_near(o, tris, edges, res, centre, cos_r, sin_r, near):
+    """near[cell] = a lower bound of the distance from o of every triangle point seen through
+    the cell (inf: none), or 0 everywhere when a triangle lies within NEAR of o."""
+    near[:] = np.inf
+    o_size = max(abs(o[0]), max(abs(o[1]), abs(o[2])))
+    rects = np.empty((6, 4), np.int64)
+    for t in range(tris.shape[0]):
+        size = o_size
+        c = np.zeros(3)
+        for k in range(3):
+            for q in range(3):
+                size = max(size, abs(tris[t, k, q]))
+                c[q] += tris[t, k, q] / 3.0
+        r2 = 0.0
+        oc2 = 0.0
+        for q in range(3):
+            oc2 += (c[q] - o[q]) ** 2
+        for k in range(3):
+            r2 = max(r2, (tris[t, k, 0] - c[0]) ** 2 + (tris[t, k, 1] - c[1]) ** 2 + (tris[t, k, 2] - c[2]) ** 2)
+        edge = 2.0 * np.sqrt(r2)
+        # lower bounds of the distance: the bounding sphere about the centroid's, and (for a
+        # triangle whose normal is well defined) its plane's h and the origin's distance from
+        # the triangle within that plane, less their rounding
+        dist = np.sqrt(oc2) - np.sqrt(r2) - 4e-12 * size
+        e1 = tris[t, 1] - tris[t, 0]
+        e2 = tris[t, 2] - tris[t, 0]
+        nx = e1[1] * e2[2] - e1[2] * e2[1]
+        ny = e1[2] * e2[0] - e1[0] * e2[2]
+        nz = e1[0] * e2[1] - e1[1] * e2[0]
+        nn = np.sqrt(nx * nx + ny * ny + nz * nz)
+        plane = nn > 1e-6 * max(e1[0] ** 2 + e1[1] ** 2 + e1[2] ** 2, e2[0] ** 2 + e2[1] ** 2 + e2[2] ** 2)
+        h = 0.0
+        if plane:
+            nx, ny, nz = nx / nn, ny / nn, nz / nn
+            # the unit normal's direction rounds by far less than 1e-8 at this condition: each
+            # projection below is deflated by 1e-8 of the lengths it multiplies
+            reach = np.sqrt(oc2) + edge
+            h = abs(nx * (tris[t, 0, 0] - o[0]) + ny * (tris[t, 0, 1] - o[1]) + nz * (tris[t, 0, 2] - o[2]))
+            h = max(h - 1e-8 * reach - 4e-12 * size, 0.0)
+            # in the plane: the origin's distance beyond the edge lines (the triangle lies within
+            # each edge's inner half-plane; e x n points out of it for the corners' order)
+            q = 0.0
+            for k in range(3):
+                a, b = tris[t, k], tris[t, (k + 1) % 3]
+                ex, ey, ez = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+                px, py, pz = ey * nz - ez * ny, ez * nx - ex * nz, ex * ny - ey * nx
+                el = np.sqrt(px * px + py * py + pz * pz)
+                if el > 0.0:
+                    q = max(q, (px * (o[0] - a[0]) + py * (o[1] - a[1]) + pz * (o[2] - a[2])) / el)
+            q = max(q - 1e-8 * reach - 4e-12 * size, 0.0)
+            dist = max(dist, np.sqrt(h * h + q * q))
+        if dist <= NEAR * size:
+            near[:] = 0.0
+            return
+        _convex_rects(o, tris[t], edges, dist, size, res, rects)
+        for f in range(6):
+            for j in range(rects[f, 2], rects[f, 3] + 1):
+                for i in range(rects[f, 0], rects[f, 1] + 1):
+                    cell = (f * res + j) * res + i
+                    bound = dist
+                    if plane:
+                        # along a direction within the cell's cone (angle rho of its centre)
+                        # the plane lies at least h / cos(angle to the normal - rho) away
+                        cth = abs(nx * centre[cell, 0] + ny * centre[cell, 1] + nz * centre[cell, 2])
+                        if cth < cos_r[cell]:
+                            cmax = cth * cos_r[cell] + np.sqrt(max(1.0 - cth * cth, 0.0)) * sin_r[cell]
+                            bound = max(bound, h / cmax)
+                    bound *= 1.0 - 1e-9
+                    if bound < near[cell]:
+                        near[cell] = bound
+
+
+def static_near(origin, tris, resolution: int = RESOLUTION) -> np.ndarray:
+    """The static scene seen from ``origin``: per cell of the cube map (ray_cell's numbering), a
+    lower bound of the distance from the origin of every point of ``tris`` (T, 3, 3) seen
+    through that cell. A ray of that cell whose hit on a mover lies nearer (t |d| below the
+    bound) meets no static triangle before it: the field then skips the scene's grids for it.
+
+    Exactness. A ray's hit p on triangle T has |p - o| >= dist(o, T), bounded below by T's
+    bounding sphere and by sqrt(h^2 + q^2), h the plane's distance and q how far beyond the
+    nearest of its edge lines the origin lies within the plane; and along any direction within angle rho of
+    the cell's centre c, the plane lies at least h / cos(max(angle(c, +-n) - rho, 0)) away.
+    The cells that can see T are those of its rectangles (as a mover's box's, _convex_rects),
+    so each cell's minimum over the triangles that it may see bounds every hit through it.
+    """
+    o = np.ascontiguousarray(origin, np.float64).reshape(3)
+    centre, cos_r, sin_r = _cell_cones(resolution)
+    near = np.empty(6 * resolution * resolution)
+    _static_near(o, np.ascontiguousarray(tris, np.float64), TRI_EDGES, resolution, centre, cos_r, sin_r, near)
+    return near
 
 
 class OriginMap:
@@ -187,3 +325,4 @@ class OriginMap:
         self.origin = o
         self.start, self.items = start, items       # CSR: cell k's movers are items[start[k]:start[k + 1]]
         self.cells = (resolution, start[:-1], counts, items)
+        self.pencils = None     # the movers' pencils around the origin (field._pencils_for)

@@ -30,6 +30,7 @@ from .directions import nearest_direction
 from .geometry import barycentric, intersect_sheared_at, map_point, map_vector, normal_to_world, ray_shear, unit_normal
 from .lists import (COVER_SHIFT, ENTRY_FAR_SHIFT, ENTRY_Q_MAX, Q_MAX, TILE_FAR_SHIFT, TILE_NEAR_SHIFT,
                     TILE_START_MASK, occupancy_bins, sub_cover)
+from .mover_pencils import F_G as PEN_G, F_LO as PEN_LO, pencil_search
 from .origin_map import ray_cell
 
 WALK_EPS = 1e-9   # tile units; << frames.LIST_EPS, the widening every stored list already has
@@ -121,6 +122,20 @@ def _box_window(o, d, inv_d, box, ta, tb):
     return not ta > tb + T_SLACK * max(abs(ta), abs(tb))
 
 
+@nb.njit(cache=True)
+def _dda_start(x0, y0, dx, dy, ta, n):
+    """The 2D DDA's start for a ray at (x0, y0) + t (dx, dy) in tile units entering the n x n
+    grid at ta: (1/dx, 1/dy (0 for 0), pad_t: WALK_EPS tile units in t, the tile (i, j) it
+    enters, its steps). A plain call, not inlined: it takes and returns scalars only, so it
+    costs the walk nothing and its callers no pass of type inference."""
+    inv_dx = 1.0 / dx if dx != 0.0 else 0.0
+    inv_dy = 1.0 / dy if dy != 0.0 else 0.0
+    pad_t = WALK_EPS / max(abs(dx), abs(dy)) if (dx != 0.0 or dy != 0.0) else 0.0
+    i = min(max(int(np.floor(x0 + ta * dx)), 0), n - 1)
+    j = min(max(int(np.floor(y0 + ta * dy)), 0), n - 1)
+    return inv_dx, inv_dy, pad_t, i, j, 1 if dx > 0.0 else -1, 1 if dy > 0.0 else -1
+
+
 @nb.njit(cache=True, inline="always")
 def _path_cover(x0, y0, dx, dy, c0, c1, i, j):
     """Sub-cells of tile (i, j) that the ray's path over [c0, c1] (its window there) touches."""
@@ -180,18 +195,12 @@ def _walk(o, d, shear, l, basis, frame, ordered,
     qscale = Q_MAX / span if span > 0.0 else 0.0
     q_origin = (s0 - s_lo) * qscale     # quantised depth along the ray: q_origin + t q_slope
     q_slope = dsd * qscale
-    inv_dx = 1.0 / dx if dx != 0.0 else 0.0
-    inv_dy = 1.0 / dy if dy != 0.0 else 0.0
     # a 2D DDA over the tiles in the order the ray crosses them. Each tile's window runs from
     # where the ray enters it to where it leaves, widened by eps tile units (pad_t in t): the
     # windows chain over [ta, tb], and the points of each lie within eps of its tile, far inside
     # the LIST_EPS every list was built with, so a hit is found in whichever tile holds it even
     # where rounding steps a corner the other way
-    pad_t = eps / max(abs(dx), abs(dy)) if (dx != 0.0 or dy != 0.0) else 0.0
-    i = min(max(int(np.floor(x0 + ta * dx)), 0), n - 1)
-    j = min(max(int(np.floor(y0 + ta * dy)), 0), n - 1)
-    step_i = 1 if dx > 0.0 else -1
-    step_j = 1 if dy > 0.0 else -1
+    inv_dx, inv_dy, pad_t, i, j, step_i, step_j = _dda_start(x0, y0, dx, dy, ta, n)
     t_cur = ta
     t_x = np.inf
     t_y = np.inf
@@ -320,6 +329,38 @@ def _box_entry(o, d, b, boxes, ta, tb):
     return ta
 
 
+
+# The two helpers trace and trace_movers_from share are plain calls, not inlined: each inlined
+# call site costs numba a pass of type inference over trace. They run at most once a candidate
+# and once a ray, and take the ray as tuples, so their reference counting touches only the
+# calling thread's scratch and arrays read once a hit.
+@nb.njit(cache=True)
+def _insert_candidate(cand_t, cand_m, n_cand, te, m):
+    """Mover m, whose box the ray enters at te, into the n_cand candidates sorted by entry
+    (insertion: a ray meets few movers). Returns the new count."""
+    c = n_cand
+    while c > 0 and cand_t[c - 1] > te:
+        cand_t[c] = cand_t[c - 1]
+        cand_m[c] = cand_m[c - 1]
+        c -= 1
+    cand_t[c] = te
+    cand_m[c] = m
+    return n_cand + 1
+
+
+@nb.njit(cache=True)
+def _mover_surface(s_tris, inst_inv, inst_sign, m, i, o, d, t):
+    """(u, v, nx, ny, nz) of the world ray (o, d) hitting mover m's own triangle i at t: uv from
+    the ray mapped into the mover's frame (affine maps keep barycentric coordinates), the normal
+    mapped back to the world (inverse transpose, flipped with a mirroring pose)."""
+    lo_o = map_point(inst_inv, m, o[0], o[1], o[2])
+    lo_d = map_vector(inst_inv, m, d[0], d[1], d[2])
+    nx, ny, nz = unit_normal(s_tris, i)
+    nx, ny, nz = normal_to_world(inst_inv, m, inst_sign[m], nx, ny, nz)
+    u, v = barycentric(s_tris, i, lo_o, lo_d, t)
+    return u, v, nx, ny, nz
+
+
 @nb.njit(cache=True, inline="always")
 def _instance_candidates(o, d, l, basis, frame, offsets, counts, ids, stamps, generation, inst_depth,
                          inst_inv, inst_proto, p_box, t_lo, t_hi, r, seen, cand_t, cand_m):
@@ -347,14 +388,8 @@ def _instance_candidates(o, d, l, basis, frame, offsets, counts, ids, stamps, ge
     n_cand = 0
     if not ta <= tb:
         return n_cand
-    inv_dx = 1.0 / dx if dx != 0.0 else 0.0
-    inv_dy = 1.0 / dy if dy != 0.0 else 0.0
-    pad_t = eps / max(abs(dx), abs(dy)) if (dx != 0.0 or dy != 0.0) else 0.0
+    inv_dx, inv_dy, pad_t, i, j, step_i, step_j = _dda_start(x0, y0, dx, dy, ta, n)
     pad_s += 1e-15 * abs(s0)    # the ray's depth rounds with its origin's
-    i = min(max(int(np.floor(x0 + ta * dx)), 0), n - 1)
-    j = min(max(int(np.floor(y0 + ta * dy)), 0), n - 1)
-    step_i = 1 if dx > 0.0 else -1
-    step_j = 1 if dy > 0.0 else -1
     t_cur = ta
     t_x = np.inf
     t_y = np.inf
@@ -388,17 +423,8 @@ def _instance_candidates(o, d, l, basis, frame, offsets, counts, ids, stamps, ge
             lo_o = map_point(inst_inv, m, o[0], o[1], o[2])
             lo_d = map_vector(inst_inv, m, d[0], d[1], d[2])
             te = _box_entry(lo_o, lo_d, inst_proto[m], p_box, t_lo, t_hi)
-            if te == np.inf:
-                continue
-            # insertion into the sorted candidates (a ray meets few movers)
-            c = n_cand
-            while c > 0 and cand_t[c - 1] > te:
-                cand_t[c] = cand_t[c - 1]
-                cand_m[c] = cand_m[c - 1]
-                c -= 1
-            cand_t[c] = te
-            cand_m[c] = m
-            n_cand += 1
+            if te != np.inf:
+                n_cand = _insert_candidate(cand_t, cand_m, n_cand, te, m)
     return n_cand
 
 
@@ -544,13 +570,8 @@ def trace(origins, dirs, t_min, t_max, any_hit, ray_dir, basis, centre, n, looku
                 out_tri[r] = best_i
                 out_inst[r] = best_inst
                 if best_inst >= 0:
-                    # uv from the mover's own triangle and the ray in its frame (affine maps keep
-                    # barycentric coordinates); the normal mapped back to the world
-                    lo_o = map_point(inst_inv, best_inst, o[0], o[1], o[2])
-                    lo_d = map_vector(inst_inv, best_inst, d[0], d[1], d[2])
-                    nx, ny, nz = unit_normal(s_tris, best_i)
-                    nx, ny, nz = normal_to_world(inst_inv, best_inst, inst_sign[best_inst], nx, ny, nz)
-                    best_u, best_v = barycentric(s_tris, best_i, lo_o, lo_d, best_t)
+                    best_u, best_v, nx, ny, nz = _mover_surface(s_tris, inst_inv, inst_sign, best_inst, best_i,
+                                                                ot, dt, best_t)
                 elif best_i < n_static:
                     nx, ny, nz = unit_normal(s_tris, best_i)
                     best_u, best_v = barycentric(s_tris, best_i, o, d, best_t)
@@ -593,27 +614,29 @@ def hit_ids(tri, inst, store_mesh, store_prim, d_mesh, d_prim, inst_mesh, out_me
 
 
 @nb.njit(parallel=True, cache=True)
-def trace_movers_from(origin, dirs, t_min, t_max, any_hit, basis, lookup, cells, instances, static, out):
+def trace_movers_from(origin, dirs, t_min, t_max, any_hit, basis, lookup, cells, near, pencils, instances, static,
+                      out, windows):
     """The movers' part of trace for rays that all leave ``origin``, their movers read from the
     origin map's ``cells`` (origin_map.py: resolution, cell starts, counts, mover ids) instead of
     the instance grid's walk: the nearest hit on a mover (or occlusion by one) of every ray,
-    answers as trace writes them. The field then traces the scene's grids with each window
-    cut at its mover hit, and keeps the mover's where they find nothing (a world triangle at
-    the same t wins, as in trace).
+    answers as trace writes them. The field then traces the scene's grids over ``windows``'
+    ends: each ray's t_max cut at its mover hit, -inf where nothing is left to search (occluded
+    already, or the mover hit nearer than ``near``, origin_map.static_near's bound of the
+    scene's grids in the ray's cell; an empty ``near``: no bound), and keeps the mover's hit
+    where they find nothing (a world triangle at the same t wins, as in trace).
 
-    The box test and insertion of a candidate, and the instance hit's uv and normal, repeat
-    trace's lines on purpose: as helpers inlined into trace each costs numba one more pass of
-    type inference over trace, the largest compile of the suite (bench/README.md has the
-    times), and a call that is not inlined updates the shared reference counts of its arrays
-    once a ray."""
+    A mover with a pencil around the origin (``pencils``: mover_pencils.MoverPencils.arrays) is
+    searched through its cell of the pencil, the others by the walk of their own field."""
     _, _, _, _, s_tiles, s_ids, s_words, s_tris = static
     out_t, out_tri, out_inst, out_uv, out_normal, out_occluded = out
     (_, _, _, _, _, _, _, _, _, _, inst_inv, inst_sign, inst_proto, p_frame, p_n, p_tile_base, p_centre,
      p_box) = instances
     grid, cell_offsets, cell_items, vectors = lookup
     res, c_start, c_count, c_ids = cells
+    pen_frames, pen_start, pen_tri, pen_depth = pencils
     n_inst = inst_sign.shape[0]
     n_rays = dirs.shape[0]
+    n_near = near.shape[0]
     o = (origin[0], origin[1], origin[2])
     for blk in nb.prange((n_rays + RAY_BLOCK - 1) // RAY_BLOCK):
         cand_t = np.empty(max(n_inst, 1))
@@ -629,38 +652,47 @@ def trace_movers_from(origin, dirs, t_min, t_max, any_hit, basis, lookup, cells,
                 lo_o = map_point(inst_inv, m, o[0], o[1], o[2])
                 lo_d = map_vector(inst_inv, m, d[0], d[1], d[2])
                 te = _box_entry(lo_o, lo_d, inst_proto[m], p_box, t_lo, best_t)
-                if te == np.inf:
-                    continue
-                c = n_cand
-                while c > 0 and cand_t[c - 1] > te:
-                    cand_t[c] = cand_t[c - 1]
-                    cand_m[c] = cand_m[c - 1]
-                    c -= 1
-                cand_t[c] = te
-                cand_m[c] = m
-                n_cand += 1
+                if te != np.inf:
+                    n_cand = _insert_candidate(cand_t, cand_m, n_cand, te, m)
             best_i = -1
             best_u = 0.0
             best_v = 0.0
             best_inst = -1
             hit = False
-            if n_cand > 0:
-                best_t, best_i, best_u, best_v, best_inst, hit = _visit_instances(
-                    o, d, 0, n_cand, basis, grid, cell_offsets, cell_items, vectors, inst_inv, inst_proto,
-                    p_frame, p_n, p_tile_base, p_centre, s_tiles, s_words, s_ids, s_tris,
-                    t_lo, best_t, best_i, best_u, best_v, best_inst, any_hit, cand_t, cand_m)
+            for c in range(n_cand):
+                if cand_t[c] > best_t or (any_hit and hit):
+                    break
+                m = cand_m[c]
+                if pen_frames[m, PEN_G] > 0.0:
+                    # the mapped ray as the walk takes it (the pencil's origin is the same map_point)
+                    lo_o = (pen_frames[m, PEN_LO], pen_frames[m, PEN_LO + 1], pen_frames[m, PEN_LO + 2])
+                    lo_d = map_vector(inst_inv, m, d[0], d[1], d[2])
+                    t, i, u, v = pencil_search(pen_frames, pen_start, pen_tri, pen_depth, m, lo_o, lo_d, s_tris,
+                                               t_lo, best_t, any_hit)
+                    if i >= 0:
+                        hit = True
+                        # a tie with a lower instance: theirs stands (as in _visit_instances)
+                        if not (t == best_t and best_i >= 0 and (best_inst < 0 or best_inst < m)):
+                            best_t, best_i, best_u, best_v, best_inst = t, i, u, v, m
+                else:
+                    best_t, best_i, best_u, best_v, best_inst, found = _visit_instances(
+                        o, d, c, c + 1, basis, grid, cell_offsets, cell_items, vectors, inst_inv, inst_proto,
+                        p_frame, p_n, p_tile_base, p_centre, s_tiles, s_words, s_ids, s_tris,
+                        t_lo, best_t, best_i, best_u, best_v, best_inst, any_hit, cand_t, cand_m)
+                    hit = hit or found
             if any_hit:
                 out_occluded[r] = hit
+                windows[r] = -np.inf if hit else t_max[r]
                 continue
             out_inst[r] = best_inst
+            windows[r] = best_t
             if hit:
+                if n_near > 0 and best_t * np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) < near[cell]:
+                    windows[r] = -np.inf
                 out_t[r] = best_t
                 out_tri[r] = best_i
-                lo_o = map_point(inst_inv, best_inst, o[0], o[1], o[2])
-                lo_d = map_vector(inst_inv, best_inst, d[0], d[1], d[2])
-                nx, ny, nz = unit_normal(s_tris, best_i)
-                nx, ny, nz = normal_to_world(inst_inv, best_inst, inst_sign[best_inst], nx, ny, nz)
-                best_u, best_v = barycentric(s_tris, best_i, lo_o, lo_d, best_t)
+                best_u, best_v, nx, ny, nz = _mover_surface(s_tris, inst_inv, inst_sign, best_inst, best_i,
+                                                            o, d, best_t)
                 out_uv[r, 0] = best_u
                 out_uv[r, 1] = best_v
                 out_normal[r, 0] = nx
