@@ -67,7 +67,11 @@ def world_box(tris: np.ndarray) -> np.ndarray:
     return np.stack([lo - pad, hi + pad])
 
 
-@nb.njit(cache=True, inline="always")
+# The walk's helpers that take and return scalars only are plain numba calls, not inlined: such
+# a call costs the walk nothing, and each inlined call site would cost trace, which inlines the
+# walk, a pass of type inference (bench/README.md has both measurements). Helpers that read a
+# shared array stay inlined: a call would update its reference count, shared by the threads.
+@nb.njit(cache=True)
 def _slab(p0, dp, lo, hi, ta, tb):
     """Clip [ta, tb] to lo <= p0 + t dp <= hi."""
     if dp == 0.0:
@@ -81,7 +85,7 @@ def _slab(p0, dp, lo, hi, ta, tb):
     return max(ta, t0), min(tb, t1)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _border_t(border, p0, dp, inv_dp):
     """The t at which p0 + t dp reaches ``border``: inf when dp is 0, and 0 when p0 is on it
     already (not 0 x inf = NaN, for a subnormal dp whose reciprocal overflows)."""
@@ -91,7 +95,7 @@ def _border_t(border, p0, dp, inv_dp):
     return gap * inv_dp if gap != 0.0 else 0.0
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _step_tile(t_x, t_y, i, j, step_i, step_j):
     """The DDA's next tile: across the column border if the ray reaches it first (t_x), else
     across the row border."""
@@ -126,8 +130,7 @@ def _box_window(o, d, inv_d, box, ta, tb):
 def _dda_start(x0, y0, dx, dy, ta, n):
     """The 2D DDA's start for a ray at (x0, y0) + t (dx, dy) in tile units entering the n x n
     grid at ta: (1/dx, 1/dy (0 for 0), pad_t: WALK_EPS tile units in t, the tile (i, j) it
-    enters, its steps). A plain call, not inlined: it takes and returns scalars only, so it
-    costs the walk nothing and its callers no pass of type inference."""
+    enters, its steps)."""
     inv_dx = 1.0 / dx if dx != 0.0 else 0.0
     inv_dy = 1.0 / dy if dy != 0.0 else 0.0
     pad_t = WALK_EPS / max(abs(dx), abs(dy)) if (dx != 0.0 or dy != 0.0) else 0.0
@@ -136,7 +139,7 @@ def _dda_start(x0, y0, dx, dy, ta, n):
     return inv_dx, inv_dy, pad_t, i, j, 1 if dx > 0.0 else -1, 1 if dy > 0.0 else -1
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _path_cover(x0, y0, dx, dy, c0, c1, i, j):
     """Sub-cells of tile (i, j) that the ray's path over [c0, c1] (its window there) touches."""
     xa = x0 + c0 * dx
@@ -146,7 +149,7 @@ def _path_cover(x0, y0, dx, dy, c0, c1, i, j):
     return sub_cover(min(xa, xb), max(xa, xb), min(ya, yb), max(ya, yb), i, j)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _t_at_entry_depth(e, tile_near, e_scale, q_origin, q_slope, c0, c1):
     """The ray's t at depth e on a tile's entry scale, kept inside [c0, c1] (c0 if the slope is
     0: then every depth of the window is the same)."""
