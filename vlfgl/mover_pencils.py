@@ -284,7 +284,6 @@ class MoverPencils:
         _fill(frames, inst_proto, tri_count, tri_start, first, rects, depth, cell_base, start, counts, order,
               e_tri, e_depth)
         frames[:, F_BASE] = cell_base[:-1]
-        self.origin = o
         self.n_pencils = int(np.count_nonzero(g))
         self.n_entries = n_entries
         self.arrays = (frames, start, e_tri, e_depth)

@@ -219,30 +219,31 @@ def _static_near(o, tris, edges, res, centre, cos_r, sin_r, near):
     o_size = max(abs(o[0]), max(abs(o[1]), abs(o[2])))
     rects = np.empty((6, 4), np.int64)
     for t in range(tris.shape[0]):
+        # scalars throughout: an array made per triangle would cost an allocation each
         size = o_size
-        c = np.zeros(3)
+        c0 = c1 = c2 = 0.0
         for k in range(3):
             for q in range(3):
                 size = max(size, abs(tris[t, k, q]))
-                c[q] += tris[t, k, q] / 3.0
+            c0 += tris[t, k, 0] / 3.0
+            c1 += tris[t, k, 1] / 3.0
+            c2 += tris[t, k, 2] / 3.0
+        oc2 = (c0 - o[0]) ** 2 + (c1 - o[1]) ** 2 + (c2 - o[2]) ** 2
         r2 = 0.0
-        oc2 = 0.0
-        for q in range(3):
-            oc2 += (c[q] - o[q]) ** 2
         for k in range(3):
-            r2 = max(r2, (tris[t, k, 0] - c[0]) ** 2 + (tris[t, k, 1] - c[1]) ** 2 + (tris[t, k, 2] - c[2]) ** 2)
+            r2 = max(r2, (tris[t, k, 0] - c0) ** 2 + (tris[t, k, 1] - c1) ** 2 + (tris[t, k, 2] - c2) ** 2)
         edge = 2.0 * np.sqrt(r2)
         # lower bounds of the distance: the bounding sphere about the centroid's, and (for a
         # triangle whose normal is well defined) its plane's h and the origin's distance from
         # the triangle within that plane, less their rounding
         dist = np.sqrt(oc2) - np.sqrt(r2) - 4e-12 * size
-        e1 = tris[t, 1] - tris[t, 0]
-        e2 = tris[t, 2] - tris[t, 0]
-        nx = e1[1] * e2[2] - e1[2] * e2[1]
-        ny = e1[2] * e2[0] - e1[0] * e2[2]
-        nz = e1[0] * e2[1] - e1[1] * e2[0]
+        u0, u1, u2 = tris[t, 1, 0] - tris[t, 0, 0], tris[t, 1, 1] - tris[t, 0, 1], tris[t, 1, 2] - tris[t, 0, 2]
+        v0, v1, v2 = tris[t, 2, 0] - tris[t, 0, 0], tris[t, 2, 1] - tris[t, 0, 1], tris[t, 2, 2] - tris[t, 0, 2]
+        nx = u1 * v2 - u2 * v1
+        ny = u2 * v0 - u0 * v2
+        nz = u0 * v1 - u1 * v0
         nn = np.sqrt(nx * nx + ny * ny + nz * nz)
-        plane = nn > 1e-6 * max(e1[0] ** 2 + e1[1] ** 2 + e1[2] ** 2, e2[0] ** 2 + e2[1] ** 2 + e2[2] ** 2)
+        plane = nn > 1e-6 * max(u0 ** 2 + u1 ** 2 + u2 ** 2, v0 ** 2 + v1 ** 2 + v2 ** 2)
         h = 0.0
         if plane:
             nx, ny, nz = nx / nn, ny / nn, nz / nn
@@ -255,12 +256,13 @@ def _static_near(o, tris, edges, res, centre, cos_r, sin_r, near):
             # each edge's inner half-plane; e x n points out of it for the corners' order)
             q = 0.0
             for k in range(3):
-                a, b = tris[t, k], tris[t, (k + 1) % 3]
-                ex, ey, ez = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+                k1 = (k + 1) % 3
+                ex, ey, ez = tris[t, k1, 0] - tris[t, k, 0], tris[t, k1, 1] - tris[t, k, 1], tris[t, k1, 2] - tris[t, k, 2]
                 px, py, pz = ey * nz - ez * ny, ez * nx - ex * nz, ex * ny - ey * nx
                 el = np.sqrt(px * px + py * py + pz * pz)
                 if el > 0.0:
-                    q = max(q, (px * (o[0] - a[0]) + py * (o[1] - a[1]) + pz * (o[2] - a[2])) / el)
+                    q = max(q, (px * (o[0] - tris[t, k, 0]) + py * (o[1] - tris[t, k, 1])
+                                + pz * (o[2] - tris[t, k, 2])) / el)
             q = max(q - 1e-8 * reach - 4e-12 * size, 0.0)
             dist = max(dist, np.sqrt(h * h + q * q))
         if dist <= NEAR * size:

@@ -652,7 +652,8 @@ def trace_movers_from(origin, dirs, t_min, t_max, any_hit, basis, lookup, cells,
             n_cand = 0
             for k in range(c_start[cell], c_start[cell] + c_count[cell]):
                 m = c_ids[k]
-                lo_o = map_point(inst_inv, m, o[0], o[1], o[2])
+                # the origin in the mover's frame: the pencils hold it for every mover
+                lo_o = (pen_frames[m, PEN_LO], pen_frames[m, PEN_LO + 1], pen_frames[m, PEN_LO + 2])
                 lo_d = map_vector(inst_inv, m, d[0], d[1], d[2])
                 te = _box_entry(lo_o, lo_d, inst_proto[m], p_box, t_lo, best_t)
                 if te != np.inf:
@@ -667,7 +668,7 @@ def trace_movers_from(origin, dirs, t_min, t_max, any_hit, basis, lookup, cells,
                     break
                 m = cand_m[c]
                 if pen_frames[m, PEN_G] > 0.0:
-                    # the mapped ray as the walk takes it (the pencil's origin is the same map_point)
+                    # the mapped ray as the walk takes it (the pencil's origin is map_point's, to the bit)
                     lo_o = (pen_frames[m, PEN_LO], pen_frames[m, PEN_LO + 1], pen_frames[m, PEN_LO + 2])
                     lo_d = map_vector(inst_inv, m, d[0], d[1], d[2])
                     t, i, u, v = pencil_search(pen_frames, pen_start, pen_tri, pen_depth, m, lo_o, lo_d, s_tris,
