@@ -233,6 +233,8 @@ def pencil_search(frames, start, e_tri, e_depth, m, lo_o, lo_d, tris, t_lo, best
     if not (fi >= 0.0 and fj >= 0.0 and fi < g and fj < g):
         return best_t, best_i, best_u, best_v      # outside the box's image
     cell = int(frames[m, F_BASE]) + int(fj) * int(g) + int(fi)
+    if start[cell] == start[cell + 1]:
+        return best_t, best_i, best_u, best_v      # a cell of the image that no triangle meets
     kx, ky, kz, sx, sy, sz = ray_shear(lo_d[0], lo_d[1], lo_d[2])
     okx = lo_o[0] if kx == 0 else (lo_o[1] if kx == 1 else lo_o[2])
     oky = lo_o[0] if ky == 0 else (lo_o[1] if ky == 1 else lo_o[2])
