@@ -270,6 +270,7 @@ class GLTiler:
         self.reruns = 0
         self.last = {}
         self._dyn = None
+        self._box_pool = None     # tile_boxes' GL objects, kept from update to update
 
     # -- the Tiler protocol (tiling/__init__.py) --------------------------------------------------
     @_with_context_current
@@ -278,18 +279,29 @@ class GLTiler:
         leaves the ids of a tile in the order they were appended (any order), for a caller that
         orders each tile itself: the compute pass's threads interleave their appends, so sorting
         them back costs a sizeable part of a build."""
+        return self._tile_triangles(tris, frames, what, progress, ascending, pool=None)
+
+    def _tile_triangles(self, tris, frames, what, progress, ascending, pool):
+        """tile's pass; with a ``pool`` the triangles are uploaded into its buffers and every GL
+        object stays there for the next pass (tile_boxes: the same few boxes every update),
+        without one they are released at the end."""
         rel = np.ascontiguousarray(tris.reshape(-1, 9) - np.tile(frames.centre, 3), np.float32)
         pose_of = np.zeros(len(tris), np.uint32)
         poses = np.eye(4, dtype=np.float32)[None]
         radius = float(np.abs(tris.reshape(-1, 3) - frames.centre).max()) if len(tris) else 0.0
         diam = _diameters(tris)
-        buffers = self._upload(rel, pose_of)
+        if pool is None:
+            buffers = self._upload(rel, pose_of)
+        else:
+            buffers = {"corners": pool.buffer("upload_corners", rel.tobytes() or b"\0" * 16),
+                       "pose_of": pool.buffer("upload_pose_of", pose_of.tobytes() or b"\0" * 16)}
         try:
             return self._tile_pass(buffers, poses, frames, diam, radius, progress, what,
-                                   expected_entries(tris, frames), ascending=ascending)
+                                   expected_entries(tris, frames), pool=pool, ascending=ascending)
         finally:
-            for b in buffers.values():
-                b.release()
+            if pool is None:
+                for b in buffers.values():
+                    b.release()
 
     @_with_context_current
     def tile_dynamic(self, meshes, frames: GridFrames, world=None, ascending=True):
@@ -324,12 +336,18 @@ class GLTiler:
         return self._tile_pass(dyn["buffers"], poses32, frames, diam, radius, False, "dynamic",
                                expected_entries(world, frames), pool=dyn["pool"], ascending=ascending)
 
+    @_with_context_current
     def tile_boxes(self, corners, frames: GridFrames):
         """CSR lists of posed boxes (corners (K, 8, 3)): each box's 12 triangles rasterised
-        like any others, then each box listed once, ascending, in every tile they reach."""
+        like any others (left in the order they were appended), then each box listed once,
+        ascending, in every tile they reach. The pass's GL objects are kept for the next
+        update's boxes: the pass is small, and creating and releasing them would be a fixed
+        cost of every update."""
         corners = np.asarray(corners, np.float64)
         tris = np.ascontiguousarray(corners[:, BOX_FACES].reshape(-1, 3, 3))
-        offsets, ids = self.tile(tris, frames, what="instances", progress=False, ascending=True)
+        if self._box_pool is None:
+            self._box_pool = _Pool(self.ctx)
+        offsets, ids = self._tile_triangles(tris, frames, "instances", False, False, pool=self._box_pool)
         return boxes_per_tile(offsets, ids, len(BOX_FACES))
 
     @_with_context_current
@@ -340,8 +358,15 @@ class GLTiler:
             self._dyn["pool"].release()
             self._dyn = None
 
+    @_with_context_current
+    def release_boxes(self):
+        if self._box_pool is not None:
+            self._box_pool.release()
+            self._box_pool = None
+
     def close(self):
         self.release_dynamic()
+        self.release_boxes()
 
     def __del__(self):
         try:
