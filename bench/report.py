@@ -234,6 +234,7 @@ def markdown(res: dict) -> str:
                  "the x O3D ratios across sizes rather than raw rays/s, which follow the machine's load.\n")
 
     L.extend(_dynamic_markdown(res))
+    L.extend(_secondary_markdown(res))
     if res.get("errors"):
         L.append("## Errors\n")
         for e in res["errors"]:
@@ -349,6 +350,9 @@ def plots(res: dict, out: Path) -> list[str]:
     if _g(res, "frame_vs_open3d", "rows"):
         _plot_frame_vs_open3d(res, out, plt)
         made.append("frame_vs_open3d.png")
+    if _g(res, "secondary", "scenes"):
+        _plot_secondary(res, out, plt)
+        made.append("secondary_rays.png")
     return made
 
 
@@ -688,3 +692,59 @@ def _plot_frame_vs_open3d(res, out, plt):
     fig.tight_layout()
     fig.savefig(out / "frame_vs_open3d.png", dpi=110)
     plt.close(fig)
+
+
+# -- the secondary-rays section -------------------------------------------------------------------
+
+SECONDARY_LABELS = {"sun": "sun shadows (stored direction)", "sun_unstored": "sun shadows (direction not stored)",
+                    "ortho": "orthographic 640x480 (stored direction)", "ao_stored": "AO along stored directions",
+                    "ao_random": "AO, random directions", "bounce": "diffuse bounce (closest hit)"}
+
+
+def _secondary_markdown(res: dict) -> list[str]:
+    sec = res.get("secondary")
+    if not sec or not sec.get("scenes"):
+        return []
+    L = [f"## Secondary rays (origins: {sec['points']:,} points over the surfaces)\n",
+         "| scene | tris | workload | vlfgl rays/s | Open3D rays/s | x O3D | target | pass / miss | brute force |",
+         "|---|---:|---|---:|---:|---:|---:|---|---:|"]
+    for sc in sec["scenes"]:
+        if "error" in sc:
+            L.append(f"| {sc['scene']} | | error: {sc['error']} | | | | | | |")
+            continue
+        for r in sc["rows"]:
+            tgt = r.get("target")
+            verdict = "" if tgt is None else ("pass" if r["ratio_vs_open3d"] >= tgt else "**miss**")
+            L.append(f"| {sc['scene']} ({sc['backend']}) | {sc['triangles']:,} | {SECONDARY_LABELS.get(r['workload'], r['workload'])} "
+                     f"| {_rate(r['vlfgl_rays_per_s'])} | {_rate(r['open3d_rays_per_s'])} | {r['ratio_vs_open3d']:.2f} "
+                     f"| {'' if tgt is None else f'>= {tgt}'} | {verdict} | {r['mismatches']} of {r['checked']} differ |")
+    L.append("")
+    return L
+
+
+def _plot_secondary(res, out, plt):
+    sec = res["secondary"]
+    scenes = [sc for sc in sec["scenes"] if "rows" in sc]
+    names = [r["workload"] for r in scenes[0]["rows"]] if scenes else []
+    fig, ax = plt.subplots(figsize=(10, 4.5))
+    width = 0.8 / max(len(scenes), 1)
+    for k, sc in enumerate(scenes):
+        ratios = [next((r["ratio_vs_open3d"] for r in sc["rows"] if r["workload"] == n), 0.0) for n in names]
+        xs = np.arange(len(names)) + (k - (len(scenes) - 1) / 2) * width
+        bars = ax.bar(xs, ratios, width, label=f"{sc['scene']} ({sc['triangles']:,} tris, {sc['backend']})")
+        for b, v in zip(bars, ratios):
+            ax.text(b.get_x() + b.get_width() / 2, v, f"{v:.2f}", ha="center", va="bottom", fontsize=8)
+    for n_i, n in enumerate(names):
+        tgt = next((r.get("target") for r in scenes[0]["rows"] if r["workload"] == n), None)
+        if tgt:
+            ax.hlines(tgt, n_i - 0.45, n_i + 0.45, colors="k", linestyles="dashed", linewidth=1)
+    ax.axhline(1.0, color="grey", linewidth=0.8)
+    ax.set_xticks(np.arange(len(names)))
+    ax.set_xticklabels([SECONDARY_LABELS.get(n, n).replace(" (", "\n(") for n in names], fontsize=8)
+    ax.set_ylabel("vlfgl rays/s / Open3D rays/s")
+    ax.set_title(f"Secondary rays from {sec['points']:,} surface points, against Open3D (dashed: the issue's targets)")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out / "secondary_rays.png", dpi=110)
+    plt.close(fig)
+

@@ -8,10 +8,10 @@ import time
 import traceback
 from pathlib import Path
 
-from . import curves, dynamic, report, static
+from . import curves, dynamic, report, secondary, static
 from .common import Config, jsonable, log, machine_facts, vlfgl_defaults, write_json
 
-SECTIONS = ("scenes", "curves", "size", "dynamic")
+SECTIONS = ("scenes", "curves", "size", "dynamic", "secondary")
 SCENE_NAMES = ("room", "bunny", "bunny261k", "mix")
 
 
@@ -136,6 +136,10 @@ def _main(quick: bool, only: list[str], out: Path, argv: list[str]) -> int:
         section("dynamic", run_dynamic)
         log(f"dynamic section: {time.perf_counter() - t_dyn:.0f} s")
         res["dynamic_seconds"] = time.perf_counter() - t_dyn
+    if "secondary" in wanted:
+        t_sec = time.perf_counter()
+        section("secondary", lambda: res.__setitem__("secondary", secondary.secondary(cfg)))
+        res["secondary_seconds"] = time.perf_counter() - t_sec
     save(plots=True)
     log(f"done in {time.perf_counter() - t0:.0f} s: {out / 'results.json'}, {out / 'results.md'}, "
         + ", ".join(res.get("plots", [])))

@@ -279,16 +279,17 @@ MIX_MODELS = [  # (file, pre-rotation to y-up)
 ]
 
 
-def mix(width: int = 640, height: int = 480) -> BenchScene:
+def mix(width: int = 640, height: int = 480, subdivisions: int = 0) -> BenchScene:
     """Every shared model (sizes normalised to ~1) on a 4 x 3 grid over a ground plane, seen
-    from above and in front."""
+    from above and in front; ``subdivisions``: each model's triangles split in four that many
+    times (1: ~200k triangles)."""
     s = vlfgl.Scene()
     gv, gf = grid_plane(8, 8)
     gv = gv[:, [0, 2, 1]] * np.array([7.0, 1.0, 5.5]) + np.array([-3.5, 0.0, -2.75])
     s.add((gv, gf[:, ::-1]), name="ground")          # normal +y
     for k, (fname, pre) in enumerate(MIX_MODELS):
         try:
-            v, f = _load(fname)
+            v, f = subdivided(*_load(fname), subdivisions)
         except Exception:                               # a model that does not load is left out
             continue
         r, c = divmod(k, 4)
@@ -297,7 +298,7 @@ def mix(width: int = 640, height: int = 480) -> BenchScene:
         s.add((v, f), pose=pose, name=fname.split(".")[0])
     cam = Pinhole(eye=np.array([0.6, 3.2, 5.6]), target=np.array([0.0, 0.2, 0.0]), yfov_deg=50.0,
                   width=width, height=height)
-    return BenchScene("mix", s, cam, light=np.array([2.0, 6.0, 3.0]))
+    return BenchScene("mix" if subdivisions == 0 else f"mix_s{subdivisions}", s, cam, light=np.array([2.0, 6.0, 3.0]))
 
 
 SCENES = {"room": room, "bunny": bunny, "bunny261k": bunny_subdivided, "mix": mix}

@@ -213,6 +213,16 @@ def test_not_a_scene_or_direction_set(scene):
     _raises(lambda: vlfgl.VisibilityField(scene, directions=np.eye(3), backend="cpu"), "directions")
 
 
+@pytest.mark.parametrize("bad", [[[0.0, 0.0, 0.0]], [[1.0, 0.0, 0.0], [-3.0, 0.0, 0.0]], [[np.nan, 1.0, 0.0]],
+                                 [[1.0, 2.0]], "sun"])
+def test_bad_extra_directions(scene, bad):
+    _raises(lambda: vlfgl.VisibilityField(scene, level=1, resolution=8, backend="cpu", extra_directions=bad),
+            "extra_directions")
+    # with a DirectionSet of one's own, the extras go to it
+    _raises(lambda: vlfgl.VisibilityField(scene, directions=vlfgl.DirectionSet(1), backend="cpu",
+                                          extra_directions=[[0.0, 0.0, 1.0]]), "extra_directions")
+
+
 def test_numpy_integer_level_and_resolution_are_fine(scene):
     f = vlfgl.VisibilityField(scene, level=np.int64(1), resolution=np.int32(4), backend="cpu")
     assert f.resolution == 4 and len(f.directions) == 7

@@ -147,3 +147,65 @@ def test_bad_look_at_and_bounds():
         frame_bounds(np.zeros(3))
     with pytest.raises(ValueError, match="bounds"):
         frame_bounds([[1, 1, 1], [0, 0, 0]])
+
+
+# -- parallel views ------------------------------------------------------------------------------
+def test_orthographic_rays_are_parallel_from_the_pixel_centres_of_the_camera_plane():
+    from vlfgl.camera import OrthographicCamera
+
+    cam = Camera.orthographic(2.0, 1.5, 4, 3, _pose(0.4, (1.0, -2.0, 0.5)))
+    assert isinstance(cam, OrthographicCamera) and isinstance(cam, Camera)
+    o, d = cam.generate_rays()
+    assert np.allclose(d, cam.forward) and np.allclose(np.linalg.norm(d, axis=1), 1.0)
+    local = (np.linalg.inv(cam.pose) @ np.c_[o, np.ones(len(o))].T).T[:, :3]
+    xs = (2.0 * (np.arange(4) + 0.5) / 4 - 1.0) * 2.0
+    ys = (1.0 - 2.0 * (np.arange(3) + 0.5) / 3) * 1.5
+    assert np.allclose(local[:, 0], np.tile(xs, 3)) and np.allclose(local[:, 1], np.repeat(ys, 4))
+    assert np.allclose(local[:, 2], 0.0)
+    pts = o + d * 2.5
+    assert np.allclose(cam.depth_of(pts), 2.5)
+    cols, rows = np.meshgrid(np.arange(4) + 0.5, np.arange(3) + 0.5)
+    px = cam.project(pts)
+    assert np.allclose(px[:, 0], cols.ravel()) and np.allclose(px[:, 1], rows.ravel())
+    t_min, t_max = Camera.orthographic(1.0, 1.0, 2, 2, np.eye(4), znear=0.5, zfar=3.0).ray_window(d[:4] * 0 + [0, 0, -1])
+    assert np.allclose(t_min, 0.5) and np.allclose(t_max, 3.0)
+    assert np.allclose(cam.pixel_footprint([1.0, 100.0]), 1.0)
+    assert cam.footprint_model == (1.0, 0.0)
+
+
+def test_orthographic_matches_pyrender_projection_and_round_trips():
+    os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+    pyrender = pytest.importorskip("pyrender")
+    cam = Camera.orthographic(1.2, 0.9, 40, 30, _pose(0.7, (0.3, -1.0, 4.0)), znear=0.1, zfar=20.0)
+    P = cam.to_pyrender().get_projection_matrix(40, 30)
+    o, d = cam.generate_rays()
+    pts = o + d * 3.0
+    clip = (np.linalg.inv(cam.pose) @ np.c_[pts, np.ones(len(pts))].T).T @ P.T
+    ndc = clip[:, :2] / clip[:, 3:4]
+    cols, rows = np.meshgrid(np.arange(40) + 0.5, np.arange(30) + 0.5)
+    assert np.allclose((ndc[:, 0] + 1) / 2 * 40, cols.ravel()) and np.allclose((1 - ndc[:, 1]) / 2 * 30, rows.ravel())
+    back = Camera.from_pyrender(pyrender.OrthographicCamera(xmag=1.2, ymag=0.9, znear=0.1, zfar=20.0), pose=cam.pose)
+    assert type(back) is type(cam) and (back.width, back.height) == (640, 480)
+    assert (back.xmag, back.ymag, back.znear, back.zfar) == (1.2, 0.9, 0.1, 20.0)
+
+
+@pytest.mark.parametrize("scale", [1e-3, 1.0, 1e4])
+def test_orthographic_frame_bounds_sees_every_corner(scale):
+    from vlfgl.camera import OrthographicCamera
+
+    b = np.array([[-1.0, 0.0, -2.0], [3.0, 0.5, 1.0]]) * scale
+    cam = OrthographicCamera.frame_bounds(b, direction=(0.3, 0.5, 1.0), width=64, height=48)
+    corners = np.array([[b[i][0], b[j][1], b[k][2]] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
+    px = cam.project(corners)
+    assert np.all((px[:, 0] > 0) & (px[:, 0] < 64) & (px[:, 1] > 0) & (px[:, 1] < 48))
+    assert np.all(cam.depth_of(corners) > cam.znear)
+    assert np.allclose(cam.forward, -np.array([0.3, 0.5, 1.0]) / np.linalg.norm([0.3, 0.5, 1.0]))
+
+
+@pytest.mark.parametrize("kwargs, name", [({"xmag": 0.0}, "xmag"), ({"ymag": -1.0}, "ymag"),
+                                          ({"xmag": np.inf}, "xmag"), ({"ymag": "x"}, "ymag"),
+                                          ({"width": 0}, "width")])
+def test_bad_orthographic_input_names_the_argument(kwargs, name):
+    args = {"xmag": 1.0, "ymag": 1.0, "width": 8, "height": 8, **kwargs}
+    with pytest.raises(ValueError, match=name):
+        Camera.orthographic(**args)

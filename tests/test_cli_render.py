@@ -49,6 +49,30 @@ def test_render_builtin_with_options(tmp_path, capsys):
     assert not np.array_equal(iio.imread(out2), img)
 
 
+def test_render_ortho_with_a_sun(tmp_path, capsys):
+    """--ortho: a parallel view framing the scene; --sun: a directional light whose shadow falls
+    on the floor; the field stores both directions."""
+    import trimesh
+
+    floor = trimesh.creation.box(extents=(4.0, 0.1, 4.0))
+    block = trimesh.creation.box(extents=(1.0, 1.0, 1.0))
+    block.apply_translation([0.0, 0.55, 0.0])
+    path = tmp_path / "block.ply"
+    trimesh.util.concatenate([floor, block]).export(path)
+    lit, shaded = tmp_path / "ortho.png", tmp_path / "ortho_sun.png"
+    args = ["render", str(path), "--width", "80", "--height", "60", "--ortho", "--eye", "3", "4", "5", *FIELD]
+    assert main([*args, "--out", str(lit)]) == 0
+    assert ", 1 extra direction)" in capsys.readouterr().out
+    assert main([*args, "--out", str(shaded), "--sun", "-1", "-2", "0.5"]) == 0
+    assert ", 2 extra directions)" in capsys.readouterr().out
+    a, b = _assert_picture(lit, (60, 80)), _assert_picture(shaded, (60, 80))
+    assert not np.array_equal(a, b)
+    rc = main([*args, "--out", str(tmp_path / "x.png"), "--sun", "0", "0", "0"])
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert err.startswith("vlfgl render: error: direction") and err.count("\n") == 1, err
+
+
 def test_render_rejects_a_missing_file_in_one_line(tmp_path, capsys):
     rc = main(["render", str(tmp_path / "nope.glb"), "--out", str(tmp_path / "x.png"), *FIELD])
     assert rc == 2

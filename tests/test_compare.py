@@ -138,3 +138,27 @@ def test_compare_leaves_the_gl_backend_working():
         field.update()                          # GL work after pyrender has run
     cpu = VisibilityField(scene, level=2, resolution=32, backend="cpu")
     assert np.array_equal(render(field, cam).depth, render(cpu, cam).depth)
+
+
+@pytest.mark.parametrize("view", VIEWS)
+def test_orthographic_depth_matches_pyrender(view, tmp_path):
+    """A parallel view (pyrender's OrthographicCamera) of a few solids: the same pixels hit and
+    the same depths; the field stores the view's direction."""
+    from vlfgl.camera import OrthographicCamera
+
+    scene = Scene()
+    scene.add(trimesh.creation.icosphere(subdivisions=3, radius=0.6))
+    box = trimesh.creation.box(extents=(1.5, 0.2, 0.9))
+    box.apply_translation([0.4, -0.7, 0.2])
+    scene.add(box)
+    torus = trimesh.creation.torus(0.5, 0.15)
+    torus.apply_translation([-0.8, 0.5, -0.3])
+    scene.add(torus)
+    cam = OrthographicCamera.frame_bounds(scene.bounds(), direction=view, width=120, height=90)
+    field = VisibilityField(scene, level=2, resolution=32, backend="cpu", extra_directions=[cam.forward])
+    m = compare(scene, cam, field=field, out=tmp_path, verbose=False)
+    assert m["hit_reference"] > 0.2 * m["pixels"], view
+    assert m["mask_iou"] >= 0.99, (view, m["mask_iou"])
+    assert m["depth_agreement"] >= 0.99, (view, m["depth_agreement"])
+    assert m["depth_rel_error_median"] < 1e-4, (view, m["depth_rel_error_median"])
+    assert json.loads((tmp_path / "metrics.json").read_text())["yfov"] is None

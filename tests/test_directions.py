@@ -290,3 +290,51 @@ def test_every_accepted_level_can_be_built():
                                  f"within 6 GiB: {res.stderr[-800:]}")
     L, ok = res.stdout.split()
     assert int(L) == _classes_up_to_sign(_independent_points(top)) and ok == "True"
+
+
+# -- directions of the caller's choosing ---------------------------------------------------------
+def test_extra_directions_are_stored_exactly_and_are_their_own_nearest():
+    rng = np.random.default_rng(7)
+    extra = rng.normal(size=(12, 3)) * rng.uniform(1e-3, 1e3, (12, 1))
+    base = vlfgl.DirectionSet(level=2)
+    ds = vlfgl.DirectionSet(level=2, extra=extra)
+    assert len(ds) == len(base) + 12 and len(ds.extra_ids) == 12
+    unit = extra / np.linalg.norm(extra, axis=1)[:, None]
+    stored = ds.vectors[ds.extra_ids]
+    # up to sign, to the last bits of a normalisation
+    assert np.allclose(np.abs(np.einsum("ij,ij->i", stored, unit)), 1.0, rtol=0, atol=4e-16)
+    for sign in (1.0, -1.0):
+        assert np.array_equal(ds.nearest(sign * extra), ds.extra_ids)
+    # the subdivision's directions keep their places and stay their own nearest
+    assert np.array_equal(ds.vectors[:len(base)], base.vectors)
+    assert np.array_equal(ds.nearest(ds.vectors), np.arange(len(ds)))
+    # nearest() is still the argmax of |dot| over everything stored, extras included
+    d = np.concatenate([rng.normal(size=(50_000, 3)), extra + 1e-9 * rng.normal(size=extra.shape)])
+    u, best = _ref_nearest_abs_dot(d, ds.vectors)
+    assert not np.any(_chosen_abs_dot(u, ds.vectors, ds.nearest(d)) < best - 1e-12)
+    assert ds.max_angle <= base.max_angle + 1e-12
+    assert "extra=12" in repr(ds)
+
+
+def test_an_extra_parallel_to_a_subdivision_direction_takes_its_place():
+    base = vlfgl.DirectionSet(level=1)
+    v = base.vectors[3]
+    ds = vlfgl.DirectionSet(level=1, extra=[-2.5 * v, [0.3, -0.2, 0.9]])
+    assert len(ds) == len(base) + 1
+    assert ds.extra_ids[0] == 3 and np.allclose(np.abs(ds.vectors[3] @ v), 1.0, atol=4e-16)
+    assert ds.nearest([v])[0] == 3
+    one = vlfgl.DirectionSet(level=1, extra=(0.0, 0.0, 7.0))       # a single 3-vector
+    assert len(one.extra_ids) == 1 and np.allclose(np.abs(one.vectors[one.extra_ids[0]]), [0, 0, 1])
+
+
+@pytest.mark.parametrize("extra, words", [
+    ([[0.0, 0.0, 0.0]], "row 0 has zero length"),
+    ([[1.0, 2.0, 3.0], [0.0, 1.0, 0.0], [-2.0, -4.0, -6.0]], "rows 0 and 2 are parallel"),
+    ([[1.0, np.nan, 0.0]], "extra"),
+    ([[1.0, 2.0]], "extra"),
+    ("up", "extra"),
+    (np.ones((1025, 3)) + np.arange(1025)[:, None] * [0, 0, 1], "at most 1024"),
+])
+def test_bad_extra_directions_raise_naming_extra(extra, words):
+    with pytest.raises(ValueError, match=words):
+        vlfgl.DirectionSet(level=1, extra=extra)

@@ -12,6 +12,7 @@ import pytest
 import trimesh.creation as tc
 
 import vlfgl
+from vlfgl.camera import OrthographicCamera
 from support.oracle import Snapshot, assert_exact, brute
 from support.rays import random_directions, random_rays, standard_ray_cases
 from support.scenes import (load_real_mesh, needles_and_specks, plane_grid, pose, procedural_meshes, room_scene,
@@ -421,3 +422,45 @@ def test_incoherent_batches_are_traced_by_direction_with_the_same_answers(backen
     assert np.array_equal(field.occluded(o, d, t_max)[grouped], field.occluded(o[grouped], d[grouped], t_max[grouped]))
     assert np.array_equal(field.occluded(o, d, t_max), np.isfinite(a.t))
     assert_exact(field, snap, o, d, t_max=t_max, label="incoherent batch")
+
+
+@pytest.mark.parametrize("name", ["soup", "room", "far"])
+def test_rays_along_extra_directions_are_exact(backend, name):
+    """A field storing directions of the caller's choosing (a sun's, an orthographic view's, a
+    few random ones): shadow rays from points scattered over the surfaces along them, their
+    opposites, the parallel rays of an orthographic camera, and the same directions nudged by
+    a few ulps (the next stored direction may be another), closest hit and occlusion, windows
+    ending on and short of the surfaces."""
+    rng = np.random.default_rng(zlib.crc32(name.encode()))
+    scene = _build(name)
+    snap = Snapshot(scene)
+    tris = snap.tris
+    sun = np.array([0.3, -1.0, 0.2])
+    extra = np.concatenate([[sun], rng.normal(size=(3, 3))])
+    field = vlfgl.VisibilityField(scene, level=LEVEL, resolution=RES, backend=backend, extra_directions=extra)
+    assert field.stats()["extra_directions"] == 4
+    ds = field.directions
+    # points on the surfaces (where shadow and AO rays start), and in the air
+    k = rng.integers(0, len(tris), 1500)
+    w = rng.dirichlet([1.0, 1.0, 1.0], 1500)
+    on = np.einsum("ij,ijk->ik", w, tris[k])
+    lo, hi = tris.reshape(-1, 3).min(axis=0), tris.reshape(-1, 3).max(axis=0)
+    air = rng.uniform(lo, hi, (500, 3))
+    o = np.concatenate([on, air])
+    pick = rng.integers(0, len(extra), len(o))
+    d = extra[pick] * rng.choice([-1.0, 1.0], (len(o), 1)) * rng.uniform(0.1, 10.0, (len(o), 1))
+    assert np.array_equal(ds.nearest(d), ds.extra_ids[pick])
+    nudged = d * (1.0 + rng.integers(-4, 5, d.shape) * np.finfo(float).eps)
+    diag = float(np.linalg.norm(hi - lo))
+    for label, dd in (("along", d), ("nudged", nudged)):
+        assert_exact(field, snap, o, dd, t_min=1e-6 * diag, label=f"{name} {label}")
+        t = field.cast_rays(o, dd, t_min=1e-6 * diag).t
+        end = np.where(np.isfinite(t), t, 1.0)
+        assert_exact(field, snap, o, dd, t_min=1e-6 * diag, t_max=np.where(rng.random(len(o)) < 0.5, end, 0.5 * end),
+                     label=f"{name} {label} windows")
+    # an orthographic camera along one of them, storing its direction
+    cam = OrthographicCamera.frame_bounds(np.stack([lo, hi]), -extra[2], 48, 36)
+    oc, dc = cam.generate_rays()
+    assert np.all(ds.nearest(dc) == ds.extra_ids[2])
+    t_min, t_max = cam.ray_window(dc)
+    assert_exact(field, snap, oc, dc, t_min=t_min, t_max=t_max, label=f"{name} orthographic")

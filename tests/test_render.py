@@ -132,6 +132,40 @@ def test_ambient_occlusion_darkens_a_crease():
     assert _px(ao, cam, near).sum() < 0.8 * _px(ao, cam, far).sum()
     again = render(field, cam, lights=lights, ao_samples=64, ao_distance=1.0).color
     assert np.array_equal(ao, again)                                     # seeded: reproducible
+    # the same through the field's stored directions: the open floor unoccluded, the crease
+    # dark. Its visible fraction there is 1/2 (the wall takes half the cosine-weighted
+    # hemisphere); the stored set's quadrature counts the directions lying in the wall's plane
+    # as open, with their whole cells: about 0.6 at this level (docs/rendering.md)
+    stored = render(field, cam, lights=lights, ao_samples=64, ao_distance=1.0, ao_directions="field")
+    flat_linear = render(field, cam, lights=lights).linear
+    assert _px(stored.color, cam, far).sum() >= _px(flat, cam, far).sum() - 3
+    col, row = cam.project(np.asarray([near], float))[0]
+    visible = stored.linear[int(row), int(col)].mean() / flat_linear[int(row), int(col)].mean()
+    assert 0.45 < visible < 0.7, visible
+
+
+def test_stored_cosine_directions_follow_cosine_times_solid_angle():
+    from vlfgl.directions import DirectionSet
+    from vlfgl.rendering import stored_cosine_directions
+
+    ds = DirectionSet(level=2)
+    V = np.concatenate([ds.vectors, -ds.vectors])
+    area = np.tile(ds.solid_angles(), 2)
+    assert np.isclose(ds.solid_angles().sum(), 2.0 * np.pi) and np.all(ds.solid_angles() > 0)
+    assert np.allclose(DirectionSet(level=0).solid_angles(), np.pi / 2, rtol=0.01)   # a cube's 8 corners
+    rng = np.random.default_rng(3)
+    normals = rng.normal(size=(3, 3))
+    normals /= np.linalg.norm(normals, axis=1)[:, None]
+    k = 40_000
+    d = stored_cosine_directions(normals, k, rng, ds).reshape(3, k, 3)
+    for n, dirs in zip(normals, d):
+        idx = np.argmax(dirs @ V.T, axis=1)
+        assert np.allclose(V[idx], dirs, atol=0.0)          # exactly stored vectors ...
+        assert np.all(dirs @ n > 0)                          # ... on the normal's side
+        w = np.maximum(V @ n, 0.0) * area
+        want = w / w.sum()
+        got = np.bincount(idx, minlength=len(V)) / k
+        assert np.abs(got - want).max() < 5.0 * np.sqrt(want.max() / k)
 
 
 TEXELS = np.array([[[200, 30, 40], [20, 180, 60]],
@@ -289,6 +323,8 @@ def test_bad_input_names_the_argument():
         render(field, cam, reflections=-1)
     with pytest.raises(ValueError, match="ao_samples"):
         render(field, cam, ao_samples=1.5)
+    with pytest.raises(ValueError, match="ao_directions"):
+        render(field, cam, ao_samples=4, ao_directions="stored")
     with pytest.raises(ValueError, match="lights"):
         render(field, cam, lights=["sun"])
     with pytest.raises(ValueError, match="background"):

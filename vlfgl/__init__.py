@@ -12,7 +12,7 @@ from .hits import RayHits
 
 # name -> module, imported on first use
 _LAZY = {
-    "Camera": ".camera", "frame_bounds": ".camera",
+    "Camera": ".camera", "OrthographicCamera": ".camera", "frame_bounds": ".camera",
     "render": ".rendering", "RenderResult": ".rendering", "PointLight": ".lights",
     "DirectionalLight": ".lights", "AmbientLight": ".lights",
     "Material": ".materials", "set_material": ".materials",

@@ -1,4 +1,5 @@
-"""Pinhole cameras in pyrender's convention, and the primary rays through their pixels.
+"""Cameras in pyrender's convention (a pinhole, a parallel view), and the primary rays through
+their pixels.
 
 A :class:`Camera` is what pyrender's ``PerspectiveCamera`` plus a node pose is: a vertical field
 of view, an image size (square pixels, so the aspect ratio is ``width / height``), a 4x4
@@ -207,8 +208,23 @@ class Camera:
         return frame_bounds(bounds, yfov, width, height, **kwargs)
 
     @classmethod
+    def orthographic(cls, xmag, ymag, width=640, height=480, pose=None, znear: float = 0.05,
+                     zfar=None) -> "OrthographicCamera":
+        """A parallel view in pyrender's ``OrthographicCamera`` convention: the image spans
+        [-xmag, xmag] x [-ymag, ymag] of the camera's x, y plane (its own units), every ray
+        runs down -Z from that plane. See OrthographicCamera."""
+        return OrthographicCamera(xmag, ymag, width, height, pose, znear=znear, zfar=zfar)
+
+    @property
+    def footprint_model(self) -> tuple[float, float]:
+        """(a, b): a ray's pixel is a + b * (distance travelled) wide in the world (texture
+        filtering): a pinhole's grows with the distance."""
+        return 0.0, 2.0 * math.tan(self.yfov / 2.0) / self.height
+
+    @classmethod
     def from_pyrender(cls, node_or_camera, pose=None, width=None, height=None) -> "Camera":
-        """A Camera equal to a pyrender PerspectiveCamera (or a pyrender.Node holding one).
+        """A Camera equal to a pyrender PerspectiveCamera or OrthographicCamera (or a
+        pyrender.Node holding one; an OrthographicCamera for the latter).
 
         pose: camera-to-world; by default the node's matrix (its world pose when the node is a
         root of its scene; pass the world pose, e.g. ``scene.get_pose(node)``, otherwise).
@@ -220,10 +236,130 @@ class Camera:
         return camera_from_pyrender(node_or_camera, pose, width, height)
 
     def to_pyrender(self):
-        """The equivalent pyrender.PerspectiveCamera (its pose is ``self.pose``)."""
+        """The equivalent pyrender.PerspectiveCamera (OrthographicCamera for a parallel view;
+        its pose is ``self.pose``)."""
         from .interop.pyrender import camera_to_pyrender
 
         return camera_to_pyrender(self)
+
+
+def _magnification(name: str, value) -> float:
+    try:
+        m = float(value)
+    except Exception:
+        raise ValueError(f"{name}: expected a positive number, got {value!r}") from None
+    if not (math.isfinite(m) and m > 0.0):
+        raise ValueError(f"{name}: expected a positive finite number, got {value!r}")
+    return m
+
+
+class OrthographicCamera(Camera):
+    """A parallel view: ``OrthographicCamera(xmag, ymag, width, height, pose, znear=0.05,
+    zfar=None)`` (or ``Camera.orthographic(...)``), pyrender's ``OrthographicCamera`` with a
+    pose and an image size. Pixel (row j, column i) is the ray from the camera-space point
+    (x, y, 0), x = xmag (2 (i + 0.5) / W - 1), y = ymag (1 - 2 (j + 0.5) / H), down -Z; its
+    depth is measured along -Z from that plane, and hits count between znear and zfar, as
+    pyrender clips them. Every ray has one direction: a field that stores it
+    (``extra_directions=[cam.forward]``) answers them without a walk between tiles."""
+
+    def __init__(self, xmag, ymag, width, height, pose=None, znear: float = 0.05, zfar=None):
+        self.xmag = _magnification("xmag", xmag)
+        self.ymag = _magnification("ymag", ymag)
+        # the pinhole's checks for the rest; yfov has no meaning in a parallel view
+        super().__init__(math.pi / 2.0, width, height, pose, znear=znear, zfar=zfar)
+        self.yfov = None
+
+    @property
+    def xfov(self):
+        return None
+
+    def __repr__(self) -> str:
+        return (f"OrthographicCamera(xmag={self.xmag:.4g}, ymag={self.ymag:.4g}, width={self.width}, "
+                f"height={self.height}, position={np.round(self.position, 4).tolist()}, znear={self.znear}, "
+                f"zfar={self.zfar})")
+
+    def camera_points(self) -> np.ndarray:
+        """(H*W, 3) camera-space ray origins (x, y, 0) of the pixel centres, row-major from the
+        top row."""
+        xs = (2.0 * (np.arange(self.width) + 0.5) / self.width - 1.0) * self.xmag
+        ys = (1.0 - 2.0 * (np.arange(self.height) + 0.5) / self.height) * self.ymag
+        p = np.zeros((self.height, self.width, 3))
+        p[:, :, 0] = xs[None, :]
+        p[:, :, 1] = ys[:, None]
+        return p.reshape(-1, 3)
+
+    def camera_directions(self) -> np.ndarray:
+        """(H*W, 3) camera-space directions: (0, 0, -1) for every pixel."""
+        d = np.zeros((self.height * self.width, 3))
+        d[:, 2] = -1.0
+        return d
+
+    def generate_rays(self, normalize: bool = True):
+        """(origins (H*W, 3), directions (H*W, 3)) in world space; every direction is the
+        camera's -Z axis (unit unless ``normalize=False``: then t is the depth)."""
+        o = transform_rows(self.camera_points(), self._pose[:3, :3]) + self._pose[:3, 3]
+        d = -self._pose[:3, 2].copy()
+        if normalize:
+            d /= np.linalg.norm(d)
+        return np.ascontiguousarray(o), np.ascontiguousarray(np.broadcast_to(d, o.shape))
+
+    def project(self, points) -> np.ndarray:
+        """(N, 2) pixel coordinates (column, row) of world points; points behind the camera's
+        plane give NaN."""
+        p = as_float_rows("points", points)
+        c = transform_rows(p, self._inv[:3, :3]) + self._inv[:3, 3]
+        col = (c[:, 0] / self.xmag + 1.0) * 0.5 * self.width
+        row = (1.0 - c[:, 1] / self.ymag) * 0.5 * self.height
+        out = np.stack([col, row], axis=1)
+        out[-c[:, 2] <= 0] = np.nan
+        return out
+
+    def pixel_footprint(self, depth) -> np.ndarray:
+        """World size of one pixel (vertically): the same at every depth (in the camera's units:
+        a pose with scale scales it too)."""
+        scale = np.linalg.norm(self._pose[:3, 1])
+        return np.full(np.shape(depth), 2.0 * self.ymag * scale / self.height)
+
+    @property
+    def footprint_model(self) -> tuple[float, float]:
+        return 2.0 * self.ymag * float(np.linalg.norm(self._pose[:3, 1])) / self.height, 0.0
+
+    @classmethod
+    def frame_bounds(cls, bounds, direction=(0.55, 0.4, 1.0), width=640, height=480, up=(0.0, 1.0, 0.0),
+                     margin=1.1) -> "OrthographicCamera":
+        """A parallel view of the whole box ``bounds`` ((2, 3)) looking along -direction (from
+        the box's centre towards the camera, as frame_bounds takes it), the box's projection
+        inside the image with ``margin`` (>= 1) of border, the camera plane beyond the box."""
+        b = _as_bounds(bounds)
+        direction = _vec3("direction", direction)
+        n = np.linalg.norm(direction)
+        if n == 0.0:
+            raise ValueError("direction: zero vector")
+        margin = float(margin)
+        if not margin >= 1.0:
+            raise ValueError(f"margin: expected >= 1, got {margin}")
+        width = as_int_in_range("width", width, 1, 1 << 16)
+        height = as_int_in_range("height", height, 1, 1 << 16)
+        up = _vec3("up", up)
+        back = direction / n
+        if np.linalg.norm(np.cross(up, back)) < 1e-9 * max(np.linalg.norm(up), 1e-300):
+            up = np.array([0.0, 0.0, -1.0]) if abs(back[1]) > 0.5 else np.array([0.0, 1.0, 0.0])
+        centre = b.mean(axis=0)
+        extent = float(np.linalg.norm(b[1] - b[0])) or 1.0
+        right = np.cross(up, back)
+        right /= np.linalg.norm(right)
+        cam_up = np.cross(back, right)
+        corners = np.array([[b[i][0], b[j][1], b[k][2]] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
+        rel = corners - centre
+        half_x = max(float(np.abs(rel @ right).max()), 1e-9 * extent)
+        half_y = max(float(np.abs(rel @ cam_up).max()), 1e-9 * extent)
+        aspect = width / height
+        ymag = margin * max(half_y, half_x / aspect)
+        # the camera plane a box's length beyond the nearest corner: nothing in the box is clipped
+        dist = float((rel @ back).max()) + 0.5 * extent
+        pose = np.eye(4)
+        pose[:3, 0], pose[:3, 1], pose[:3, 2], pose[:3, 3] = right, cam_up, back, centre + back * dist
+        return cls(ymag * aspect, ymag, width, height, pose, znear=0.25 * extent, zfar=None)
 
 
 def _as_bounds(bounds) -> np.ndarray:

@@ -15,6 +15,11 @@ import numpy as np
 from ._validate import as_float_rows, as_int_in_range
 
 MAX_LEVEL = 5   # 1957 directions; level 6 (8005) would need L x n^2 tiles no field can hold
+MAX_EXTRA = 1024    # directions of the caller's own, on top of the subdivision's
+PARALLEL_TOL = 1e-12    # |cos| >= 1 - this: two directions are one (about 1.4e-6 rad apart)
+SOLID_ANGLE_SAMPLES = 1 << 20   # directions behind solid_angles(), in batches of SOLID_ANGLE_BATCH
+SOLID_ANGLE_BATCH = 1 << 18
+SOLID_ANGLE_SEED = 20260101
 
 
 def _tetrahedron_points(level: int) -> np.ndarray:
@@ -37,6 +42,30 @@ def _tetrahedron_points(level: int) -> np.ndarray:
             np.stack([ica, ibc, faces[:, 2]], 1), np.stack([iab, ibc, ica], 1)])
         verts, faces = _merge(verts, faces)
     return verts
+
+
+def check_extra(extra, name: str = "extra") -> np.ndarray:
+    """``extra`` as unit rows folded onto the hemisphere ((0, 3) for None); zero rows, rows
+    parallel to each other and more than MAX_EXTRA rows are a ValueError naming ``name``."""
+    if extra is None:
+        return np.zeros((0, 3))
+    e = np.asarray(extra, dtype=np.float64) if not isinstance(extra, (str, bytes)) else None
+    if e is None or e.ndim not in (1, 2) or e.shape[-1] != 3:
+        raise ValueError(f"{name}: expected a 3-vector or an (k, 3) array of directions, got {extra!r:.80}")
+    e = as_float_rows(name, e.reshape(-1, 3))
+    if len(e) > MAX_EXTRA:
+        raise ValueError(f"{name}: at most {MAX_EXTRA} directions, got {len(e)}")
+    zero = ~np.any(e != 0.0, axis=1)
+    if zero.any():
+        raise ValueError(f"{name}: row {int(np.flatnonzero(zero)[0])} has zero length")
+    e = e / np.abs(e).max(axis=1, keepdims=True)      # no overflow or underflow in the norm
+    unit = _fold(e / np.linalg.norm(e, axis=1)[:, None])
+    cos = np.abs(unit @ unit.T)
+    np.fill_diagonal(cos, 0.0)
+    if len(e) > 1 and cos.max() >= 1.0 - PARALLEL_TOL:
+        i, j = np.unravel_index(int(np.argmax(cos)), cos.shape)
+        raise ValueError(f"{name}: rows {min(i, j)} and {max(i, j)} are parallel (one beam direction)")
+    return np.ascontiguousarray(unit)
 
 
 def _merge(verts: np.ndarray, faces: np.ndarray):
@@ -69,22 +98,46 @@ def _ab_to_dir(ab: np.ndarray) -> np.ndarray:
 
 
 class DirectionSet:
-    """L unit directions on a hemisphere from a subdivided tetrahedron, with O(1) nearest()."""
+    """L unit directions on a hemisphere from a subdivided tetrahedron, with O(1) nearest().
 
-    def __init__(self, level: int = 3):
+    ``extra``: directions of the caller's choosing ((k, 3) or one 3-vector, any length but
+    zero), each stored exactly as given up to its length and sign: a ray along one (a sun's
+    shadow ray, an orthographic view's) is parallel to its beams. One parallel to a subdivision
+    direction (to PARALLEL_TOL) takes that direction's place; two parallel extras are an error.
+    ``extra_ids[k]``: the index of extra k among ``vectors``."""
+
+    def __init__(self, level: int = 3, extra=None):
         self.level = as_int_in_range("level", level, 0, MAX_LEVEL)
         pts = _fold(_tetrahedron_points(self.level))
         keys = np.round(pts * 1e9).astype(np.int64)
         _, first = np.unique(keys, axis=0, return_index=True)
-        self.vectors = np.ascontiguousarray(pts[np.sort(first)])
+        vectors = pts[np.sort(first)]
+        extra = check_extra(extra)
+        ids = np.empty(len(extra), np.int64)
+        n_subdivision = len(vectors)
+        for k, e in enumerate(extra):
+            cos = np.abs(vectors[:n_subdivision] @ e)
+            near = int(np.argmax(cos))
+            if cos[near] >= 1.0 - PARALLEL_TOL and near not in ids[:k]:
+                vectors[near] = e           # in place of a subdivision direction
+                ids[k] = near
+            else:
+                vectors = np.concatenate([vectors, e[None]])
+                ids[k] = len(vectors) - 1
+        self.vectors = np.ascontiguousarray(vectors)
+        self.extra = extra
+        self.extra_ids = ids
         self.max_angle = self._covering_radius()
         self._build_lookup()
+        self._solid_angles = None
 
     def __len__(self) -> int:
         return len(self.vectors)
 
     def __repr__(self) -> str:
-        return f"DirectionSet(level={self.level}, L={len(self)}, max_angle={np.degrees(self.max_angle):.2f} deg)"
+        more = f", extra={len(self.extra)}" if len(self.extra) else ""
+        return (f"DirectionSet(level={self.level}{more}, L={len(self)}, "
+                f"max_angle={np.degrees(self.max_angle):.2f} deg)")
 
     # -- the honest bound ------------------------------------------------------------------------
     def _covering_radius(self) -> float:
@@ -147,6 +200,19 @@ class DirectionSet:
         self._cell_offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
         self._cell_items = np.concatenate(items).astype(np.int64)
         self.max_candidates = int(counts.max())
+
+    def solid_angles(self) -> np.ndarray:
+        """(L,) the solid angle (steradians) of the directions nearer to each stored vector v than
+        to any other (v's cell; -v has a cell of the same size): sum 2 pi. Estimated once from
+        SOLID_ANGLE_SAMPLES directions of a fixed random sequence (relative error ~ 1 / sqrt of
+        a cell's share of them), then kept."""
+        if self._solid_angles is None:
+            rng = np.random.default_rng(SOLID_ANGLE_SEED)
+            counts = np.zeros(len(self), np.int64)
+            for _ in range(SOLID_ANGLE_SAMPLES // SOLID_ANGLE_BATCH):
+                counts += np.bincount(self.nearest(rng.normal(size=(SOLID_ANGLE_BATCH, 3))), minlength=len(self))
+            self._solid_angles = 2.0 * np.pi * counts / counts.sum()
+        return self._solid_angles
 
     @property
     def lookup(self):

@@ -31,7 +31,7 @@ import numpy as np
 
 from ._linalg import MAX_POSE_CONDITION, world_to_local
 from ._validate import RayBatch, as_int_in_range
-from .directions import DirectionSet, nearest_many
+from .directions import DirectionSet, check_extra, nearest_many
 from .frames import GridFrames, direction_bases
 from .hits import RayHits
 from .instances import InstanceGrid, Prototypes
@@ -67,7 +67,7 @@ class VisibilityField:
 
     def __init__(self, scene: Scene, level: int = 3, resolution: int | str = "auto", backend: str = "gl",
                  directions: DirectionSet | None = None, progress: bool | None = None, gl_options=None,
-                 movers: str = "instanced"):
+                 movers: str = "instanced", extra_directions=None):
         if not isinstance(scene, Scene):
             raise ValueError(f"scene: expected a vlfgl.Scene, got {type(scene).__name__}")
         if backend not in BACKENDS:
@@ -83,9 +83,12 @@ class VisibilityField:
             resolution = scene_auto_resolution(scene)
         self.resolution = as_int_in_range("resolution", resolution, 1, MAX_RESOLUTION)
         if directions is None:
-            directions = DirectionSet(level)
+            directions = DirectionSet(level, extra=check_extra(extra_directions, "extra_directions"))
         elif not isinstance(directions, DirectionSet):
             raise ValueError(f"directions: expected a vlfgl.DirectionSet, got {type(directions).__name__}")
+        elif extra_directions is not None:
+            raise ValueError("extra_directions: give them to the DirectionSet passed as directions "
+                             "(DirectionSet(level, extra=...))")
         self.directions = directions
         self.backend = backend
         self.progress = progress
@@ -444,6 +447,7 @@ class VisibilityField:
             "context": None,
             "directions": L,
             "level": self.directions.level,
+            "extra_directions": len(self.directions.extra),
             "resolution": self.resolution,
             "dynamic_resolution": self._dynamic_frames.n,
             "max_angle_deg": float(np.degrees(self.directions.max_angle)),

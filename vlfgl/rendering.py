@@ -17,6 +17,7 @@ import math
 import time
 from dataclasses import dataclass, field as dc_field
 
+import numba as nb
 import numpy as np
 
 from .camera import Camera
@@ -25,6 +26,7 @@ from .colour import encode_srgb8, srgb_to_linear
 from .lights import AmbientLight, DirectionalLight, PointLight, check_lights, default_lights  # noqa: F401
 from .materials import surface_at
 
+AO_DIRECTIONS = ("random", "field")     # render()'s ao_directions
 
 # -- results --------------------------------------------------------------------------------------
 @dataclass
@@ -100,6 +102,51 @@ def cosine_hemisphere(normals, samples, rng):
     return d.reshape(-1, 3)
 
 
+def stored_cosine_directions(normals, samples, rng, directions):
+    """(N*samples, 3) directions among ``directions``' stored vectors and their opposites on each
+    normal's side, drawn with probability proportional to cos(angle to the normal) times the
+    direction's solid angle (DirectionSet.solid_angles): the hemisphere's cosine-weighted
+    integral as a quadrature over the stored set, so that every AO ray runs along a beam.
+    Stratified: sample j of a point takes its uniform number from [j, j + 1) / samples."""
+    V = np.ascontiguousarray(np.concatenate([directions.vectors, -directions.vectors]))
+    area = np.ascontiguousarray(np.tile(directions.solid_angles(), 2))
+    n, k = len(normals), int(samples)
+    u = (np.arange(k)[None, :] + rng.random((n, k))) / k
+    out = np.empty((n, k, 3))
+    _draw_stored(np.ascontiguousarray(normals, np.float64), V, area, u, out)
+    return out.reshape(-1, 3)
+
+
+@nb.njit(parallel=True, cache=True)
+def _draw_stored(normals, V, area, u, out):
+    """out[i, j] = the stored vector where point i's cumulative weight (cos x solid angle, over
+    V in order) first exceeds u[i, j] times the total; u ascending along j (stratified), so one
+    pass over V serves all of a point's samples."""
+    m = V.shape[0]
+    k = u.shape[1]
+    for i in nb.prange(normals.shape[0]):
+        n0, n1, n2 = normals[i, 0], normals[i, 1], normals[i, 2]
+        total = 0.0
+        for v in range(m):
+            c = n0 * V[v, 0] + n1 * V[v, 1] + n2 * V[v, 2]
+            if c > 0.0:
+                total += c * area[v]
+        acc = 0.0
+        v = -1
+        last = 0
+        for j in range(k):
+            goal = u[i, j] * total
+            while v < m - 1 and (acc <= goal or v < 0):
+                v += 1
+                c = n0 * V[v, 0] + n1 * V[v, 1] + n2 * V[v, 2]
+                if c > 0.0:
+                    acc += c * area[v]
+                    last = v
+            pick = v if (n0 * V[v, 0] + n1 * V[v, 1] + n2 * V[v, 2]) > 0.0 else last
+            for a in range(3):
+                out[i, j, a] = V[pick, a]
+
+
 # -- the renderer ---------------------------------------------------------------------------------
 class _Tracer:
     def __init__(self, field, lights, shadows, ao_samples, ao_distance, epsilon, background,
@@ -116,7 +163,8 @@ class _Tracer:
         self.clock = clock
         self.rng = rng
         self.rays = {"primary": 0, "shadow": 0, "ao": 0, "reflection": 0}
-        self.pixel_angle = 0.0
+        self.footprint = (0.0, 0.0)     # Camera.footprint_model: a + b * distance
+        self.ao_directions = "random"
 
     def trace(self, origins, dirs, t_min, t_max, kind):
         self.rays[kind] += len(origins)
@@ -130,7 +178,7 @@ class _Tracer:
         """Linear colour (N, 3) for rays (unit dirs) and their hits; recursion for mirrors.
 
         travelled: (N,) distance each ray's path covered before its origin (0 for camera
-        rays); with the pixel angle it sizes the ray's footprint for texture filtering."""
+        rays); with the camera's footprint_model it sizes the ray's footprint for texture filtering."""
         n = len(origins)
         out = np.empty((n, 3), np.float64)
         hit = np.isfinite(hits.t)
@@ -145,7 +193,7 @@ class _Tracer:
         ng *= np.where(_dot(ng, d) > 0, -1.0, 1.0)[:, None]  # double-sided: face the viewer
         dist = hits.t[idx] + (0.0 if travelled is None else travelled[idx])
         surf = surface_at(self.scene, hits.mesh_id[idx], hits.prim_id[idx], hits.uv[idx], ng,
-                          self.materials, footprint=dist * self.pixel_angle,
+                          self.materials, footprint=self.footprint[0] + dist * self.footprint[1],
                           cos_view=np.abs(_dot(ng, d)))
         self.clock.add("materials", time.perf_counter() - t0)
         nrm = surf.normal
@@ -228,7 +276,10 @@ class _Tracer:
         for s in range(0, len(origins), step):
             e = min(s + step, len(origins))
             t0 = time.perf_counter()
-            dirs = cosine_hemisphere(normals[s:e], k, self.rng)
+            if self.ao_directions == "field":
+                dirs = stored_cosine_directions(normals[s:e], k, self.rng, self.field.directions)
+            else:
+                dirs = cosine_hemisphere(normals[s:e], k, self.rng)
             o = np.repeat(origins[s:e], k, axis=0)
             self.clock.add("ao", time.perf_counter() - t0)
             occ = self.occluded(o, dirs, self.ao_distance, "ao")
@@ -238,13 +289,17 @@ class _Tracer:
 
 def render(field, cam: Camera, lights=None, shadows: bool = True, reflections: int = 0,
            ao_samples: int = 0, *, materials=None, background=(0.0, 0.0, 0.0), ao_distance=None,
-           epsilon=None, seed: int = 0) -> RenderResult:
+           epsilon=None, seed: int = 0, ao_directions: str = "random") -> RenderResult:
     """Ray-trace ``field``'s scene as seen by ``cam``.
 
     lights: a list of PointLight / DirectionalLight / AmbientLight (None: default_lights()).
     shadows: trace a shadow ray per hit and light.  reflections: mirror bounces for surfaces with
     reflectivity > 0.  ao_samples: cosine-weighted hemisphere rays per primary hit scaling the
     ambient term; they reach ``ao_distance`` (default 10% of the scene's bounding-box diagonal).
+    ao_directions: "random" (a stratified cosine-weighted hemisphere per point) or "field": the
+    field's stored directions on the normal's side, weighted by cosine and solid angle
+    (stored_cosine_directions), each ray along a beam; a quadrature over the stored set, whose
+    bias docs/rendering.md shows.
     materials: {mesh_id: Material or dict} overrides for this call only.  background: sRGB colour
     (0-1 floats or 0-255 integers) of pixels that hit nothing, written as is (as pyrender's
     bg_color).  seed: random state of the AO samples (images are reproducible).
@@ -260,6 +315,8 @@ def render(field, cam: Camera, lights=None, shadows: bool = True, reflections: i
     if isinstance(ao_samples, (bool, np.bool_)) or not isinstance(ao_samples, (int, np.integer)) \
             or not 0 <= ao_samples <= 4096:
         raise ValueError(f"ao_samples: expected an integer in [0, 4096], got {ao_samples!r}")
+    if ao_directions not in AO_DIRECTIONS:
+        raise ValueError(f"ao_directions: expected one of {AO_DIRECTIONS}, got {ao_directions!r}")
     bg = np.asarray(background)
     if bg.shape != (3,):
         raise ValueError(f"background: expected an RGB triple, got {background!r}")
@@ -288,7 +345,8 @@ def render(field, cam: Camera, lights=None, shadows: bool = True, reflections: i
     tracer = _Tracer(field, lights, bool(shadows), int(ao_samples), ao_dist, eps,
                      srgb_to_linear(bg_disp).astype(np.float64), materials, clock,
                      np.random.default_rng(seed))
-    tracer.pixel_angle = 2.0 * math.tan(cam.yfov / 2.0) / cam.height
+    tracer.ao_directions = ao_directions
+    tracer.footprint = cam.footprint_model
     hits = tracer.trace(origins, dirs, t_min, t_max, "primary")
     linear, nrm = tracer.shade(origins, dirs, hits, int(reflections), primary=True)
 

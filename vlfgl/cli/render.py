@@ -69,6 +69,9 @@ def add_camera_arguments(parser, width=640, height=480) -> None:
                    help="point looked at (default: the scene's centre)")
     g.add_argument("--up", type=float, nargs=3, metavar=("X", "Y", "Z"), default=(0.0, 1.0, 0.0),
                    help="up direction (default 0 1 0)")
+    g.add_argument("--ortho", action="store_true",
+                   help="a parallel (orthographic) view from the same side, framing the whole scene; "
+                        "the field stores its direction")
 
 
 def _resolution_arg(text: str):
@@ -95,6 +98,20 @@ def camera_from_args(args, scene):
     yfov = math.radians(args.yfov)
     if not 0 < yfov < math.pi:
         raise ValueError(f"yfov: expected degrees in (0, 180), got {args.yfov}")
+    cam = _perspective_from_args(args, scene, yfov)
+    if not getattr(args, "ortho", False):
+        return cam
+    from ..camera import OrthographicCamera
+
+    # the pinhole's viewing direction, the whole scene in view
+    return OrthographicCamera.frame_bounds(scene.bounds(), -cam.forward, args.width, args.height, up=args.up)
+
+
+def _perspective_from_args(args, scene, yfov):
+    import numpy as np
+
+    from ..camera import Camera, frame_bounds
+
     bounds = scene.bounds()
     if args.eye is None and args.target is None:
         if str(getattr(args, "scene", "")) in BUILTIN_NAMES:
@@ -111,6 +128,34 @@ def camera_from_args(args, scene):
     return Camera.look_at(eye, target, args.up, yfov, args.width, args.height)
 
 
+def lights_and_directions(args, scene, cam):
+    """The lights to render with (the scene's, else the default headlight; --sun: a directional
+    light beside the scene's, or in place of the headlight, with a little ambient light) and
+    the directions the field should store besides its own (the sun's, a parallel view's;
+    None: none)."""
+    import numpy as np
+
+    from ..camera import OrthographicCamera
+    from ..lights import AmbientLight, DirectionalLight
+
+    lights = scene_lights(args.scene)
+    extra = []
+    if isinstance(cam, OrthographicCamera):
+        extra.append(cam.forward)
+    if args.sun is not None:
+        sun = DirectionalLight(direction=tuple(args.sun), intensity=3.0)
+        lights = (lights if lights is not None else [AmbientLight(intensity=0.12)]) + [sun]
+        if not extra or abs(float(np.dot(extra[0], sun.direction))) < 1.0 - 1e-12:
+            extra.append(sun.direction)
+    return lights, (np.array(extra) if extra else None)
+
+
+def extra_note(field) -> str:
+    """', k extra directions' when the field stores directions of its own (the sun's, the view's)."""
+    k = len(field.directions.extra)
+    return f", {k} extra direction{'s' if k != 1 else ''}" if k else ""
+
+
 def add_arguments(parser) -> None:
     parser.add_argument("scene", help="a mesh or scene file trimesh loads (glTF/GLB, OBJ, PLY, STL), "
                                       "or 'builtin' for the built-in demo scene")
@@ -122,6 +167,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--no-shadows", dest="shadows", action="store_false", help="no shadows")
     parser.add_argument("--reflections", type=int, default=0, help="mirror bounces (default 0)")
     parser.add_argument("--ao", type=int, default=0, help="ambient-occlusion rays per pixel (default 0)")
+    parser.add_argument("--sun", type=float, nargs=3, metavar=("X", "Y", "Z"), default=None,
+                        help="a sun: a directional light travelling along X Y Z, in place of the default "
+                             "headlight (the field stores its direction: its shadow rays stay in one tile)")
     parser.add_argument("--depth-out", default=None, help="also write a depth picture to this PNG")
 
 
@@ -135,10 +183,12 @@ def main(args) -> int:
     scene = load_scene(args.scene)
     cam = camera_from_args(args, scene)
     t_load = time.perf_counter() - t0
+    lights, extra = lights_and_directions(args, scene, cam)
     t0 = time.perf_counter()
-    field = VisibilityField(scene, level=args.level, resolution=args.resolution, backend=args.backend)
+    field = VisibilityField(scene, level=args.level, resolution=args.resolution, backend=args.backend,
+                            extra_directions=extra)
     t_build = time.perf_counter() - t0
-    img = render(field, cam, lights=scene_lights(args.scene), shadows=args.shadows, reflections=args.reflections,
+    img = render(field, cam, lights=lights, shadows=args.shadows, reflections=args.reflections,
                  ao_samples=args.ao)
     out = Path(args.out)
     if out.parent and not out.parent.exists():
@@ -149,6 +199,6 @@ def main(args) -> int:
     n_tris = sum(len(m.faces) for m in scene.meshes)
     stages = ", ".join(f"{k} {v:.3f}" for k, v in img.timings.items() if k != "total")
     print(f"{args.scene}: {len(scene)} meshes, {n_tris} triangles; load {t_load:.2f} s, "
-          f"field ({args.backend}) {t_build:.2f} s, render {img.timings['total']:.2f} s ({stages}); "
+          f"field ({args.backend}{extra_note(field)}) {t_build:.2f} s, render {img.timings['total']:.2f} s ({stages}); "
           f"{img.mask.mean() * 100:.1f}% of pixels hit -> {out}")
     return 0

@@ -25,7 +25,7 @@ import os
 import numpy as np
 
 from .._validate import as_int_in_range
-from ..camera import Camera
+from ..camera import Camera, OrthographicCamera
 
 
 def _pyrender():
@@ -36,7 +36,8 @@ def _pyrender():
 
 
 def camera_from_pyrender(node_or_camera, pose=None, width=None, height=None) -> Camera:
-    """Camera.from_pyrender: a vlfgl Camera equal to a pyrender PerspectiveCamera (or a Node holding one)."""
+    """Camera.from_pyrender: a vlfgl Camera equal to a pyrender PerspectiveCamera or
+    OrthographicCamera (or a Node holding one)."""
     pyrender = _pyrender()
     cam = node_or_camera
     if isinstance(node_or_camera, pyrender.Node):
@@ -45,12 +46,12 @@ def camera_from_pyrender(node_or_camera, pose=None, width=None, height=None) -> 
             raise ValueError("node_or_camera: the node holds no camera")
         if pose is None:
             pose = node_or_camera.matrix
-    if not isinstance(cam, pyrender.PerspectiveCamera):
-        raise ValueError("node_or_camera: expected a pyrender.PerspectiveCamera or a Node with one, "
-                         f"got {type(cam).__name__}")
+    if not isinstance(cam, (pyrender.PerspectiveCamera, pyrender.OrthographicCamera)):
+        raise ValueError("node_or_camera: expected a pyrender.PerspectiveCamera or OrthographicCamera, or a "
+                         f"Node with one, got {type(cam).__name__}")
     if pose is None:
         raise ValueError("pose: required when a bare camera (not a Node) is given")
-    ar = cam.aspectRatio
+    ar = cam.aspectRatio if isinstance(cam, pyrender.PerspectiveCamera) else cam.xmag / cam.ymag
     if width is None and height is None:
         height = 480
     if width is None:
@@ -62,12 +63,20 @@ def camera_from_pyrender(node_or_camera, pose=None, width=None, height=None) -> 
     if ar and abs(ar - width / height) > 0.01 * ar:
         raise ValueError(f"width: {width}x{height} disagrees with the camera's aspectRatio {ar} "
                          "(vlfgl cameras have square pixels)")
+    if isinstance(cam, pyrender.OrthographicCamera):
+        return OrthographicCamera(cam.xmag, cam.ymag, width, height, pose, znear=cam.znear, zfar=cam.zfar)
     return Camera(cam.yfov, width, height, pose, znear=cam.znear, zfar=cam.zfar)
 
 
-def camera_to_pyrender(cam: Camera):
-    """Camera.to_pyrender: the equivalent pyrender.PerspectiveCamera (its pose is ``cam.pose``)."""
+def camera_to_pyrender(cam: Camera, zfar=None):
+    """Camera.to_pyrender: the equivalent pyrender.PerspectiveCamera or OrthographicCamera (its
+    pose is ``cam.pose``). A parallel view needs a far plane: ``zfar`` where the camera has
+    none (pyrender's default otherwise)."""
     pyrender = _pyrender()
+    if isinstance(cam, OrthographicCamera):
+        far = cam.zfar if cam.zfar is not None else zfar
+        extra = {} if far is None else {"zfar": far}
+        return pyrender.OrthographicCamera(xmag=cam.xmag, ymag=cam.ymag, znear=cam.znear, **extra)
     return pyrender.PerspectiveCamera(yfov=cam.yfov, znear=cam.znear, zfar=cam.zfar, aspectRatio=cam.aspect)
 
 
@@ -187,7 +196,11 @@ def build_pyrender_scene(scene, cam: Camera, lights=None, background=(0.0, 0.0, 
     pr = pyrender.Scene(ambient_light=ambient, bg_color=[*bg, 1.0])
     for mid, rec in enumerate(scene.meshes):
         pr.add(_pyrender_mesh(pyrender, scene, mid, materials), pose=rec.pose, name=rec.name)
-    pr.add(cam.to_pyrender(), pose=cam.pose)
+    b = scene.bounds()
+    corners = np.array([[b[i][0], b[j][1], b[k][2]] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
+    # beyond the scene's farthest corner: a parallel view's depth range has to end somewhere
+    far = 1.01 * float(cam.depth_of(corners).max()) + 1e-6
+    pr.add(camera_to_pyrender(cam, zfar=max(far, 2.0 * cam.znear + 1e-6)), pose=cam.pose)
     for light in lights:
         if isinstance(light, PointLight):
             pose = np.eye(4)
@@ -197,6 +210,20 @@ def build_pyrender_scene(scene, cam: Camera, lights=None, background=(0.0, 0.0, 
             pr.add(pyrender.DirectionalLight(color=light.color, intensity=light.intensity),
                    pose=_pose_looking_along(light.direction))
     return pr
+
+
+def _orthographic_depth(depth, camera):
+    """pyrender linearises every depth buffer as a perspective one's; a parallel view's buffer is
+    linear in depth already: undo pyrender's mapping back to the buffer's NDC z, then map that
+    to depth (ndc = (2 depth - far - near) / (far - near) for pyrender's orthographic
+    projection)."""
+    near, far = float(camera.znear), float(camera.zfar)
+    d = np.asarray(depth, np.float64)
+    out = np.zeros_like(d)
+    hit = d > 0
+    ndc = (far + near - 2.0 * near * far / d[hit]) / (far - near)
+    out[hit] = 0.5 * (ndc * (far - near) + far + near)
+    return out.astype(np.float32)
 
 
 def render_reference(scene, cam: Camera, lights=None, width=None, height=None, *,
@@ -210,8 +237,11 @@ def render_reference(scene, cam: Camera, lights=None, width=None, height=None, *
     if not isinstance(cam, Camera):
         raise ValueError(f"cam: expected a vlfgl.Camera, got {type(cam).__name__}")
     if width is not None or height is not None:
-        cam = Camera(cam.yfov, cam.width if width is None else width,
-                     cam.height if height is None else height, cam.pose, cam.znear, cam.zfar)
+        w, h = cam.width if width is None else width, cam.height if height is None else height
+        if isinstance(cam, OrthographicCamera):
+            cam = OrthographicCamera(cam.xmag, cam.ymag, w, h, cam.pose, cam.znear, cam.zfar)
+        else:
+            cam = Camera(cam.yfov, w, h, cam.pose, cam.znear, cam.zfar)
     pyrender = _pyrender()
     pr = build_pyrender_scene(scene, cam, lights, background, materials)
     flags = pyrender.RenderFlags.SKIP_CULL_FACES
@@ -221,4 +251,6 @@ def render_reference(scene, cam: Camera, lights=None, width=None, height=None, *
             color, depth = renderer.render(pr, flags=flags)
         finally:
             renderer.delete()
+    if isinstance(cam, OrthographicCamera):
+        depth = _orthographic_depth(depth, pr.main_camera_node.camera)
     return np.ascontiguousarray(color[:, :, :3], dtype=np.uint8), np.ascontiguousarray(depth, dtype=np.float32)
