@@ -372,3 +372,41 @@ def test_images_equal_brute_force_on_both_backends(backend):
     # Exact ties (a ray through a shared edge) may name either triangle: allow a few pixels.
     assert (ours.mesh_id != ref.mesh_id).mean() <= 0.01
     assert (np.abs(ours.color.astype(int) - ref.color).max(axis=2) > 2).mean() <= 0.01
+
+
+@pytest.mark.parametrize("shadows", [False, True])
+def test_a_coarse_smooth_sphere_is_lit_where_pyrender_lights_it(shadows):
+    """The shadow terminator: an 80-face icosphere shaded with its vertex normals, a point light
+    from the side. pyrender lights every pixel whose interpolated normal faces the light; so
+    must vlfgl, shadows on or off: no faceted dark band where the flat facets turn away from
+    the light (the light tested against the shading normal; shadow rays from the point lifted
+    towards the smooth surface, materials.shading_lift). The old code missed ~800 of ~8,500
+    lit pixels either way."""
+    from vlfgl.interop.pyrender import render_reference
+
+    scene = Scene()
+    scene.add(trimesh.creation.icosphere(subdivisions=1, radius=1.0))
+    cam = Camera.look_at((0, 0, 4.0), (0, 0, 0), (0, 1, 0), math.radians(40), 240, 240)
+    light = [PointLight((4.0, 2.0, 0.5), intensity=40.0)]
+    ours = render(_field(scene), cam, lights=light, shadows=shadows).color
+    ref, _ = render_reference(scene, cam, lights=light)
+    lit_ours = ours.astype(int).sum(axis=2) > 45
+    lit_ref = ref.astype(int).sum(axis=2) > 45
+    assert lit_ref.sum() > 5000
+    assert (lit_ours != lit_ref).sum() < 0.02 * lit_ref.sum(), (lit_ours != lit_ref).sum()
+
+
+def test_shading_lift_reaches_the_sphere_a_facet_approximates():
+    from vlfgl.materials import shading_lift
+
+    # a facet of a unit sphere with the sphere's normals at its corners: its centre is lifted
+    # outwards, towards the sphere; a flat triangle (all normals equal) is not lifted
+    corners = np.array([[[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]])
+    bary = np.full((1, 3), 1.0 / 3.0)
+    lift = shading_lift(corners, corners, bary)
+    p = (bary @ corners[0])[0]
+    assert np.linalg.norm(p + lift[0]) > np.linalg.norm(p) and np.linalg.norm(p + lift[0]) <= 1.0
+    flat_n = np.tile(np.ones(3) / np.sqrt(3.0), (1, 3, 1))
+    assert np.allclose(shading_lift(corners, flat_n, bary), 0.0)
+    # at a corner the point is the corner itself: nothing to lift
+    assert np.allclose(shading_lift(corners, corners, np.array([[1.0, 0.0, 0.0]])), 0.0)

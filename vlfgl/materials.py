@@ -272,6 +272,9 @@ class SurfaceSample:
     shininess: np.ndarray     # (N,) float32
     reflectivity: np.ndarray  # (N,) float32
     normal: np.ndarray        # (N, 3) float64 unit shading normal, world space
+    # (N, 3) float64 world offset from the hit point to its shading point (shading_lift: zero
+    # on flat faces), where shadow rays start
+    lift: np.ndarray | None = None
 
 
 def surface_at(scene, mesh_id, prim_id, uv, geometric_normal, overrides=None, footprint=None,
@@ -293,8 +296,9 @@ def surface_at(scene, mesh_id, prim_id, uv, geometric_normal, overrides=None, fo
     shin = np.empty(n, np.float32)
     refl = np.empty(n, np.float32)
     normal = np.array(geometric_normal, dtype=np.float64, copy=True)
+    lift = np.zeros((n, 3))
     if n == 0:
-        return SurfaceSample(albedo, spec, shin, refl, normal)
+        return SurfaceSample(albedo, spec, shin, refl, normal, lift)
     order = np.argsort(mesh_id, kind="stable")
     ids, starts = np.unique(mesh_id[order], return_index=True)
     ends = np.append(starts[1:], n)
@@ -350,6 +354,26 @@ def surface_at(scene, mesh_id, prim_id, uv, geometric_normal, overrides=None, fo
             # Keep the shading normal on the geometric normal's side (it has already been turned
             # to face the viewer); vertex normals of either winding are accepted.
             g = normal[sub]
-            wn *= np.where(np.einsum("ij,ij->i", wn, g) < 0, -1.0, 1.0)[:, None]
+            side = np.where(np.einsum("ij,ij->i", wn, g) < 0, -1.0, 1.0)
+            wn *= side[:, None]
             normal[sub] = np.where(ok[:, None], wn, g)
-    return SurfaceSample(albedo, spec, shin, refl, normal)
+            local = scene.mesh(int(mid)).vertices[c]          # (k, 3, 3) the faces' corners
+            w = np.concatenate([w0[smooth], w1[smooth], w2[smooth]], axis=1)
+            lift[sub] = shading_lift(local, vn[c] * side[:, None, None], w) @ pose[:3, :3].T
+    return SurfaceSample(albedo, spec, shin, refl, normal, lift)
+
+
+def shading_lift(corners, corner_normals, bary) -> np.ndarray:
+    """(k, 3) offsets from the points sum_i bary_i corners_i of k triangles to their shading
+    points (Hanika, "Hacking the shadow terminator", Ray Tracing Gems II, 2021): the point
+    projected onto the tangent plane of each corner's normal where it lies below that plane,
+    the projections blended by the barycentric weights. On a curved surface this lifts the point
+    from the flat facet towards the smooth surface its normals describe, so that a shadow ray
+    leaving it towards a light the shading normal faces is not stopped by the neighbouring
+    facets (the faceted terminator). Zero where the corners' planes all lie below the point
+    (flat or concave). corners, corner_normals (k, 3, 3), the normals on the lit side; bary
+    (k, 3)."""
+    p = np.einsum("ki,kij->kj", bary, corners)
+    to_p = p[:, None, :] - corners                                  # (k, 3, 3)
+    below = np.minimum(np.einsum("kij,kij->ki", to_p, corner_normals), 0.0)   # (k, 3)
+    return -np.einsum("ki,kij->kj", bary * below, corner_normals)

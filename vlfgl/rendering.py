@@ -200,6 +200,9 @@ class _Tracer:
         albedo = surf.albedo.astype(np.float64)
         wo = -d
         origin_off = p + ng * self.eps
+        # shadow rays leave from the shading point: lifted off the facet towards the smooth
+        # surface its vertex normals describe (materials.shading_lift), or the facet's own point
+        shadow_off = origin_off + surf.lift if surf.lift is not None else origin_off
         color = np.zeros((len(idx), 3))
 
         ambient = np.zeros(3)
@@ -223,18 +226,26 @@ class _Tracer:
                 d_light = np.linalg.norm(to_l, axis=1)
                 L = to_l / np.maximum(d_light, 1e-300)[:, None]
                 irr = light.intensity / np.maximum(d_light, 1e-300) ** 2
-                t_max = np.maximum(d_light - 2.0 * self.eps, 0.0)
             else:
                 L = np.broadcast_to(-light.direction, p.shape)
                 irr = np.full(len(idx), light.intensity)
-                t_max = np.full(len(idx), np.inf)
             cos = _dot(nrm, L)
-            # A light behind the geometric surface is blocked by the surface itself.
-            lit = (cos > 0) & (_dot(ng, L) > 0)
+            # Lit where the shading normal faces the light, as a rasteriser shades: testing the
+            # flat facet's normal too would cut a faceted band across every smooth surface's
+            # lit side (the shadow terminator). On a flat face the two normals are one.
+            lit = cos > 0
             self.clock.add("shade", time.perf_counter() - t0)
             if self.shadows and lit.any():
                 li = np.flatnonzero(lit)
-                occ = self.occluded(origin_off[li], np.ascontiguousarray(L[li]), t_max[li], "shadow")
+                if isinstance(light, PointLight):
+                    # towards the light from the ray's own start, up to just before it
+                    to_s = light.position - shadow_off[li]
+                    d_s = np.linalg.norm(to_s, axis=1)
+                    L_s = to_s / np.maximum(d_s, 1e-300)[:, None]
+                    t_s = np.maximum(d_s - 2.0 * self.eps, 0.0)
+                else:
+                    L_s, t_s = np.ascontiguousarray(L[li]), np.full(len(li), np.inf)
+                occ = self.occluded(shadow_off[li], L_s, t_s, "shadow")
                 lit[li[occ]] = False
             if not lit.any():
                 continue
