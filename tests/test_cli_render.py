@@ -99,6 +99,12 @@ def test_demo_writes_still_animation_and_timings(tmp_path, capsys):
     assert frames.shape[0] == 3 and frames.shape[1:3] == (48, 64)
     # The dynamic objects move: consecutive frames differ.
     assert not np.array_equal(frames[0], frames[1]) and not np.array_equal(frames[1], frames[2])
+    import imageio.v2 as iio2
+
+    video = np.stack(iio2.mimread(out / "animation.mp4", memtest=False))
+    assert video.shape == (3, 48, 64, 3)
+    # the same frames (H.264 is lossy; the GIF is dithered to 256 colours)
+    assert np.abs(video.astype(int) - frames[..., :3].astype(int)).mean() < 12
     t = json.loads((out / "timings.json").read_text())
     assert t["frames"] == 3 and len(t["frames_detail"]) == 3 and t["build_seconds"] > 0
     assert {"update", "trace", "shadow", "shade"} <= set(t["frame_mean"])

@@ -6,6 +6,7 @@ import math
 import numpy as np
 import pytest
 import trimesh
+import imageio.v3 as iio
 from PIL import Image
 
 from vlfgl import Scene, VisibilityField
@@ -410,3 +411,72 @@ def test_shading_lift_reaches_the_sphere_a_facet_approximates():
     assert np.allclose(shading_lift(corners, flat_n, bary), 0.0)
     # at a corner the point is the corner itself: nothing to lift
     assert np.allclose(shading_lift(corners, corners, np.array([[1.0, 0.0, 0.0]])), 0.0)
+
+
+def test_samples_per_pixel_soften_silhouettes_and_keep_the_centre_data():
+    """More samples a pixel: pixels on a silhouette take values between object and background;
+    pixels wholly inside or outside keep theirs; depth, normals and ids stay the pixel centre's."""
+    scene = Scene()
+    scene.add(trimesh.creation.icosphere(subdivisions=3, radius=1.0))
+    cam = Camera.look_at((0, 0, 4.0), (0, 0, 0), (0, 1, 0), math.radians(40), 64, 64)
+    lights = [AmbientLight(intensity=1.0)]
+    field = _field(scene)
+    one = render(field, cam, lights=lights)
+    many = render(field, cam, lights=lights, samples_per_pixel=8)
+    assert np.array_equal(one.depth, many.depth) and np.array_equal(one.mesh_id, many.mesh_id)
+    assert np.array_equal(one.normal, many.normal)
+    grey = many.color[..., 0].astype(int)
+    inside, outside = one.color[..., 0].astype(int).max(), 0
+    edge = (grey > outside + 5) & (grey < inside - 5)
+    assert edge.sum() > 70, edge.sum()      # most of the rim's ~140 pixels (radius ~23 pixels)
+    assert np.all(one.color[edge][:, 0] != grey[edge])
+    # a pixel no sample hits keeps the exact background
+    bg = render(field, cam, lights=lights, samples_per_pixel=4, background=(10, 20, 30)).color
+    assert np.array_equal(bg[0, 0], [10, 20, 30])
+    again = render(field, cam, lights=lights, samples_per_pixel=8).color
+    assert np.array_equal(again, many.color)                         # seeded: reproducible
+    with pytest.raises(ValueError, match="samples_per_pixel"):
+        render(field, cam, samples_per_pixel=0)
+    with pytest.raises(ValueError, match="subpixel"):
+        cam.generate_rays(subpixel=[0.5, 0.5, 0.5])
+
+
+def test_subpixel_samples_spread_over_the_pixel():
+    from vlfgl.rendering import subpixel_samples
+
+    pts = np.stack(subpixel_samples(1, 16, np.random.default_rng(0)))[:, 0]
+    assert pts.shape == (15, 2) and np.all((pts >= 0) & (pts < 1))
+    # every quarter of the pixel holds some of the first 15 points (low discrepancy)
+    quarter = (pts[:, 0] >= 0.5).astype(int) * 2 + (pts[:, 1] >= 0.5)
+    assert set(quarter.tolist()) == {0, 1, 2, 3}
+
+
+def test_gif_keeps_smooth_gradients_without_bands(tmp_path):
+    """A smooth gradient of far more than 256 colours: the GIF's dithering keeps the local mean
+    colour (over 6 x 6 pixels; flat bands do not: imageio's plain GIF is 4x as far off), and
+    the MP4 holds the frames."""
+    from scipy.ndimage import uniform_filter
+
+    from vlfgl.video import write_gif, write_mp4
+
+    x = np.linspace(0.0, 1.0, 200)
+    y = np.linspace(0.0, 1.0, 120)[:, None]
+    frame = np.stack([np.tile(x, (120, 1)), np.broadcast_to(y, (120, 200)), np.tile(x, (120, 1)) * y], -1) * 255
+    frames = np.stack([frame, frame[:, ::-1]]).astype(np.uint8)
+
+    def local_error(images):
+        a = uniform_filter(images[..., :3].astype(float), size=(1, 6, 6, 1))
+        b = uniform_filter(frames.astype(float), size=(1, 6, 6, 1))
+        return np.abs(a - b)[:, 6:-6, 6:-6].mean()
+
+    gif = iio.imread(write_gif(tmp_path / "a.gif", frames, 10.0), index=None)
+    assert gif.shape[:3] == (2, 120, 200)
+    iio.imwrite(tmp_path / "plain.gif", frames, duration=100, loop=0)
+    assert local_error(gif) < 0.6 < 1.2 < local_error(iio.imread(tmp_path / "plain.gif", index=None))
+    import imageio.v2 as iio2
+
+    write_mp4(tmp_path / "a.mp4", frames[:, :119, :199], 10.0)      # odd sizes are padded
+    video = np.stack(iio2.mimread(tmp_path / "a.mp4", memtest=False))
+    assert video.shape == (2, 120, 200, 3)
+    with pytest.raises(ValueError, match="frames"):
+        write_gif(tmp_path / "b.gif", np.zeros((0, 4, 4, 3), np.uint8), 10.0)

@@ -112,24 +112,42 @@ class Camera:
                 f"position={np.round(self.position, 4).tolist()}, znear={self.znear}, zfar={self.zfar})")
 
     # -- rays ----------------------------------------------------------------------------------
-    def camera_directions(self) -> np.ndarray:
-        """(H*W, 3) camera-space directions (x, y, -1) through the pixel centres, row-major
-        from the top row.  A point ``t * d`` on such a ray has depth exactly ``t``."""
-        ty = math.tan(self.yfov / 2.0)
-        tx = ty * self.aspect
-        xs = (2.0 * (np.arange(self.width) + 0.5) / self.width - 1.0) * tx
-        ys = (1.0 - 2.0 * (np.arange(self.height) + 0.5) / self.height) * ty
-        d = np.empty((self.height, self.width, 3))
-        d[:, :, 0] = xs[None, :]
-        d[:, :, 1] = ys[:, None]
-        d[:, :, 2] = -1.0
-        return d.reshape(-1, 3)
+    def _ndc(self, subpixel=None):
+        """(x, y) normalised device coordinates (H*W,) of every pixel's sample point, row-major
+        from the top row: the pixel centre, or ``subpixel`` ((2,) or (H*W, 2): the point's
+        (column, row) fraction inside its pixel, in [0, 1); 0.5, 0.5 is the centre)."""
+        cols = np.tile(np.arange(self.width, dtype=np.float64), self.height)
+        rows = np.repeat(np.arange(self.height, dtype=np.float64), self.width)
+        if subpixel is None:
+            fx = fy = 0.5
+        else:
+            sp = np.asarray(subpixel, dtype=np.float64)
+            if sp.shape not in ((2,), (self.height * self.width, 2)) or not np.all(np.isfinite(sp)):
+                raise ValueError(f"subpixel: expected (2,) or ({self.height * self.width}, 2) finite fractions, "
+                                 f"got shape {sp.shape}")
+            fx, fy = (sp[0], sp[1]) if sp.ndim == 1 else (sp[:, 0], sp[:, 1])
+        return 2.0 * (cols + fx) / self.width - 1.0, 1.0 - 2.0 * (rows + fy) / self.height
 
-    def generate_rays(self, normalize: bool = True):
+    def camera_directions(self, subpixel=None) -> np.ndarray:
+        """(H*W, 3) camera-space directions (x, y, -1) through the pixel centres (or the points
+        ``subpixel`` picks inside each pixel: see generate_rays), row-major from the top row.
+        A point ``t * d`` on such a ray has depth exactly ``t``."""
+        ty = math.tan(self.yfov / 2.0)
+        x, y = self._ndc(subpixel)
+        d = np.empty((self.height * self.width, 3))
+        d[:, 0] = x * ty * self.aspect
+        d[:, 1] = y * ty
+        d[:, 2] = -1.0
+        return d
+
+    def generate_rays(self, normalize: bool = True, subpixel=None):
         """(origins (H*W, 3), directions (H*W, 3)) in world space through the pixel centres,
         row-major from the top row.  Directions are unit length unless ``normalize=False``, in
-        which case the ray parameter of a hit equals its depth along -Z."""
-        d = transform_rows(self.camera_directions(), self._pose[:3, :3])
+        which case the ray parameter of a hit equals its depth along -Z. ``subpixel``: the
+        point inside each pixel the ray goes through instead of its centre, as (column, row)
+        fractions in [0, 1): one (2,) for every pixel or (H*W, 2), a pixel each (jittered
+        samples for anti-aliasing)."""
+        d = transform_rows(self.camera_directions(subpixel), self._pose[:3, :3])
         if normalize:
             d /= np.linalg.norm(d, axis=1, keepdims=True)
         o = np.broadcast_to(self._pose[:3, 3], d.shape).copy()
@@ -278,26 +296,26 @@ class OrthographicCamera(Camera):
                 f"height={self.height}, position={np.round(self.position, 4).tolist()}, znear={self.znear}, "
                 f"zfar={self.zfar})")
 
-    def camera_points(self) -> np.ndarray:
-        """(H*W, 3) camera-space ray origins (x, y, 0) of the pixel centres, row-major from the
-        top row."""
-        xs = (2.0 * (np.arange(self.width) + 0.5) / self.width - 1.0) * self.xmag
-        ys = (1.0 - 2.0 * (np.arange(self.height) + 0.5) / self.height) * self.ymag
-        p = np.zeros((self.height, self.width, 3))
-        p[:, :, 0] = xs[None, :]
-        p[:, :, 1] = ys[:, None]
-        return p.reshape(-1, 3)
+    def camera_points(self, subpixel=None) -> np.ndarray:
+        """(H*W, 3) camera-space ray origins (x, y, 0) of the pixel centres (or of the points
+        ``subpixel`` picks inside each pixel), row-major from the top row."""
+        x, y = self._ndc(subpixel)
+        p = np.zeros((self.height * self.width, 3))
+        p[:, 0] = x * self.xmag
+        p[:, 1] = y * self.ymag
+        return p
 
-    def camera_directions(self) -> np.ndarray:
+    def camera_directions(self, subpixel=None) -> np.ndarray:
         """(H*W, 3) camera-space directions: (0, 0, -1) for every pixel."""
         d = np.zeros((self.height * self.width, 3))
         d[:, 2] = -1.0
         return d
 
-    def generate_rays(self, normalize: bool = True):
+    def generate_rays(self, normalize: bool = True, subpixel=None):
         """(origins (H*W, 3), directions (H*W, 3)) in world space; every direction is the
-        camera's -Z axis (unit unless ``normalize=False``: then t is the depth)."""
-        o = transform_rows(self.camera_points(), self._pose[:3, :3]) + self._pose[:3, 3]
+        camera's -Z axis (unit unless ``normalize=False``: then t is the depth). ``subpixel``
+        as Camera.generate_rays: where inside each pixel its ray starts."""
+        o = transform_rows(self.camera_points(subpixel), self._pose[:3, :3]) + self._pose[:3, 3]
         d = -self._pose[:3, 2].copy()
         if normalize:
             d /= np.linalg.norm(d)

@@ -27,6 +27,7 @@ from .lights import AmbientLight, DirectionalLight, PointLight, check_lights, de
 from .materials import surface_at
 
 AO_DIRECTIONS = ("random", "field")     # render()'s ao_directions
+MAX_SAMPLES_PER_PIXEL = 1024
 
 # -- results --------------------------------------------------------------------------------------
 @dataclass
@@ -100,6 +101,29 @@ def cosine_hemisphere(normals, samples, rng):
     t, b = _basis(normals)
     d = (x[:, :, None] * t[:, None, :] + y[:, :, None] * b[:, None, :] + z[:, :, None] * normals[:, None, :])
     return d.reshape(-1, 3)
+
+
+def subpixel_samples(n_pixels, samples, rng):
+    """The points inside each of n_pixels pixels where samples 2 .. ``samples`` look (the first
+    is the centre): (samples - 1) arrays (n_pixels, 2) of (column, row) fractions in [0, 1).
+    Sample j is the j-th point of the Halton sequence in bases 2 and 3 (low discrepancy: any
+    first few of them spread over the pixel), shifted by one random offset per pixel (modulo 1),
+    so that neighbouring pixels do not repeat one pattern."""
+    shift = rng.random((n_pixels, 2))
+    out = []
+    for j in range(1, samples):
+        h = np.array([_radical_inverse(j, 2), _radical_inverse(j, 3)])
+        out.append(np.mod(h[None, :] + shift, 1.0))
+    return out
+
+
+def _radical_inverse(j: int, base: int) -> float:
+    f, r = 1.0, 0.0
+    while j > 0:
+        f /= base
+        r += f * (j % base)
+        j //= base
+    return r
 
 
 def stored_cosine_directions(normals, samples, rng, directions):
@@ -300,7 +324,8 @@ class _Tracer:
 
 def render(field, cam: Camera, lights=None, shadows: bool = True, reflections: int = 0,
            ao_samples: int = 0, *, materials=None, background=(0.0, 0.0, 0.0), ao_distance=None,
-           epsilon=None, seed: int = 0, ao_directions: str = "random") -> RenderResult:
+           epsilon=None, seed: int = 0, ao_directions: str = "random",
+           samples_per_pixel: int = 1) -> RenderResult:
     """Ray-trace ``field``'s scene as seen by ``cam``.
 
     lights: a list of PointLight / DirectionalLight / AmbientLight (None: default_lights()).
@@ -310,7 +335,10 @@ def render(field, cam: Camera, lights=None, shadows: bool = True, reflections: i
     ao_directions: "random" (a stratified cosine-weighted hemisphere per point) or "field": the
     field's stored directions on the normal's side, weighted by cosine and solid angle
     (stored_cosine_directions), each ray along a beam; a quadrature over the stored set, whose
-    bias docs/rendering.md shows.
+    bias docs/rendering.md shows. samples_per_pixel: colour samples a pixel (anti-aliasing): the
+    centre and k - 1 more at low-discrepancy points inside it (subpixel_samples), each with its
+    own shadow, AO and mirror rays, their linear colours averaged; depth, normal and mesh_id
+    stay the centre's.
     materials: {mesh_id: Material or dict} overrides for this call only.  background: sRGB colour
     (0-1 floats or 0-255 integers) of pixels that hit nothing, written as is (as pyrender's
     bg_color).  seed: random state of the AO samples (images are reproducible).
@@ -331,6 +359,10 @@ def render(field, cam: Camera, lights=None, shadows: bool = True, reflections: i
     bg = np.asarray(background)
     if bg.shape != (3,):
         raise ValueError(f"background: expected an RGB triple, got {background!r}")
+    if isinstance(samples_per_pixel, (bool, np.bool_)) or not isinstance(samples_per_pixel, (int, np.integer)) \
+            or not 1 <= samples_per_pixel <= MAX_SAMPLES_PER_PIXEL:
+        raise ValueError(f"samples_per_pixel: expected an integer in [1, {MAX_SAMPLES_PER_PIXEL}], "
+                         f"got {samples_per_pixel!r}")
     bg_disp = bg.astype(np.float64) / 255.0 if np.issubdtype(bg.dtype, np.integer) else bg.astype(np.float64)
     if not (np.all(np.isfinite(bg_disp)) and bg_disp.min() >= 0 and bg_disp.max() <= 1):
         raise ValueError(f"background: components must lie in [0, 1] (or 0-255), got {background!r}")
@@ -360,13 +392,29 @@ def render(field, cam: Camera, lights=None, shadows: bool = True, reflections: i
     tracer.footprint = cam.footprint_model
     hits = tracer.trace(origins, dirs, t_min, t_max, "primary")
     linear, nrm = tracer.shade(origins, dirs, hits, int(reflections), primary=True)
+    hit = np.isfinite(hits.t)
+    seen = hit.copy()          # pixels any sample hit
+    if samples_per_pixel > 1:
+        # more samples inside each pixel (the centre is the first: depth, normals and ids stay
+        # the centre's); their linear colours averaged
+        total = linear.copy()
+        for sub in subpixel_samples(cam.height * cam.width, int(samples_per_pixel), tracer.rng):
+            t0 = time.perf_counter()
+            o_s, d_s = cam.generate_rays(subpixel=sub)
+            lo_s, hi_s = cam.ray_window(d_s)
+            clock.add("rays", time.perf_counter() - t0)
+            h_s = tracer.trace(o_s, d_s, lo_s, hi_s, "primary")
+            lin_s, _ = tracer.shade(o_s, d_s, h_s, int(reflections), primary=True)
+            total += lin_s
+            seen |= np.isfinite(h_s.t)
+        linear = total / samples_per_pixel
 
     t0 = time.perf_counter()
     H, W = cam.height, cam.width
-    hit = np.isfinite(hits.t)
     color = encode_srgb8(linear).reshape(H, W, 3)
-    # Misses keep the background exactly as given (no sRGB round trip), as pyrender does.
-    color.reshape(-1, 3)[~hit] = np.round(bg_disp * 255.0).astype(np.uint8)
+    # Pixels no sample hit keep the background exactly as given (no sRGB round trip), as
+    # pyrender does.
+    color.reshape(-1, 3)[~seen] = np.round(bg_disp * 255.0).astype(np.uint8)
     depth = np.zeros(H * W, np.float32)
     if hit.any():
         depth[hit] = cam.depth_of(origins[hit] + dirs[hit] * hits.t[hit, None])

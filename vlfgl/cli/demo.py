@@ -4,7 +4,7 @@ Builds the visibility field of vlfgl.builtin's room, renders a still (shadows, m
 reflections, ambient occlusion), a depth | normal picture, and an animation in which the
 dynamic objects move: per frame ``animate`` poses them, ``field.update()`` re-rasterises only
 the dynamic meshes, and the frame is traced.  Writes still.png, depth_normal.png,
-animation.gif and timings.json into --out (default vlfgl-demo).
+animation.mp4, animation.gif and timings.json into --out (default vlfgl-demo).
 """
 from __future__ import annotations
 
@@ -31,13 +31,16 @@ def add_arguments(parser) -> None:
     parser.add_argument("--ao", type=int, default=8,
                         help="ambient-occlusion rays per pixel in the still (default 8; the "
                              "animation uses none, to stay quick)")
+    parser.add_argument("--spp", type=int, default=4,
+                        help="colour samples a pixel in the still (anti-aliasing; default 4, each with its "
+                             "own AO rays; the animation uses 1)")
     parser.add_argument("--detail", type=int, default=1, help="tessellation of the curved objects (default 1)")
     parser.add_argument("--no-progress", dest="progress", action="store_false", default=True,
                         help="no progress bar")
 
 
 def _check(args):
-    for name, lo in (("width", 1), ("height", 1), ("frames", 1)):
+    for name, lo in (("width", 1), ("height", 1), ("frames", 1), ("spp", 1)):
         if getattr(args, name) < lo:
             raise ValueError(f"{name}: expected an integer >= {lo}, got {getattr(args, name)}")
     if not args.fps > 0:
@@ -45,7 +48,7 @@ def _check(args):
 
 
 def run_demo(out="vlfgl-demo", width=320, height=240, frames=24, fps=12.0, level=3, resolution="auto",
-             backend="gl", shadows=True, reflections=2, ao=8, detail=1, progress=True) -> dict:
+             backend="gl", shadows=True, reflections=2, ao=8, detail=1, progress=True, spp=4) -> dict:
     """Everything `vlfgl demo` does; returns the timings dict it writes to timings.json."""
     import imageio.v3 as iio
     from tqdm import tqdm
@@ -53,6 +56,7 @@ def run_demo(out="vlfgl-demo", width=320, height=240, frames=24, fps=12.0, level
     from ..builtin import demo_camera, demo_lights, demo_scene
     from ..field import VisibilityField
     from ..rendering import depth_image, normal_image, render
+    from ..video import write_gif, write_mp4
 
     def say(msg):
         # long stages announce themselves (on stderr, beside tqdm's bar): the first run of vlfgl
@@ -74,7 +78,8 @@ def run_demo(out="vlfgl-demo", width=320, height=240, frames=24, fps=12.0, level
 
     say(f"field built in {t_build:.1f} s; rendering the still {width}x{height} (the first run of vlfgl "
         "also compiles its ray kernels: several minutes on 2 cores, cached beside the package afterwards)")
-    still = render(field, cam, lights=lights, shadows=shadows, reflections=reflections, ao_samples=ao)
+    still = render(field, cam, lights=lights, shadows=shadows, reflections=reflections, ao_samples=ao,
+                   samples_per_pixel=spp)
     iio.imwrite(out / "still.png", still.color)
     iio.imwrite(out / "depth_normal.png", np.concatenate([depth_image(still), normal_image(still)], axis=1))
 
@@ -89,7 +94,9 @@ def run_demo(out="vlfgl-demo", width=320, height=240, frames=24, fps=12.0, level
         img = render(field, cam, lights=lights, shadows=shadows, reflections=reflections)
         images.append(img.color)
         per_frame.append({"frame": f, "update": t_update, **img.timings, "rays": img.rays})
-    iio.imwrite(out / "animation.gif", np.stack(images), duration=1000.0 / fps, loop=0)
+    say(f"writing {out / 'animation.mp4'} and {out / 'animation.gif'}")
+    write_mp4(out / "animation.mp4", np.stack(images), fps)
+    write_gif(out / "animation.gif", np.stack(images), fps)
 
     try:
         stats = {k: v for k, v in field.stats().items() if isinstance(v, (int, float, str, bool, type(None)))}
@@ -102,7 +109,7 @@ def run_demo(out="vlfgl-demo", width=320, height=240, frames=24, fps=12.0, level
 
     summary = {
         "width": width, "height": height, "frames": frames, "backend": backend, "level": level,
-        "resolution": field.resolution, "shadows": shadows, "reflections": reflections, "still_ao": ao,
+        "resolution": field.resolution, "shadows": shadows, "reflections": reflections, "still_ao": ao, "still_spp": spp,
         "triangles": int(sum(len(m.faces) for m in scene.meshes)),
         "dynamic_triangles": int(sum(len(scene.mesh(i).faces) for i in dyn)),
         "scene_seconds": t_scene, "build_seconds": t_build,
@@ -121,11 +128,11 @@ def main(args) -> int:
     s = run_demo(out=args.out, width=args.width, height=args.height, frames=args.frames, fps=args.fps,
                  level=args.level, resolution=args.resolution, backend=args.backend,
                  shadows=args.shadows, reflections=args.reflections, ao=args.ao, detail=args.detail,
-                 progress=args.progress)
+                 progress=args.progress, spp=args.spp)
     fm = s["frame_mean"]
     print(f"vlfgl demo ({s['backend']}, {s['triangles']} triangles, {s['dynamic_triangles']} dynamic): "
           f"field built in {s['build_seconds']:.2f} s; still {s['still']['total']:.2f} s; "
           f"per frame update {fm['update']:.3f} s + trace {fm['trace']:.3f} s + shadow {fm['shadow']:.3f} s "
           f"+ shade {fm['shade'] + fm['materials']:.3f} s -> {args.out}/ "
-          "(still.png, depth_normal.png, animation.gif, timings.json)")
+          "(still.png, depth_normal.png, animation.mp4, animation.gif, timings.json)")
     return 0

@@ -167,6 +167,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--no-shadows", dest="shadows", action="store_false", help="no shadows")
     parser.add_argument("--reflections", type=int, default=0, help="mirror bounces (default 0)")
     parser.add_argument("--ao", type=int, default=0, help="ambient-occlusion rays per pixel (default 0)")
+    parser.add_argument("--spp", type=int, default=1,
+                        help="colour samples a pixel (anti-aliasing; default 1: the pixel centre)")
     parser.add_argument("--sun", type=float, nargs=3, metavar=("X", "Y", "Z"), default=None,
                         help="a sun: a directional light travelling along X Y Z, in place of the default "
                              "headlight (the field stores its direction: its shadow rays stay in one tile)")
@@ -189,7 +191,7 @@ def main(args) -> int:
                             extra_directions=extra)
     t_build = time.perf_counter() - t0
     img = render(field, cam, lights=lights, shadows=args.shadows, reflections=args.reflections,
-                 ao_samples=args.ao)
+                 ao_samples=args.ao, samples_per_pixel=args.spp)
     out = Path(args.out)
     if out.parent and not out.parent.exists():
         out.parent.mkdir(parents=True, exist_ok=True)
