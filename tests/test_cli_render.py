@@ -118,5 +118,5 @@ def test_compare_cli_builtin(tmp_path, capsys):
     m = json.loads((out / "metrics.json").read_text())
     assert m["mask_iou"] == 1.0 and m["depth_agreement"] >= 0.99
     sbs = iio.imread(out / "side_by_side.png")
-    assert sbs.shape[:2] == (48, 192)
+    assert sbs.shape[:2] == (48 + 32, 192)        # the panels between a caption and a legend strip
     assert "mask IoU" in capsys.readouterr().out

@@ -40,7 +40,7 @@ def test_depth_matches_pyrender_from_several_views(name, tmp_path):
     import imageio.v3 as iio
 
     sbs = iio.imread(tmp_path / "v0" / "side_by_side.png")
-    assert sbs.shape == (90, 360, 3)
+    assert sbs.shape == (90 + 32, 360, 3)          # the panels, a caption strip and a legend strip
 
 
 def test_builtin_scene_matches_pyrender_without_files(tmp_path):

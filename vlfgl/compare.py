@@ -16,8 +16,8 @@ Metrics (all over the image of ``cam``):
   Shading models differ (Blinn-Phong against pyrender's PBR), so PSNR is a report, not a test.
 
 Outputs in ``out``: ``side_by_side.png`` (vlfgl | pyrender | difference: grey = 4x the colour
-difference, red = hit by vlfgl only, blue = by pyrender only, yellow = depths disagree) and
-``metrics.json``.
+difference, red = hit by vlfgl only, blue = by pyrender only, yellow = depths disagree; each
+panel captioned and the colours' legend below) and ``metrics.json``.
 """
 from __future__ import annotations
 
@@ -102,16 +102,45 @@ def psnr(a, b, mask=None) -> float:
     return float("inf") if mse == 0 else 10.0 * math.log10(255.0 ** 2 / mse)
 
 
-def side_by_side(color, ref_color, depth, ref_depth, disagree=None) -> np.ndarray:
-    """(H, 3W, 3) uint8: vlfgl | pyrender | difference (legend in the module docstring)."""
+CAPTIONS = ("vlfgl", "pyrender", "|difference| x4")
+LEGEND = (((255, 0, 0), "vlfgl only"), ((0, 96, 255), "pyrender only"), ((255, 255, 0), "depths disagree"))
+STRIP = 16          # pixels of the caption strip above the panels and the legend below
+
+
+def side_by_side(color, ref_color, depth, ref_depth, disagree=None, captions: bool = True) -> np.ndarray:
+    """(H, 3W, 3) uint8: vlfgl | pyrender | difference (grey: the largest channel's |difference|
+    x4; red: pixels only vlfgl hit, blue: only pyrender, yellow: both hit, depths disagree).
+    With ``captions``, a strip above names each panel and one below is the colours' legend
+    (H + 2 STRIP rows)."""
     diff = np.abs(color.astype(np.int32) - ref_color.astype(np.int32)).max(axis=2)
     d = np.repeat(np.clip(diff * 4, 0, 255).astype(np.uint8)[:, :, None], 3, axis=2)
     a, b = depth > 0, ref_depth > 0
-    d[a & ~b] = (255, 0, 0)
-    d[b & ~a] = (0, 96, 255)
+    d[a & ~b] = LEGEND[0][0]
+    d[b & ~a] = LEGEND[1][0]
     if disagree is not None:
-        d[disagree] = (255, 255, 0)
-    return np.concatenate([color, ref_color, d], axis=1)
+        d[disagree] = LEGEND[2][0]
+    panels = np.concatenate([color, ref_color, d], axis=1)
+    if not captions:
+        return panels
+    return _with_captions(panels, color.shape[1])
+
+
+def _with_captions(panels, width):
+    from PIL import Image, ImageDraw, ImageFont
+
+    h, w3 = panels.shape[:2]
+    img = Image.new("RGB", (w3, h + 2 * STRIP), (24, 24, 24))
+    img.paste(Image.fromarray(panels), (0, STRIP))
+    draw = ImageDraw.Draw(img)
+    font = ImageFont.load_default()
+    for k, text in enumerate(CAPTIONS):
+        draw.text((k * width + 3, 2), text, fill=(235, 235, 235), font=font)
+    x = 3
+    for rgb, text in LEGEND:
+        draw.rectangle([x, h + STRIP + 4, x + 8, h + STRIP + 12], fill=rgb)
+        draw.text((x + 12, h + STRIP + 2), text, fill=(235, 235, 235), font=font)
+        x += 12 + int(draw.textlength(text, font=font)) + 14
+    return np.asarray(img)
 
 
 def compare(scene, cam, field=None, *, lights=None, out=None, level=3, resolution="auto",
@@ -175,7 +204,7 @@ def compare(scene, cam, field=None, *, lights=None, out=None, level=3, resolutio
     if verbose:
         print(f"vlfgl vs pyrender {cam.width}x{cam.height}: mask IoU {m['mask_iou']:.4f}, "
               f"depth agreement {m['depth_agreement']:.4f} over {m['depth_compared']} px, "
-              f"PSNR {m['psnr']:.2f} dB; vlfgl {timings['vlfgl_render']:.2f} s, "
+              f"PSNR {m['psnr_hit']:.2f} dB over the pixels both hit ({m['psnr']:.2f} over the whole image); vlfgl {timings['vlfgl_render']:.2f} s, "
               f"pyrender {timings['pyrender_render']:.2f} s"
               + (f" -> {m['out']}" if out is not None else ""))
     return m
