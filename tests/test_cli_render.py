@@ -88,6 +88,50 @@ def test_a_bad_value_is_one_line_not_a_traceback(tmp_path, capsys):
     assert err.startswith("vlfgl render: error: yfov") and err.count("\n") == 1, err
 
 
+def test_version_debug_and_python_dash_m(tmp_path, capsys):
+    import subprocess
+    import sys
+
+    import vlfgl
+
+    with pytest.raises(SystemExit) as done:
+        main(["--version"])
+    assert done.value.code == 0 and capsys.readouterr().out.strip() == f"vlfgl {vlfgl.__version__}"
+    # a mistake: one line by default, the traceback with --debug
+    with pytest.raises(ValueError, match="no such file"):
+        main(["--debug", "render", str(tmp_path / "nope.glb"), "--out", str(tmp_path / "x.png"), *FIELD])
+    with pytest.raises(SystemExit) as done:
+        main(["render", "builtin", "--out", str(tmp_path / "x.png"), "--resolution", "foo"])
+    assert done.value.code == 2
+    err = capsys.readouterr().err
+    assert "--resolution: expected an integer or 'auto', got 'foo'" in err and "_resolution_arg" not in err
+    res = subprocess.run([sys.executable, "-m", "vlfgl", "--version"], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0 and res.stdout.strip() == f"vlfgl {vlfgl.__version__}"
+
+
+def test_a_missing_texture_is_named_in_a_warning(tmp_path, caplog):
+    (tmp_path / "q.mtl").write_text("newmtl m\nKd 0.8 0.8 0.8\nmap_Kd -s 1 1 1 gone.png\n")
+    (tmp_path / "q.obj").write_text("mtllib q.mtl\nv 0 0 0\nv 1 0 0\nv 1 1 0\nvt 0 0\nvt 1 0\nvt 1 1\n"
+                                    "usemtl m\nf 1/1 2/2 3/3\n")
+    with caplog.at_level("WARNING", logger="vlfgl"):
+        assert main(["render", str(tmp_path / "q.obj"), "--out", str(tmp_path / "q.png"), "--width", "32",
+                     "--height", "24", *FIELD]) == 0
+    assert any("'gone.png'" in r.getMessage() and "base colour" in r.getMessage() for r in caplog.records)
+    (tmp_path / "gone.png").write_bytes(iio.imwrite("<bytes>", np.zeros((2, 2, 3), np.uint8), extension=".png"))
+    caplog.clear()
+    with caplog.at_level("WARNING", logger="vlfgl"):
+        assert main(["render", str(tmp_path / "q.obj"), "--out", str(tmp_path / "q.png"), "--width", "32",
+                     "--height", "24", *FIELD]) == 0
+    assert not any("gone.png" in r.getMessage() for r in caplog.records)
+
+
+def test_render_names_the_camera_it_chose(tmp_path, capsys):
+    assert main(["render", "builtin", "--out", str(tmp_path / "a.png"), "--width", "32", "--height", "24",
+                 *FIELD]) == 0
+    line = next(x for x in capsys.readouterr().out.splitlines() if x.startswith("camera: "))
+    assert "pinhole" in line and "eye [" in line and "up [" in line and "32x24" in line
+
+
 def test_demo_writes_still_animation_and_timings(tmp_path, capsys):
     out = tmp_path / "demo"
     rc = main(["demo", "--out", str(out), "--width", "64", "--height", "48", "--frames", "3",
@@ -107,6 +151,7 @@ def test_demo_writes_still_animation_and_timings(tmp_path, capsys):
     assert np.abs(video.astype(int) - frames[..., :3].astype(int)).mean() < 12
     t = json.loads((out / "timings.json").read_text())
     assert t["frames"] == 3 and len(t["frames_detail"]) == 3 and t["build_seconds"] > 0
+    assert t["compile_seconds"] > 0 and t["still_spp"] == 4
     assert {"update", "trace", "shadow", "shade"} <= set(t["frame_mean"])
     assert t["field"].get("backend") == "cpu"
     assert "vlfgl demo" in capsys.readouterr().out

@@ -19,11 +19,16 @@ _SUBCOMMANDS = {
 
 
 def main(argv=None) -> int:
+    from .. import __version__
+
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = argparse.ArgumentParser(prog="vlfgl", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"vlfgl {__version__}")
+    parser.add_argument("--debug", action="store_true",
+                        help="on an error, the full traceback instead of one line")
     sub = parser.add_subparsers(dest="command", required=True)
     # Only the chosen subcommand's module is imported (argparse needs its options).
-    chosen = argv[0] if argv and argv[0] in _SUBCOMMANDS else None
+    chosen = next((a for a in argv if a in _SUBCOMMANDS), None)
     for name, (module_name, help_text) in _SUBCOMMANDS.items():
         p = sub.add_parser(name, help=help_text, description=help_text)
         if name == chosen:
@@ -36,7 +41,9 @@ def main(argv=None) -> int:
         return int(module.main(args) or 0)
     except (ValueError, OSError, GLUnavailable) as e:
         # a user's mistake (a missing file, a bad value, no GL for --backend gl): one line, as
-        # argparse reports a bad option, not a traceback
+        # argparse reports a bad option, not a traceback (--debug: the traceback)
+        if args.debug:
+            raise
         print(f"vlfgl {args.command}: error: {e}", file=sys.stderr)
         return 2
 

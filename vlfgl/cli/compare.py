@@ -1,7 +1,8 @@
 """`vlfgl compare`: vlfgl against pyrender on one scene (vlfgl.compare does the work)."""
 from __future__ import annotations
 
-from .render import add_camera_arguments, add_field_arguments, camera_from_args, load_scene, scene_lights
+from .render import (add_camera_arguments, add_field_arguments, camera_from_args, camera_summary, load_scene,
+                     scene_lights)
 
 
 def add_arguments(parser) -> None:
@@ -21,6 +22,7 @@ def main(args) -> int:
 
     scene = load_scene(args.scene)
     cam = camera_from_args(args, scene)
+    print(f"camera: {camera_summary(cam)}")
     m = compare(scene, cam, lights=scene_lights(args.scene), out=args.out, level=args.level,
                 resolution=args.resolution, backend=args.backend, shadows=args.shadows, msaa=args.msaa)
     return 0 if m["mask_iou"] > 0 or m["hit_reference"] == 0 else 1

@@ -66,8 +66,13 @@ def run_demo(out="vlfgl-demo", width=320, height=240, frames=24, fps=12.0, level
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    say("compiling vlfgl's kernels on a tiny room (the first run on a machine: minutes on 2 cores; "
+        "cached beside the package afterwards)")
     t0 = time.perf_counter()
-    say(f"building the demo room and its visibility field ({backend} tiler)")
+    _compile_kernels(backend, shadows, reflections, ao)
+    t_compile = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    say(f"kernels ready in {t_compile:.1f} s; building the demo room and its visibility field ({backend} tiler)")
     scene, dyn, animate = demo_scene(detail)
     t_scene = time.perf_counter() - t0
     t0 = time.perf_counter()
@@ -76,8 +81,7 @@ def run_demo(out="vlfgl-demo", width=320, height=240, frames=24, fps=12.0, level
     cam = demo_camera(width, height)
     lights = demo_lights()
 
-    say(f"field built in {t_build:.1f} s; rendering the still {width}x{height} (the first run of vlfgl "
-        "also compiles its ray kernels: several minutes on 2 cores, cached beside the package afterwards)")
+    say(f"field built in {t_build:.1f} s; rendering the still {width}x{height}, {spp} samples a pixel")
     still = render(field, cam, lights=lights, shadows=shadows, reflections=reflections, ao_samples=ao,
                    samples_per_pixel=spp)
     iio.imwrite(out / "still.png", still.color)
@@ -112,7 +116,7 @@ def run_demo(out="vlfgl-demo", width=320, height=240, frames=24, fps=12.0, level
         "resolution": field.resolution, "shadows": shadows, "reflections": reflections, "still_ao": ao, "still_spp": spp,
         "triangles": int(sum(len(m.faces) for m in scene.meshes)),
         "dynamic_triangles": int(sum(len(scene.mesh(i).faces) for i in dyn)),
-        "scene_seconds": t_scene, "build_seconds": t_build,
+        "compile_seconds": t_compile, "scene_seconds": t_scene, "build_seconds": t_build,
         "still": {**still.timings, "rays": still.rays},
         "frame_mean": {k: mean(k) for k in ("update", "trace", "shadow", "materials", "shade", "total")},
         "frames_detail": per_frame,
@@ -123,6 +127,25 @@ def run_demo(out="vlfgl-demo", width=320, height=240, frames=24, fps=12.0, level
     return summary
 
 
+def _compile_kernels(backend, shadows, reflections, ao) -> None:
+    """Everything the demo runs, once, on the room at its coarsest and a 64 x 64 image (a batch
+    big enough for the camera's origin map; two frames, so that the second batch from the eye
+    builds the static bound): numba compiles (or loads from its cache) every kernel here, so
+    that the timings after it are the work's own."""
+    from ..builtin import demo_camera, demo_lights, demo_scene
+    from ..field import VisibilityField
+    from ..rendering import render
+
+    scene, _, animate = demo_scene(0)
+    cam = demo_camera(64, 64)
+    with VisibilityField(scene, level=1, resolution=8, backend=backend) as field:
+        for frame in range(2):
+            animate(scene, frame, 2)
+            field.update()
+            render(field, cam, lights=demo_lights(), shadows=shadows, reflections=reflections,
+                   ao_samples=min(ao, 2), samples_per_pixel=2)
+
+
 def main(args) -> int:
     _check(args)
     s = run_demo(out=args.out, width=args.width, height=args.height, frames=args.frames, fps=args.fps,
@@ -131,7 +154,8 @@ def main(args) -> int:
                  progress=args.progress, spp=args.spp)
     fm = s["frame_mean"]
     print(f"vlfgl demo ({s['backend']}, {s['triangles']} triangles, {s['dynamic_triangles']} dynamic): "
-          f"field built in {s['build_seconds']:.2f} s; still {s['still']['total']:.2f} s; "
+          f"kernels compiled or loaded in {s['compile_seconds']:.2f} s; field built in {s['build_seconds']:.2f} s; "
+          f"still {s['still']['total']:.2f} s; "
           f"per frame update {fm['update']:.3f} s + trace {fm['trace']:.3f} s + shadow {fm['shadow']:.3f} s "
           f"+ shade {fm['shade'] + fm['materials']:.3f} s -> {args.out}/ "
           "(still.png, depth_normal.png, animation.mp4, animation.gif, timings.json)")

@@ -7,9 +7,12 @@ are shared with `vlfgl compare`.
 """
 from __future__ import annotations
 
+import logging
 import math
 import time
 from pathlib import Path
+
+log = logging.getLogger("vlfgl")
 
 BUILTIN_NAMES = ("builtin", "demo")
 
@@ -27,6 +30,8 @@ def load_scene(path, dynamic: bool = False):
     p = Path(path)
     if not p.is_file():
         raise ValueError(f"scene: no such file {str(path)!r} (or use 'builtin')")
+    for name in missing_textures(p):
+        log.warning(f"vlfgl: texture {name!r} of {p.name} cannot be read; its material renders in its base colour")
     try:
         loaded = trimesh.load(str(p), force="scene")
     except Exception as exc:
@@ -35,6 +40,33 @@ def load_scene(path, dynamic: bool = False):
     if len(scene) == 0:
         raise ValueError(f"scene: {str(path)!r} holds no triangle mesh")
     return scene
+
+
+def missing_textures(path) -> list[str]:
+    """The texture files an OBJ's material libraries name (map_Kd) that cannot be read (trimesh
+    loads such a material without its image, and says nothing)."""
+    p = Path(path)
+    if p.suffix.lower() != ".obj":
+        return []
+    missing = []
+    try:
+        libs = [line.split(None, 1)[1].strip() for line in p.read_text(errors="replace").splitlines()
+                if line.startswith("mtllib") and len(line.split(None, 1)) == 2]
+    except OSError:
+        return []
+    for lib in libs:
+        mtl = p.parent / lib
+        try:
+            lines = mtl.read_text(errors="replace").splitlines()
+        except OSError:
+            continue
+        for line in lines:
+            parts = line.strip().split()
+            if parts and parts[0].lower() == "map_kd" and len(parts) > 1:
+                name = parts[-1]        # options (-s, -o ...) come before the file name
+                if not (mtl.parent / name).is_file():
+                    missing.append(name)
+    return missing
 
 
 def scene_lights(path):
@@ -68,7 +100,9 @@ def add_camera_arguments(parser, width=640, height=480) -> None:
     g.add_argument("--target", type=float, nargs=3, metavar=("X", "Y", "Z"),
                    help="point looked at (default: the scene's centre)")
     g.add_argument("--up", type=float, nargs=3, metavar=("X", "Y", "Z"), default=(0.0, 1.0, 0.0),
-                   help="up direction (default 0 1 0)")
+                   help="the scene's up direction: the camera keeps it up in the image and frames the "
+                        "scene from the front, a little above (default 0 1 0, glTF's; Z-up files such as "
+                        "many STL and PLY want --up 0 0 1)")
     g.add_argument("--ortho", action="store_true",
                    help="a parallel (orthographic) view from the same side, framing the whole scene; "
                         "the field stores its direction")
@@ -76,7 +110,14 @@ def add_camera_arguments(parser, width=640, height=480) -> None:
 
 def _resolution_arg(text: str):
     """--resolution: an integer, or "auto" (VisibilityField picks it from the triangle count)."""
-    return text if text == "auto" else int(text)
+    import argparse
+
+    if text == "auto":
+        return text
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer or 'auto', got {text!r}") from None
 
 
 def add_field_arguments(parser) -> None:
@@ -150,6 +191,20 @@ def lights_and_directions(args, scene, cam):
     return lights, (np.array(extra) if extra else None)
 
 
+def camera_summary(cam) -> str:
+    """One line naming the camera a command chose: kind, eye, viewing direction, up, field of view."""
+    import numpy as np
+
+    eye = np.round(cam.position, 3).tolist()
+    fwd = np.round(cam.forward, 3).tolist()
+    up = np.round(cam.pose[:3, 1] / np.linalg.norm(cam.pose[:3, 1]), 3).tolist()
+    if getattr(cam, "yfov", None) is None:
+        view = f"orthographic {2 * cam.xmag:.3g} x {2 * cam.ymag:.3g}"
+    else:
+        view = f"pinhole, vertical field of view {np.degrees(cam.yfov):.0f} deg"
+    return f"{view}, eye {eye}, looking along {fwd}, up {up}, {cam.width}x{cam.height}"
+
+
 def extra_note(field) -> str:
     """', k extra directions' when the field stores directions of its own (the sun's, the view's)."""
     k = len(field.directions.extra)
@@ -186,6 +241,7 @@ def main(args) -> int:
     cam = camera_from_args(args, scene)
     t_load = time.perf_counter() - t0
     lights, extra = lights_and_directions(args, scene, cam)
+    print(f"camera: {camera_summary(cam)}")
     t0 = time.perf_counter()
     field = VisibilityField(scene, level=args.level, resolution=args.resolution, backend=args.backend,
                             extra_directions=extra)

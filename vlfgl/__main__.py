@@ -1,0 +1,6 @@
+"""`python -m vlfgl`: the `vlfgl` command."""
+import sys
+
+from .cli import main
+
+sys.exit(main())
