@@ -480,3 +480,20 @@ def test_gif_keeps_smooth_gradients_without_bands(tmp_path):
     assert video.shape == (2, 120, 200, 3)
     with pytest.raises(ValueError, match="frames"):
         write_gif(tmp_path / "b.gif", np.zeros((0, 4, 4, 3), np.uint8), 10.0)
+
+
+def test_cosine_hemisphere_is_cosine_weighted_and_low_grain():
+    """The AO directions: cosine-weighted about each normal (mean cos = 2/3), and a point's k of
+    them spread evenly: the share of them in a half-space through the normal (a wall beside the
+    point) scatters from point to point far less than k independent samples would."""
+    from vlfgl.rendering import cosine_hemisphere
+
+    rng = np.random.default_rng(5)
+    n = np.tile([[0.0, 1.0, 0.0]], (20_000, 1))
+    for k in (8, 9, 16):
+        d = cosine_hemisphere(n, k, rng).reshape(-1, k, 3)
+        assert np.allclose(np.linalg.norm(d, axis=2), 1.0) and np.all(d[..., 1] >= 0)
+        assert abs(d[..., 1].mean() - 2.0 / 3.0) < 0.005                  # E[cos] of a cosine lobe
+        share = (d[..., 0] < 0).mean(axis=1)                                # per point
+        assert abs(share.mean() - 0.5) < 0.01
+        assert share.std() < 0.5 * np.sqrt(0.25 / k), (k, share.std())     # i.i.d.: sqrt(p (1 - p) / k)

@@ -83,18 +83,21 @@ def _basis(n):
     return t, bb
 
 
+GOLDEN = (np.sqrt(5.0) - 1.0) / 2.0      # the Fibonacci lattice's step
+
+
 def cosine_hemisphere(normals, samples, rng):
-    """(N*samples, 3) cosine-weighted unit directions about each normal (rows grouped per normal),
-    stratified on a jittered sqrt(samples) grid when samples is a square."""
+    """(N*samples, 3) cosine-weighted unit directions about each normal (rows grouped per normal).
+    A point's k samples are a Fibonacci lattice on the unit square ((j + 1/2) / k, j x golden
+    ratio, modulo 1: evenly spread for any k) shifted by one random offset per point modulo 1
+    (Cranley-Patterson rotation: unbiased, and no two points share a pattern), then mapped onto
+    the hemisphere by the cosine-weighted disc map."""
     n = len(normals)
     k = int(samples)
-    g = int(round(math.sqrt(k)))
-    if g * g == k:
-        i, j = np.meshgrid(np.arange(g), np.arange(g), indexing="ij")
-        base1 = (i.ravel() + rng.random((n, k))) / g
-        base2 = (j.ravel() + rng.random((n, k))) / g
-    else:
-        base1, base2 = rng.random((n, k)), rng.random((n, k))
+    j = np.arange(k, dtype=np.float64)
+    shift = rng.random((n, 2))
+    base1 = np.mod((j + 0.5) / k + shift[:, :1], 1.0)
+    base2 = np.mod(j * GOLDEN + shift[:, 1:], 1.0)
     phi = 2.0 * math.pi * base1
     r = np.sqrt(base2)
     x, y, z = r * np.cos(phi), r * np.sin(phi), np.sqrt(np.maximum(0.0, 1.0 - base2))
