@@ -345,7 +345,11 @@ def test_gl_objects_are_released_over_many_updates(gl_options, movers):
     field = vlfgl.VisibilityField(scene, level=2, resolution=32, backend="gl", gl_options=gl_options,
                                   movers=movers)
     ctx = field._tiler.ctx
-    held_before = len(_gl_objects_held(field._tiler._dyn))
+    # what the tiler keeps from pass to pass: the dynamic meshes' pool and the movers' boxes' pool
+    def kept_state():
+        return [field._tiler._dyn, field._tiler._box_pool]
+
+    held_before = len(_gl_objects_held(kept_state()))
     created = []
     originals = {}
     for name in ("buffer", "vertex_array", "empty_framebuffer", "framebuffer", "texture",
@@ -372,7 +376,7 @@ def test_gl_objects_are_released_over_many_updates(gl_options, movers):
                 delattr(ctx, name)
             except AttributeError:
                 setattr(ctx, name, originals[name])
-    held = _gl_objects_held(field._tiler._dyn)
+    held = _gl_objects_held(kept_state())
     kept = {id(o) for o in held}
     alive = [(n, o) for n, o in created
              if id(o) not in kept and type(getattr(o, "mglo", None)).__name__ != "InvalidObject"]
@@ -380,7 +384,7 @@ def test_gl_objects_are_released_over_many_updates(gl_options, movers):
         assert created, "overflowing passes created no GL object: the test would prove nothing"
     assert len(alive) == 0, (f"{len(alive)} GL objects created during 300 updates are never released "
                              f"(first: {alive[0][0]}); {len(created)} created in all")
-    assert len(held) <= max(16, held_before), f"the dynamic state holds {len(held)} GL objects"
+    assert len(held) <= max(32, held_before), f"the dynamic state holds {len(held)} GL objects"
     assert all(type(o.mglo).__name__ != "InvalidObject" for o in held), "held objects were released"
     assert field._tiler.reruns >= (1 if gl_options else 0)
     o, d = _rays_for(scene, np.random.default_rng(14), 500, (ball,))[1:]
@@ -504,3 +508,20 @@ def test_gl_buffers_of_retiled_meshes_go_when_none_is_retiled():
     field.update()
     assert field._tiler._dyn is None
     _check(field, scene, np.random.default_rng(12), "rigid again", (ball, crate), n=400)
+
+
+def test_gl_tiler_close_releases_the_boxes_pool():
+    """The instanced movers' boxes keep their pass's GL objects from update to update; close()
+    releases them."""
+    from support.gl import skip_unless_gl
+
+    skip_unless_gl()
+    scene, ball, crate = _static_plus_movers()
+    field = vlfgl.VisibilityField(scene, level=1, resolution=8, backend="gl", movers="instanced")
+    field.update()
+    field._instance_grid.tiled()
+    held = _gl_objects_held(field._tiler._box_pool)
+    assert held
+    field._tiler.close()
+    assert field._tiler._box_pool is None
+    assert all(type(o.mglo).__name__ == "InvalidObject" for o in held)

@@ -348,27 +348,8 @@ class OrthographicCamera(Camera):
         """A parallel view of the whole box ``bounds`` ((2, 3)) looking along -direction (from
         the box's centre towards the camera, as frame_bounds takes it), the box's projection
         inside the image with ``margin`` (>= 1) of border, the camera plane beyond the box."""
-        b = _as_bounds(bounds)
-        direction = _vec3("direction", direction)
-        n = np.linalg.norm(direction)
-        if n == 0.0:
-            raise ValueError("direction: zero vector")
-        margin = float(margin)
-        if not margin >= 1.0:
-            raise ValueError(f"margin: expected >= 1, got {margin}")
-        width = as_int_in_range("width", width, 1, 1 << 16)
-        height = as_int_in_range("height", height, 1, 1 << 16)
-        up = _vec3("up", up)
-        back = direction / n
-        if np.linalg.norm(np.cross(up, back)) < 1e-9 * max(np.linalg.norm(up), 1e-300):
-            up = np.array([0.0, 0.0, -1.0]) if abs(back[1]) > 0.5 else np.array([0.0, 1.0, 0.0])
-        centre = b.mean(axis=0)
-        extent = float(np.linalg.norm(b[1] - b[0])) or 1.0
-        right = np.cross(up, back)
-        right /= np.linalg.norm(right)
-        cam_up = np.cross(back, right)
-        corners = np.array([[b[i][0], b[j][1], b[k][2]] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
-        rel = corners - centre
+        b, width, height, margin, up, back, right, cam_up, centre, extent, rel = _framing(
+            bounds, direction, width, height, up, margin)
         half_x = max(float(np.abs(rel @ right).max()), 1e-9 * extent)
         half_y = max(float(np.abs(rel @ cam_up).max()), 1e-9 * extent)
         aspect = width / height
@@ -387,6 +368,34 @@ def _as_bounds(bounds) -> np.ndarray:
     return b
 
 
+def _framing(bounds, direction, width, height, up, margin):
+    """What both framings check and derive: (bounds, width, height, margin, up, back: the unit
+    direction from the box's centre towards the camera, right and cam_up: the camera's x and y
+    axes as look_at builds them, centre, extent: the box's diagonal (1 for a point), rel: its
+    corners less the centre). An up parallel to the direction is replaced by a sensible one."""
+    b = _as_bounds(bounds)
+    direction = _vec3("direction", direction)
+    n = np.linalg.norm(direction)
+    if n == 0.0:
+        raise ValueError("direction: zero vector")
+    margin = float(margin)
+    if not margin >= 1.0:
+        raise ValueError(f"margin: expected >= 1, got {margin}")
+    width = as_int_in_range("width", width, 1, 1 << 16)
+    height = as_int_in_range("height", height, 1, 1 << 16)
+    up = _vec3("up", up)
+    back = direction / n
+    if np.linalg.norm(np.cross(up, back)) < 1e-9 * max(np.linalg.norm(up), 1e-300):
+        up = np.array([0.0, 0.0, -1.0]) if abs(back[1]) > 0.5 else np.array([0.0, 1.0, 0.0])
+    centre = b.mean(axis=0)
+    extent = float(np.linalg.norm(b[1] - b[0])) or 1.0     # a single point: any distance frames it
+    right = np.cross(up, back)
+    right /= np.linalg.norm(right)
+    cam_up = np.cross(back, right)
+    corners = np.array([[b[i][0], b[j][1], b[k][2]] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
+    return b, width, height, margin, up, back, right, cam_up, centre, extent, corners - centre
+
+
 def frame_bounds(bounds, yfov=math.radians(50.0), width=640, height=480,
                  direction=(0.55, 0.4, 1.0), up=(0.0, 1.0, 0.0), margin=1.1) -> Camera:
     """A camera that sees the whole of an axis-aligned box.
@@ -398,31 +407,9 @@ def frame_bounds(bounds, yfov=math.radians(50.0), width=640, height=480,
     border; znear sits halfway between the eye and that plane, so nothing in the box is clipped
     whatever its scale.
     """
-    b = _as_bounds(bounds)
-    direction = _vec3("direction", direction)
-    n = np.linalg.norm(direction)
-    if n == 0.0:
-        raise ValueError("direction: zero vector")
-    margin = float(margin)
-    if not margin >= 1.0:
-        raise ValueError(f"margin: expected >= 1, got {margin}")
     yfov = _yfov(yfov)
-    width = as_int_in_range("width", width, 1, 1 << 16)
-    height = as_int_in_range("height", height, 1, 1 << 16)
-    up = _vec3("up", up)
-    back = direction / n
-    if np.linalg.norm(np.cross(up, back)) < 1e-9 * np.linalg.norm(up):
-        up = np.array([0.0, 0.0, -1.0]) if abs(back[1]) > 0.5 else np.array([0.0, 1.0, 0.0])
-    centre = b.mean(axis=0)
-    extent = np.linalg.norm(b[1] - b[0])
-    if extent == 0.0:
-        extent = 1.0  # a single point: any distance frames it
-    # The camera basis for this viewing direction (as look_at builds it).
-    right = np.cross(up, back)
-    right /= np.linalg.norm(right)
-    cam_up = np.cross(back, right)
-    corners = np.array([[b[i][0], b[j][1], b[k][2]] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
-    rel = corners - centre
+    b, width, height, margin, up, back, right, cam_up, centre, extent, rel = _framing(
+        bounds, direction, width, height, up, margin)
     x, y, z = rel @ right, rel @ cam_up, rel @ back
     tan_y = math.tan(yfov / 2.0)
     tan_x = tan_y * width / height
