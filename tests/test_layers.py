@@ -93,7 +93,8 @@ def test_the_traversal_layer_knows_nothing_of_opengl_or_rendering(module):
 
 
 def test_only_the_command_line_imports_the_command_line():
-    users = {m for m in MODULES if not m.startswith("vlfgl.cli")
+    # vlfgl/__main__.py is the command line too: `python -m vlfgl`
+    users = {m for m in MODULES if not m.startswith("vlfgl.cli") and m != "vlfgl.__main__"
              and any(n.startswith("vlfgl.cli") for n in _imported(m))}
     assert not users, f"library modules import vlfgl.cli: {sorted(users)}"
 
