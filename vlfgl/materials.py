@@ -22,6 +22,7 @@ import numpy as np
 
 # the colour and texture names stay importable from here, where they were first
 from .colour import encode_srgb8, linear_to_srgb, srgb_to_linear  # noqa: F401
+from .shading import lift_rows, smooth_surface
 from .textures import mip_pyramid, sample_mipmapped, sample_texture, texel_density, texture_to_linear  # noqa: F401
 
 DEFAULT_ALBEDO = (0.7, 0.7, 0.7)     # linear grey for meshes without visuals
@@ -341,25 +342,13 @@ def surface_at(scene, mesh_id, prim_id, uv, geometric_normal, overrides=None, fo
         refl[rows] = surf.reflectivity if mat.reflectivity is None else mat.reflectivity
         smooth = surf.smooth_faces[f] if mat.smooth is None else np.full(len(rows), bool(mat.smooth))
         if surf.vertex_normals is not None and smooth.any():
-            sub = rows[smooth]
-            c = corners[smooth]
-            vn = surf.vertex_normals
-            ln = (vn[c[:, 0]] * w0[smooth] + vn[c[:, 1]] * w1[smooth] + vn[c[:, 2]] * w2[smooth])
             pose = scene.mesh(int(mid)).pose
-            # Normals transform by the inverse transpose (poses may scale).
-            wn = np.einsum("ij,jk->ik", ln, np.linalg.inv(pose[:3, :3]))
-            length = np.linalg.norm(wn, axis=1, keepdims=True)
-            ok = length[:, 0] > 1e-12
-            wn = wn / np.where(ok[:, None], length, 1.0)
-            # Keep the shading normal on the geometric normal's side (it has already been turned
-            # to face the viewer); vertex normals of either winding are accepted.
-            g = normal[sub]
-            side = np.where(np.einsum("ij,ij->i", wn, g) < 0, -1.0, 1.0)
-            wn *= side[:, None]
-            normal[sub] = np.where(ok[:, None], wn, g)
-            local = scene.mesh(int(mid)).vertices[c]          # (k, 3, 3) the faces' corners
-            w = np.concatenate([w0[smooth], w1[smooth], w2[smooth]], axis=1)
-            lift[sub] = shading_lift(local, vn[c] * side[:, None, None], w) @ pose[:3, :3].T
+            lin = np.ascontiguousarray(pose[:3, :3])
+            keep = np.flatnonzero(smooth)
+            smooth_surface(rows[keep].astype(np.int64), surf.faces, f[keep].astype(np.int64),
+                           np.ascontiguousarray(w1[keep, 0]), np.ascontiguousarray(w2[keep, 0]),
+                           scene.mesh(int(mid)).vertices, surf.vertex_normals, np.linalg.inv(lin), lin,
+                           normal, normal, lift)
     return SurfaceSample(albedo, spec, shin, refl, normal, lift)
 
 
@@ -373,7 +362,7 @@ def shading_lift(corners, corner_normals, bary) -> np.ndarray:
     facets (the faceted terminator). Zero where the corners' planes all lie below the point
     (flat or concave). corners, corner_normals (k, 3, 3), the normals on the lit side; bary
     (k, 3)."""
-    p = np.einsum("ki,kij->kj", bary, corners)
-    to_p = p[:, None, :] - corners                                  # (k, 3, 3)
-    below = np.minimum(np.einsum("kij,kij->ki", to_p, corner_normals), 0.0)   # (k, 3)
-    return -np.einsum("ki,kij->kj", bary * below, corner_normals)
+    out = np.empty((len(corners), 3))
+    lift_rows(np.ascontiguousarray(corners, np.float64), np.ascontiguousarray(corner_normals, np.float64),
+              np.ascontiguousarray(bary, np.float64), out)
+    return out

@@ -25,6 +25,7 @@ from .colour import encode_srgb8, srgb_to_linear
 # the lights are re-exported: vlfgl.rendering.PointLight etc. were their first home
 from .lights import AmbientLight, DirectionalLight, PointLight, check_lights, default_lights  # noqa: F401
 from .materials import surface_at
+from .shading import add_light, light_terms
 
 AO_DIRECTIONS = ("random", "field")     # render()'s ao_directions
 MAX_SAMPLES_PER_PIXEL = 1024
@@ -227,8 +228,6 @@ class _Tracer:
         albedo = surf.albedo.astype(np.float64)
         wo = -d
         origin_off = p + ng * self.eps
-        # shadow rays leave from the shading point: lifted off the facet towards the smooth
-        # surface its vertex normals describe (materials.shading_lift), or the facet's own point
         shadow_off = origin_off + surf.lift if surf.lift is not None else origin_off
         color = np.zeros((len(idx), 3))
 
@@ -244,19 +243,22 @@ class _Tracer:
             color += albedo * ambient * ao[:, None]
             self.clock.add("shade", time.perf_counter() - t0)
 
+        m = len(idx)
+        L = np.empty((m, 3))
+        irr = np.empty(m)
+        cos = np.empty(m)
+        s_dir = np.empty((m, 3))
+        s_tmax = np.empty(m)
         for light in self.lights:
             if isinstance(light, AmbientLight):
                 continue
             t0 = time.perf_counter()
-            if isinstance(light, PointLight):
-                to_l = light.position - p
-                d_light = np.linalg.norm(to_l, axis=1)
-                L = to_l / np.maximum(d_light, 1e-300)[:, None]
-                irr = light.intensity / np.maximum(d_light, 1e-300) ** 2
-            else:
-                L = np.broadcast_to(-light.direction, p.shape)
-                irr = np.full(len(idx), light.intensity)
-            cos = _dot(nrm, L)
+            point = isinstance(light, PointLight)
+            where = np.asarray(light.position if point else light.direction, np.float64)
+            # towards the light; the shadow ray from the shading point (lifted off the facet
+            # towards the smooth surface: materials.shading_lift), up to just before a point light
+            light_terms(p, nrm, shadow_off, where, point, float(light.intensity), float(self.eps), L, irr, cos,
+                        s_dir, s_tmax)
             # Lit where the shading normal faces the light, as a rasteriser shades: testing the
             # flat facet's normal too would cut a faceted band across every smooth surface's
             # lit side (the shadow terminator). On a flat face the two normals are one.
@@ -264,26 +266,13 @@ class _Tracer:
             self.clock.add("shade", time.perf_counter() - t0)
             if self.shadows and lit.any():
                 li = np.flatnonzero(lit)
-                if isinstance(light, PointLight):
-                    # towards the light from the ray's own start, up to just before it
-                    to_s = light.position - shadow_off[li]
-                    d_s = np.linalg.norm(to_s, axis=1)
-                    L_s = to_s / np.maximum(d_s, 1e-300)[:, None]
-                    t_s = np.maximum(d_s - 2.0 * self.eps, 0.0)
-                else:
-                    L_s, t_s = np.ascontiguousarray(L[li]), np.full(len(li), np.inf)
-                occ = self.occluded(shadow_off[li], L_s, t_s, "shadow")
+                occ = self.occluded(shadow_off[li], s_dir[li], s_tmax[li], "shadow")
                 lit[li[occ]] = False
             if not lit.any():
                 continue
             t0 = time.perf_counter()
-            li = np.flatnonzero(lit)
-            E = (irr[li] * cos[li])[:, None] * light.color
-            h = _normalize(L[li] + wo[li])
-            nh = np.maximum(_dot(nrm[li], h), 0.0)
-            s = surf.shininess[li].astype(np.float64)
-            spec = surf.specular[li] * (s + 8.0) / (8.0 * math.pi) * nh ** s
-            color[li] += E * (albedo[li] / math.pi + spec[:, None])
+            add_light(color, lit, L, irr, cos, nrm, wo, albedo, surf.specular, surf.shininess,
+                      np.asarray(light.color, np.float64))
             self.clock.add("shade", time.perf_counter() - t0)
 
         refl = surf.reflectivity.astype(np.float64)
