@@ -99,8 +99,8 @@ def run_demo(out="vlfgl-demo", width=320, height=240, frames=24, fps=12.0, level
         images.append(img.color)
         per_frame.append({"frame": f, "update": t_update, **img.timings, "rays": img.rays})
     say(f"writing {out / 'animation.mp4'} and {out / 'animation.gif'}")
-    write_mp4(out / "animation.mp4", np.stack(images), fps)
-    write_gif(out / "animation.gif", np.stack(images), fps)
+    write_mp4(out / "animation.mp4", np.stack(images), fps, progress=progress)
+    write_gif(out / "animation.gif", np.stack(images), fps, progress=progress)
 
     try:
         stats = {k: v for k, v in field.stats().items() if isinstance(v, (int, float, str, bool, type(None)))}
