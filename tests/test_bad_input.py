@@ -391,3 +391,20 @@ def test_inputs_are_not_modified(fields):
     field.occluded(o, d, hi, lo)
     assert np.array_equal(o, o0) and np.array_equal(d, d0)
     assert np.all(lo == 0) and np.all(hi == 5)
+
+
+def test_a_trimesh_scene_passed_to_add_points_at_from_trimesh():
+    import trimesh
+
+    _raises(lambda: vlfgl.Scene().add(trimesh.Scene([trimesh.creation.box()])), "mesh")
+    with pytest.raises(ValueError, match="from_trimesh"):
+        vlfgl.Scene().add(trimesh.Scene([trimesh.creation.box()]))
+
+
+def test_image_shaped_batches_need_one_shape(scene):
+    f = vlfgl.VisibilityField(scene, level=1, resolution=8, backend="cpu")
+    o = np.zeros((4, 5, 3))
+    d = np.tile([0.0, 0.0, 1.0], (4, 5, 1))
+    _raises(lambda: f.cast_rays(o, d[:, :4]), "directions")
+    _raises(lambda: f.cast_rays(o, d, t_max=np.ones(20)), "t_max")
+    _raises(lambda: f.occluded(o, d, t_min=np.zeros((5, 4))), "t_min")

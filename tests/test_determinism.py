@@ -201,3 +201,4 @@ def test_dynamic_answers_do_not_depend_on_the_order_of_a_tiles_entries(backend):
             shuffled[a:b] = shuffled[a:b][::-1] if trial == 0 else shuffled[a:b][rng.permutation(b - a)]
         field._dyn_ids = shuffled
         _same(reference, _answers(field, o, d), f"each tile's dynamic ids reordered (trial {trial})")
+

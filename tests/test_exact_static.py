@@ -464,3 +464,21 @@ def test_rays_along_extra_directions_are_exact(backend, name):
     assert np.all(ds.nearest(dc) == ds.extra_ids[2])
     t_min, t_max = cam.ray_window(dc)
     assert_exact(field, snap, oc, dc, t_min=t_min, t_max=t_max, label=f"{name} orthographic")
+
+
+def test_image_shaped_batches_answer_in_their_shape(backend):
+    """Rays given as (H, W, 3) arrays: the answers come shaped (H, W) (uv (H, W, 2), normal
+    (H, W, 3)), equal to the same rays as a flat batch; windows of the rays' shape too."""
+    scene = _build("soup")
+    field = vlfgl.VisibilityField(scene, level=LEVEL, resolution=RES, backend=backend)
+    rng = np.random.default_rng(11)
+    o, d = random_rays(np.concatenate([m.world_triangles() for m in scene.meshes]), 6 * 7, rng)
+    t_max = rng.uniform(0.5, 5.0, 6 * 7)
+    flat = field.cast_rays(o, d, t_max=t_max)
+    img = field.cast_rays(o.reshape(6, 7, 3), d.reshape(6, 7, 3), t_max=t_max.reshape(6, 7))
+    assert img.t.shape == (6, 7) and img.uv.shape == (6, 7, 2) and img.normal.shape == (6, 7, 3)
+    for name in ("t", "mesh_id", "prim_id", "uv", "normal"):
+        assert np.array_equal(getattr(img, name).reshape(getattr(flat, name).shape), getattr(flat, name)), name
+    occ = field.occluded(o.reshape(2, 3, 7, 3), d.reshape(2, 3, 7, 3), t_max=2.0)
+    assert occ.shape == (2, 3, 7) and np.array_equal(occ.ravel(), field.occluded(o, d, t_max=2.0))
+    assert "shape (6, 7)" in repr(img) and f"{int(np.isfinite(flat.t).sum())} hit" in repr(img)

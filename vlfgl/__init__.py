@@ -22,8 +22,16 @@ __all__ = ["DirectionSet", "Scene", "RayHits", "VisibilityField", *_LAZY]
 __version__ = "0.1.0"
 
 
+# submodules the docs name as vlfgl.<name>: importable as attributes after a plain `import vlfgl`
+_SUBMODULES = ("bruteforce", "camera", "compare", "rendering", "materials", "lights", "interop", "video")
+
+
 def __getattr__(name):
     # The field (numba kernels) and rendering load on first use so `import vlfgl` stays light.
+    if name in _SUBMODULES:
+        import importlib
+
+        return importlib.import_module(f".{name}", __name__)
     if name == "VisibilityField":
         from .field import VisibilityField
 

@@ -70,8 +70,10 @@ class VisibilityField:
                  movers: str = "instanced", extra_directions=None):
         if not isinstance(scene, Scene):
             raise ValueError(f"scene: expected a vlfgl.Scene, got {type(scene).__name__}")
-        if backend not in BACKENDS:
-            raise ValueError(f"backend: expected one of {BACKENDS}, got {backend!r}")
+        if backend not in BACKENDS + ("auto",):
+            raise ValueError(f"backend: expected one of {BACKENDS + ('auto',)}, got {backend!r}")
+        if backend == "auto":
+            backend = _auto_backend()
         if movers not in MOVERS:
             raise ValueError(f"movers: expected one of {MOVERS}, got {movers!r}")
         self.movers = movers
@@ -411,17 +413,33 @@ class VisibilityField:
               Answers(*res))
 
     def cast_rays(self, origins, directions, t_min=0.0, t_max=np.inf) -> RayHits:
+        """The nearest hit in [t_min, t_max] of every ray. origins, directions: (N, 3), or
+        (..., 3) arrays of one shape (an image of rays: the answers come shaped (...));
+        t_min, t_max: scalars or arrays of the rays' shape."""
+        origins, directions, t_min, t_max, shape = flat_batch(origins, directions, t_min, t_max)
         t, tri, inst, uv, normal, _ = self._run(origins, directions, t_min, t_max, False)
         mesh_id = np.empty(len(t), np.int64)
         prim_id = np.empty(len(t), np.int64)
         store = self._prototypes
         hit_ids(tri, inst, store.mesh, store.prim, self._d_mesh, self._d_prim, self._instance_grid.mesh,
                 mesh_id, prim_id)
+        if shape is not None:
+            t, mesh_id, prim_id = t.reshape(shape), mesh_id.reshape(shape), prim_id.reshape(shape)
+            uv, normal = uv.reshape(shape + (2,)), normal.reshape(shape + (3,))
         return RayHits(t=t, mesh_id=mesh_id, prim_id=prim_id,
                        uv=uv, normal=normal)
 
     def occluded(self, origins, directions, t_max=np.inf, t_min=0.0) -> np.ndarray:
-        return self._run(origins, directions, t_min, t_max, True)[5]
+        """Is anything hit in [t_min, t_max] along each ray: bool of the rays' shape (see
+        cast_rays)."""
+        origins, directions, t_min, t_max, shape = flat_batch(origins, directions, t_min, t_max)
+        out = self._run(origins, directions, t_min, t_max, True)[5]
+        return out if shape is None else out.reshape(shape)
+
+    def __repr__(self) -> str:
+        return (f"VisibilityField({self.backend}, level {self.directions.level}, {len(self.directions)} directions, "
+                f"resolution {self.resolution}, {len(self._s_tris)} static triangles, "
+                f"{len(self._instance_grid.mesh)} instanced movers, generation {self.generation})")
 
     @property
     def _s_offsets(self) -> np.ndarray:
@@ -502,6 +520,47 @@ def _rows(answers, a: int, b: int, any_hit: bool):
     if any_hit:
         return t, tri, inst, uv, normal, occ[a:b]
     return t[a:b], tri[a:b], inst[a:b], uv[a:b], normal[a:b], occ
+
+
+_AUTO_REASON_SAID = []
+
+
+def _auto_backend() -> str:
+    """backend="auto": "gl" when an OpenGL 4.5 context can be made here, else "cpu", the reason
+    logged once a process."""
+    from .tiling.context import GLUnavailable, get_context
+
+    try:
+        get_context()
+        return "gl"
+    except GLUnavailable as e:
+        if not _AUTO_REASON_SAID:
+            log.warning(f"vlfgl: backend='auto' uses the cpu tiler: {e}")
+            _AUTO_REASON_SAID.append(True)
+        return "cpu"
+
+
+def flat_batch(origins, directions, t_min, t_max):
+    """Rays given as (..., 3) arrays of one shape, flattened to (N, 3) rows (t_min, t_max: scalars
+    or of the rays' shape, flattened alike), and the shape to give the answers (None for a flat
+    (N, 3) batch, whose answers stay (N,))."""
+    o = np.asarray(origins) if not isinstance(origins, np.ndarray) else origins
+    d = np.asarray(directions) if not isinstance(directions, np.ndarray) else directions
+    if o.ndim <= 2 and d.ndim <= 2:
+        return origins, directions, t_min, t_max, None
+    if o.shape != d.shape or o.shape[-1] != 3:
+        raise ValueError(f"directions: expected the origins' shape {o.shape} (..., 3), got {d.shape}")
+    shape = o.shape[:-1]
+    windows = []
+    for name, w in (("t_min", t_min), ("t_max", t_max)):
+        arr = np.asarray(w)
+        if arr.ndim == 0:
+            windows.append(w)
+        elif arr.shape == shape:
+            windows.append(arr.reshape(-1))
+        else:
+            raise ValueError(f"{name}: expected a scalar or the rays' shape {shape}, got {arr.shape}")
+    return o.reshape(-1, 3), d.reshape(-1, 3), windows[0], windows[1], shape
 
 
 def scene_auto_resolution(scene: Scene) -> int:

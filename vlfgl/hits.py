@@ -6,8 +6,10 @@ from dataclasses import dataclass
 import numpy as np
 
 
-@dataclass
+@dataclass(repr=False)
 class RayHits:
+    # (N,) for a flat batch; for rays given as (..., 3) arrays, shaped (...) (uv (..., 2),
+    # normal (..., 3)): an image of rays gives an image of hits
     t: np.ndarray          # (N,) float64, np.inf on a miss
     mesh_id: np.ndarray    # (N,) int64, -1 on a miss
     prim_id: np.ndarray    # (N,) int64, -1 on a miss
@@ -16,6 +18,12 @@ class RayHits:
 
     def __len__(self) -> int:
         return len(self.t)
+
+    def __repr__(self) -> str:
+        n = int(np.size(self.t))
+        hits = int(np.count_nonzero(np.isfinite(self.t)))
+        shape = "" if np.ndim(self.t) == 1 else f", shape {tuple(np.shape(self.t))}"
+        return f"RayHits({n} rays{shape}, {hits} hit)"
 
     @property
     def hit(self) -> np.ndarray:

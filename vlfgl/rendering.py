@@ -30,8 +30,9 @@ from .shading import add_light, light_terms
 AO_DIRECTIONS = ("random", "field")     # render()'s ao_directions
 MAX_SAMPLES_PER_PIXEL = 1024
 
+
 # -- results --------------------------------------------------------------------------------------
-@dataclass
+@dataclass(repr=False)
 class RenderResult:
     color: np.ndarray            # (H, W, 3) uint8, sRGB
     depth: np.ndarray            # (H, W) float32, depth along the camera's -Z, 0 on a miss
@@ -40,6 +41,12 @@ class RenderResult:
     linear: np.ndarray = dc_field(repr=False, default=None)   # (H, W, 3) float32 linear colour
     timings: dict = dc_field(default_factory=dict)            # seconds per stage
     rays: dict = dc_field(default_factory=dict)               # rays traced per kind
+
+    def __repr__(self) -> str:
+        h, w = self.color.shape[:2]
+        total = self.timings.get("total")
+        took = f", {total:.3f} s" if total is not None else ""
+        return f"RenderResult({w}x{h}, {int(self.mask.sum())} pixels hit, rays {dict(self.rays)}{took})"
 
     @property
     def mask(self) -> np.ndarray:

@@ -83,6 +83,11 @@ class Scene:
         self.dynamic_version = 0   # bumped whenever a dynamic pose or the dynamic set changes
 
     # -- building -----------------------------------------------------------------------------
+    def __repr__(self) -> str:
+        dyn = sum(1 for m in self._meshes if m.dynamic)
+        tris = sum(len(m.faces) for m in self._meshes)
+        return f"Scene({len(self._meshes)} meshes, {dyn} dynamic, {tris} triangles)"
+
     def add(self, mesh, dynamic: bool = False, pose=None, name: str | None = None) -> int:
         """Add a trimesh.Trimesh or a (vertices, faces) pair; returns its mesh id. Adding the
         same object again (the same Trimesh, or a pair of the same arrays) shares its geometry,
@@ -255,6 +260,9 @@ def _mesh_arrays(mesh):
         vertices, faces = mesh.vertices, mesh.faces
     elif isinstance(mesh, (tuple, list)) and len(mesh) == 2:
         vertices, faces = mesh
+    elif hasattr(mesh, "geometry") and hasattr(mesh, "graph"):
+        raise ValueError("mesh: a trimesh.Scene holds many meshes and their poses: use "
+                         "vlfgl.Scene.from_trimesh(scene) (or add its meshes one by one)")
     else:
         raise ValueError("mesh: expected a trimesh.Trimesh or a (vertices, faces) pair, "
                          f"got {type(mesh).__name__}")
