@@ -333,6 +333,7 @@ def test_an_extra_parallel_to_a_subdivision_direction_takes_its_place():
     ([[1.0, np.nan, 0.0]], "extra"),
     ([[1.0, 2.0]], "extra"),
     ("up", "extra"),
+    ([object(), 1.0, 2.0], "extra"),
     (np.ones((1025, 3)) + np.arange(1025)[:, None] * [0, 0, 1], "at most 1024"),
 ])
 def test_bad_extra_directions_raise_naming_extra(extra, words):

@@ -49,7 +49,10 @@ def check_extra(extra, name: str = "extra") -> np.ndarray:
     parallel to each other and more than MAX_EXTRA rows are a ValueError naming ``name``."""
     if extra is None:
         return np.zeros((0, 3))
-    e = np.asarray(extra, dtype=np.float64) if not isinstance(extra, (str, bytes)) else None
+    try:
+        e = np.asarray(extra, dtype=np.float64) if not isinstance(extra, (str, bytes)) else None
+    except (TypeError, ValueError):
+        e = None
     if e is None or e.ndim not in (1, 2) or e.shape[-1] != 3:
         raise ValueError(f"{name}: expected a 3-vector or an (k, 3) array of directions, got {extra!r:.80}")
     e = as_float_rows(name, e.reshape(-1, 3))
