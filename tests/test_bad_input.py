@@ -156,7 +156,9 @@ def test_wrong_ray_shapes(field):
     _raises(lambda: field.cast_rays(o[:, :2], d), "origins")
     _raises(lambda: field.cast_rays(o, d[:, :2]), "directions")
     _raises(lambda: field.cast_rays(o[0], d[0]), "origins")
-    _raises(lambda: field.cast_rays(o[None], d[None]), "origins")
+    # (1, N, 3) is an image-shaped batch (answers shaped (1, N)); with flat directions it is not
+    assert field.cast_rays(o[None], d[None]).t.shape == (1, len(o))
+    _raises(lambda: field.cast_rays(o[None], d), "directions")
     _raises(lambda: field.cast_rays(o, d[:4]), "directions")
     _raises(lambda: field.occluded(o[:5], d), "directions", "origins")
     _raises(lambda: field.cast_rays(o, d, t_min=np.zeros(5)), "t_min")

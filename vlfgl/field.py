@@ -544,7 +544,10 @@ def flat_batch(origins, directions, t_min, t_max):
     """Rays given as (..., 3) arrays of one shape, flattened to (N, 3) rows (t_min, t_max: scalars
     or of the rays' shape, flattened alike), and the shape to give the answers (None for a flat
     (N, 3) batch, whose answers stay (N,))."""
-    o, d = np.asarray(origins), np.asarray(directions)
+    try:
+        o, d = np.asarray(origins), np.asarray(directions)
+    except ValueError:          # ragged: RayBatch names the argument
+        return origins, directions, t_min, t_max, None
     if o.ndim <= 2 and d.ndim <= 2:
         return origins, directions, t_min, t_max, None
     if o.shape != d.shape or o.shape[-1] != 3:
