@@ -162,3 +162,30 @@ def test_orthographic_depth_matches_pyrender(view, tmp_path):
     assert m["depth_agreement"] >= 0.99, (view, m["depth_agreement"])
     assert m["depth_rel_error_median"] < 1e-4, (view, m["depth_rel_error_median"])
     assert json.loads((tmp_path / "metrics.json").read_text())["yfov"] is None
+
+
+def test_a_pyrender_scene_becomes_the_same_vlfgl_scene():
+    """Scene.from_pyrender: every mesh node's triangles at its world pose (here the pyrender
+    scene vlfgl builds for its own comparisons): the same hits as the scene it came from; the
+    nodes named as dynamic move."""
+    import math
+
+    from vlfgl import Camera
+    from vlfgl.interop.pyrender import build_pyrender_scene
+
+    scene = Scene()
+    scene.add(trimesh.creation.icosphere(subdivisions=2, radius=0.6), name="ball")
+    box = trimesh.creation.box(extents=(1.5, 0.2, 0.9))
+    scene.add(box, pose=np.array([[0.0, -1, 0, 0.4], [1, 0, 0, -0.7], [0, 0, 1, 0.2], [0, 0, 0, 1]]), name="crate")
+    cam = Camera.look_at((2.0, 1.5, 3.0), (0.0, 0.0, 0.0), (0, 1, 0), math.radians(50), 48, 36)
+    pr = build_pyrender_scene(scene, cam)
+    back = Scene.from_pyrender(pr, dynamic=["crate"])
+    assert len(back) == 2 and {m.name: m.dynamic for m in back.meshes} == {"ball": False, "crate": True}
+    o, d = cam.generate_rays()
+    a = VisibilityField(scene, level=2, resolution=16, backend="cpu").cast_rays(o, d)
+    b = VisibilityField(back, level=2, resolution=16, backend="cpu").cast_rays(o, d)
+    assert np.isfinite(a.t).sum() > 100
+    assert np.array_equal(np.isfinite(a.t), np.isfinite(b.t))
+    assert np.allclose(a.t[np.isfinite(a.t)], b.t[np.isfinite(b.t)], rtol=1e-6)
+    with pytest.raises(ValueError, match="pr_scene"):
+        Scene.from_pyrender("not a scene")

@@ -163,6 +163,15 @@ class Scene:
             raise ValueError(f"obj: expected a trimesh.Trimesh or trimesh.Scene, got {type(obj).__name__}")
         return scene
 
+    @classmethod
+    def from_pyrender(cls, pr_scene, dynamic=()) -> "Scene":
+        """A Scene of a pyrender.Scene's triangle meshes at their nodes' world poses (one mesh a
+        primitive); ``dynamic``: the nodes, or node names, that move (set_pose them, then
+        field.update())."""
+        from .interop.pyrender import scene_from_pyrender
+
+        return scene_from_pyrender(pr_scene, dynamic)
+
     # -- reading ------------------------------------------------------------------------------
     def __len__(self) -> int:
         return len(self._meshes)

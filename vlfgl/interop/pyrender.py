@@ -68,6 +68,36 @@ def camera_from_pyrender(node_or_camera, pose=None, width=None, height=None) -> 
     return Camera(cam.yfov, width, height, pose, znear=cam.znear, zfar=cam.zfar)
 
 
+def scene_from_pyrender(pr_scene, dynamic=()):
+    """Scene.from_pyrender: a vlfgl Scene of every triangle primitive of a pyrender.Scene's mesh
+    nodes, each at its node's world pose; ``dynamic``: the nodes (or their names) that move."""
+    pyrender = _pyrender()
+    from ..scene import Scene
+
+    if not isinstance(pr_scene, pyrender.Scene):
+        raise ValueError(f"pr_scene: expected a pyrender.Scene, got {type(pr_scene).__name__}")
+    moving = {d if isinstance(d, str) else id(d) for d in dynamic}
+    scene = Scene()
+    # pyrender keeps its nodes in a set: by name, for the same mesh ids from one run to the next
+    for node in sorted(pr_scene.mesh_nodes, key=lambda n: (n.name is None, n.name or "")):
+        pose = pr_scene.get_pose(node)
+        is_dynamic = id(node) in moving or (node.name is not None and node.name in moving)
+        for k, prim in enumerate(node.mesh.primitives):
+            if prim.mode not in (None, pyrender.constants.GLTF.TRIANGLES):
+                continue            # points and lines hold no triangles
+            v = np.asarray(prim.positions, np.float64)
+            f = (np.arange(len(v)).reshape(-1, 3) if prim.indices is None
+                 else np.asarray(prim.indices, np.int64).reshape(-1, 3))
+            if len(f) == 0:
+                continue
+            name = node.name or node.mesh.name or f"node{len(scene)}"
+            scene.add((v, f), dynamic=is_dynamic, pose=pose,
+                      name=name if len(node.mesh.primitives) == 1 else f"{name}/{k}")
+    if len(scene) == 0:
+        raise ValueError("pr_scene: holds no triangle mesh")
+    return scene
+
+
 def camera_to_pyrender(cam: Camera, zfar=None):
     """Camera.to_pyrender: the equivalent pyrender.PerspectiveCamera or OrthographicCamera (its
     pose is ``cam.pose``). A parallel view needs a far plane: ``zfar`` where the camera has
