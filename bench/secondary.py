@@ -93,14 +93,11 @@ def _check(scene, kind, o, d, t_max, answer, rng):
     return int(bad.sum()), len(idx)
 
 
-def _time(fn, repeats):
-    fn()
-    out = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        out.append(time.perf_counter() - t0)
-    return out
+def _timed(fn):
+    """(seconds, result) of one call."""
+    t0 = time.perf_counter()
+    out = fn()
+    return time.perf_counter() - t0, out
 
 
 def bench_scene(bs, cfg, backend: str) -> dict:
@@ -124,12 +121,13 @@ def bench_scene(bs, cfg, backend: str) -> dict:
             mine = lambda: field.cast_rays(o, d).t               # noqa: E731
             theirs = lambda: o3d.cast(o, d)["t"]                 # noqa: E731
         tv, to = [], []
-        mine(), theirs()
+        mine(), theirs()                                          # warm (compiles, first touches)
         for _ in range(cfg.repeats):                              # turn about
-            tv += _time(mine, 1)[-1:]
-            to += _time(theirs, 1)[-1:]
+            seconds, answer = _timed(mine)
+            tv.append(seconds)
+            to.append(_timed(theirs)[0])
         sv, so = seconds_summary(tv), seconds_summary(to)
-        bad, checked = _check(bs.scene, kind, o, d, t_max, mine(), rng)
+        bad, checked = _check(bs.scene, kind, o, d, t_max, answer, rng)
         row = {"workload": name, "kind": kind, "rays": int(len(o)), "vlfgl": sv, "open3d": so,
                "vlfgl_rays_per_s": len(o) / sv["median"], "open3d_rays_per_s": len(o) / so["median"],
                "ratio_vs_open3d": so["median"] / sv["median"], "target": TARGETS.get(name),

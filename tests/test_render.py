@@ -381,7 +381,7 @@ def test_a_coarse_smooth_sphere_is_lit_where_pyrender_lights_it(shadows):
     from the side. pyrender lights every pixel whose interpolated normal faces the light; so
     must vlfgl, shadows on or off: no faceted dark band where the flat facets turn away from
     the light (the light tested against the shading normal; shadow rays from the point lifted
-    towards the smooth surface, materials.shading_lift). The old code missed ~800 of ~8,500
+    towards the smooth surface, shading.shading_lift). The old code missed ~800 of ~8,500
     lit pixels either way."""
     from vlfgl.interop.pyrender import render_reference
 
@@ -398,7 +398,7 @@ def test_a_coarse_smooth_sphere_is_lit_where_pyrender_lights_it(shadows):
 
 
 def test_shading_lift_reaches_the_sphere_a_facet_approximates():
-    from vlfgl.materials import shading_lift
+    from vlfgl.shading import shading_lift
 
     # a facet of a unit sphere with the sphere's normals at its corners: its centre is lifted
     # outwards, towards the sphere; a flat triangle (all normals equal) is not lifted

@@ -14,6 +14,14 @@ def transform_rows(v: np.ndarray, m: np.ndarray) -> np.ndarray:
     return np.einsum("ij,kj->ik", v, m)
 
 
+def box_corners(bounds) -> np.ndarray:
+    """(8, 3) corners of the axis-aligned box ``bounds`` ((2, 3): min, max), corner c at
+    x = c & 1, y = c >> 1 & 1, z = c >> 2 (as geometry.BOX_FACES and BOX_EDGES number them)."""
+    b = np.asarray(bounds, dtype=np.float64)
+    c = np.arange(8)
+    return np.stack([b[c & 1, 0], b[c >> 1 & 1, 1], b[c >> 2 & 1, 2]], axis=1)
+
+
 # an instance pose whose linear part has a condition number above this is refused: the ray
 # mapped into its frame would carry more rounding than the margins that keep the search exact
 MAX_POSE_CONDITION = 1e6

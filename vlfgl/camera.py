@@ -16,7 +16,7 @@ import math
 
 import numpy as np
 
-from ._linalg import transform_rows
+from ._linalg import box_corners, transform_rows
 
 from ._validate import as_finite_array, as_float_rows, as_int_in_range, as_pose
 
@@ -191,8 +191,9 @@ class Camera:
         return out
 
     def pixel_footprint(self, depth) -> np.ndarray:
-        """World size of one pixel (vertically) at the given depth."""
-        return np.asarray(depth, dtype=np.float64) * 2.0 * math.tan(self.yfov / 2.0) / self.height
+        """World size of one pixel (vertically) at the given depth (footprint_model's a + b depth)."""
+        a, b = self.footprint_model
+        return a + b * np.asarray(depth, dtype=np.float64)
 
     # -- constructors --------------------------------------------------------------------------
     @classmethod
@@ -332,14 +333,10 @@ class OrthographicCamera(Camera):
         out[-c[:, 2] <= 0] = np.nan
         return out
 
-    def pixel_footprint(self, depth) -> np.ndarray:
-        """World size of one pixel (vertically): the same at every depth (in the camera's units:
-        a pose with scale scales it too)."""
-        scale = np.linalg.norm(self._pose[:3, 1])
-        return np.full(np.shape(depth), 2.0 * self.ymag * scale / self.height)
-
     @property
     def footprint_model(self) -> tuple[float, float]:
+        """A pixel is the same size at every depth (in the camera's units: a pose with scale
+        scales it too)."""
         return 2.0 * self.ymag * float(np.linalg.norm(self._pose[:3, 1])) / self.height, 0.0
 
     @classmethod
@@ -392,8 +389,7 @@ def _framing(bounds, direction, width, height, up, margin):
     right = np.cross(up, back)
     right /= np.linalg.norm(right)
     cam_up = np.cross(back, right)
-    corners = np.array([[b[i][0], b[j][1], b[k][2]] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
-    return b, width, height, margin, up, back, right, cam_up, centre, extent, corners - centre
+    return b, width, height, margin, up, back, right, cam_up, centre, extent, box_corners(b) - centre
 
 
 def frame_bounds(bounds, yfov=math.radians(50.0), width=640, height=480,

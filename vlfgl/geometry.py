@@ -14,12 +14,14 @@ import numpy as np
 NO_HIT = np.inf
 DET_NOISE = 2.0 ** -48   # a few dozen ulps of the 2x2 products behind the edge functions
 
-# the 12 triangles of a box from its 8 corners (corner c has x = c & 1, y = c >> 1 & 1, z = c >> 2)
+# the 12 triangles of a box from its 8 corners (corner c has x = c & 1, y = c >> 1 & 1, z = c >> 2:
+# _linalg.box_corners)
 BOX_FACES = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
                       [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]], np.int64)
 # its 12 edges by their corners
 BOX_EDGES = np.array([[0, 1], [2, 3], [4, 5], [6, 7], [0, 2], [1, 3], [4, 6], [5, 7],
                       [0, 4], [1, 5], [2, 6], [3, 7]], np.int64)
+
 
 
 @nb.njit(cache=True, inline="always", fastmath=False)

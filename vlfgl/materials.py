@@ -22,7 +22,7 @@ import numpy as np
 
 # the colour and texture names stay importable from here, where they were first
 from .colour import encode_srgb8, linear_to_srgb, srgb_to_linear  # noqa: F401
-from .shading import lift_rows, smooth_surface
+from .shading import smooth_surface
 from .textures import mip_pyramid, sample_mipmapped, sample_texture, texel_density, texture_to_linear  # noqa: F401
 
 DEFAULT_ALBEDO = (0.7, 0.7, 0.7)     # linear grey for meshes without visuals
@@ -273,9 +273,9 @@ class SurfaceSample:
     shininess: np.ndarray     # (N,) float32
     reflectivity: np.ndarray  # (N,) float32
     normal: np.ndarray        # (N, 3) float64 unit shading normal, world space
-    # (N, 3) float64 world offset from the hit point to its shading point (shading_lift: zero
-    # on flat faces), where shadow rays start
-    lift: np.ndarray | None = None
+    # (N, 3) float64 world offset from the hit point to its shading point (shading.shading_lift:
+    # zero on flat faces), where shadow rays start
+    lift: np.ndarray
 
 
 def surface_at(scene, mesh_id, prim_id, uv, geometric_normal, overrides=None, footprint=None,
@@ -342,27 +342,12 @@ def surface_at(scene, mesh_id, prim_id, uv, geometric_normal, overrides=None, fo
         refl[rows] = surf.reflectivity if mat.reflectivity is None else mat.reflectivity
         smooth = surf.smooth_faces[f] if mat.smooth is None else np.full(len(rows), bool(mat.smooth))
         if surf.vertex_normals is not None and smooth.any():
-            pose = scene.mesh(int(mid)).pose
-            lin = np.ascontiguousarray(pose[:3, :3])
+            rec = scene.mesh(int(mid))
+            lin = np.ascontiguousarray(rec.pose[:3, :3])
             keep = np.flatnonzero(smooth)
             smooth_surface(rows[keep].astype(np.int64), surf.faces, f[keep].astype(np.int64),
                            np.ascontiguousarray(w1[keep, 0]), np.ascontiguousarray(w2[keep, 0]),
-                           scene.mesh(int(mid)).vertices, surf.vertex_normals, np.linalg.inv(lin), lin,
+                           rec.vertices, surf.vertex_normals, np.linalg.inv(lin), lin,
                            normal, normal, lift)
     return SurfaceSample(albedo, spec, shin, refl, normal, lift)
 
-
-def shading_lift(corners, corner_normals, bary) -> np.ndarray:
-    """(k, 3) offsets from the points sum_i bary_i corners_i of k triangles to their shading
-    points (Hanika, "Hacking the shadow terminator", Ray Tracing Gems II, 2021): the point
-    projected onto the tangent plane of each corner's normal where it lies below that plane,
-    the projections blended by the barycentric weights. On a curved surface this lifts the point
-    from the flat facet towards the smooth surface its normals describe, so that a shadow ray
-    leaving it towards a light the shading normal faces is not stopped by the neighbouring
-    facets (the faceted terminator). Zero where the corners' planes all lie below the point
-    (flat or concave). corners, corner_normals (k, 3, 3), the normals on the lit side; bary
-    (k, 3)."""
-    out = np.empty((len(corners), 3))
-    lift_rows(np.ascontiguousarray(corners, np.float64), np.ascontiguousarray(corner_normals, np.float64),
-              np.ascontiguousarray(bary, np.float64), out)
-    return out

@@ -17,7 +17,6 @@ import math
 import time
 from dataclasses import dataclass, field as dc_field
 
-import numba as nb
 import numpy as np
 
 from .camera import Camera
@@ -25,7 +24,7 @@ from .colour import encode_srgb8, srgb_to_linear
 # the lights are re-exported: vlfgl.rendering.PointLight etc. were their first home
 from .lights import AmbientLight, DirectionalLight, PointLight, check_lights, default_lights  # noqa: F401
 from .materials import surface_at
-from .shading import add_light, light_terms
+from .shading import add_light, draw_stored, light_terms
 
 AO_DIRECTIONS = ("random", "field")     # render()'s ao_directions
 MAX_SAMPLES_PER_PIXEL = 1024
@@ -148,38 +147,8 @@ def stored_cosine_directions(normals, samples, rng, directions):
     n, k = len(normals), int(samples)
     u = (np.arange(k)[None, :] + rng.random((n, k))) / k
     out = np.empty((n, k, 3))
-    _draw_stored(np.ascontiguousarray(normals, np.float64), V, area, u, out)
+    draw_stored(np.ascontiguousarray(normals, np.float64), V, area, u, out)
     return out.reshape(-1, 3)
-
-
-@nb.njit(parallel=True, cache=True)
-def _draw_stored(normals, V, area, u, out):
-    """out[i, j] = the stored vector where point i's cumulative weight (cos x solid angle, over
-    V in order) first exceeds u[i, j] times the total; u ascending along j (stratified), so one
-    pass over V serves all of a point's samples."""
-    m = V.shape[0]
-    k = u.shape[1]
-    for i in nb.prange(normals.shape[0]):
-        n0, n1, n2 = normals[i, 0], normals[i, 1], normals[i, 2]
-        total = 0.0
-        for v in range(m):
-            c = n0 * V[v, 0] + n1 * V[v, 1] + n2 * V[v, 2]
-            if c > 0.0:
-                total += c * area[v]
-        acc = 0.0
-        v = -1
-        last = 0
-        for j in range(k):
-            goal = u[i, j] * total
-            while v < m - 1 and (acc <= goal or v < 0):
-                v += 1
-                c = n0 * V[v, 0] + n1 * V[v, 1] + n2 * V[v, 2]
-                if c > 0.0:
-                    acc += c * area[v]
-                    last = v
-            pick = v if (n0 * V[v, 0] + n1 * V[v, 1] + n2 * V[v, 2]) > 0.0 else last
-            for a in range(3):
-                out[i, j, a] = V[pick, a]
 
 
 # -- the renderer ---------------------------------------------------------------------------------
@@ -235,7 +204,7 @@ class _Tracer:
         albedo = surf.albedo.astype(np.float64)
         wo = -d
         origin_off = p + ng * self.eps
-        shadow_off = origin_off + surf.lift if surf.lift is not None else origin_off
+        shadow_off = origin_off + surf.lift          # shadow rays leave from the shading point
         color = np.zeros((len(idx), 3))
 
         ambient = np.zeros(3)
@@ -263,7 +232,7 @@ class _Tracer:
             point = isinstance(light, PointLight)
             where = np.asarray(light.position if point else light.direction, np.float64)
             # towards the light; the shadow ray from the shading point (lifted off the facet
-            # towards the smooth surface: materials.shading_lift), up to just before a point light
+            # towards the smooth surface: shading.shading_lift), up to just before a point light
             light_terms(p, nrm, shadow_off, where, point, float(light.intensity), float(self.eps), L, irr, cos,
                         s_dir, s_tmax)
             # Lit where the shading normal faces the light, as a rasteriser shades: testing the

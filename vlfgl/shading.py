@@ -5,8 +5,10 @@ numpy made a dozen over (N, 3) temporaries (the frame's shading cost more than i
   irradiance, cosine with the shading normal, and its shadow ray (from the shading point);
 - ``add_light``: a light's Lambert + Blinn-Phong contribution where it reaches the hit;
 - ``smooth_surface``: interpolated vertex normals mapped to the world, turned to the viewer's
-  side, and the terminator's lift of the hit point (Hanika, "Hacking the shadow terminator",
-  Ray Tracing Gems II, 2021).
+  side, and the terminator's lift of the hit point (``shading_lift``; Hanika, "Hacking the
+  shadow terminator", Ray Tracing Gems II, 2021);
+- ``draw_stored``: AO directions drawn among a field's stored ones (rendering's
+  stored_cosine_directions).
 """
 from __future__ import annotations
 
@@ -132,3 +134,49 @@ def smooth_surface(rows, faces, f, w1, w2, vertices, vertex_normals, inv_lin, li
                               b0, b1, b2)
         for a in range(3):
             lift[i, a] = ox * lin[a, 0] + oy * lin[a, 1] + oz * lin[a, 2]
+
+
+@nb.njit(parallel=True, cache=True)
+def draw_stored(normals, V, area, u, out):
+    """out[i, j] = the stored vector where point i's cumulative weight (cos x solid angle, over
+    V in order) first exceeds u[i, j] times the total; u ascending along j (stratified), so one
+    pass over V serves all of a point's samples."""
+    m = V.shape[0]
+    k = u.shape[1]
+    for i in nb.prange(normals.shape[0]):
+        n0, n1, n2 = normals[i, 0], normals[i, 1], normals[i, 2]
+        total = 0.0
+        for v in range(m):
+            c = n0 * V[v, 0] + n1 * V[v, 1] + n2 * V[v, 2]
+            if c > 0.0:
+                total += c * area[v]
+        acc = 0.0
+        v = -1
+        last = 0
+        for j in range(k):
+            goal = u[i, j] * total
+            while v < m - 1 and (acc <= goal or v < 0):
+                v += 1
+                c = n0 * V[v, 0] + n1 * V[v, 1] + n2 * V[v, 2]
+                if c > 0.0:
+                    acc += c * area[v]
+                    last = v
+            pick = v if (n0 * V[v, 0] + n1 * V[v, 1] + n2 * V[v, 2]) > 0.0 else last
+            for a in range(3):
+                out[i, j, a] = V[pick, a]
+
+
+def shading_lift(corners, corner_normals, bary) -> np.ndarray:
+    """(k, 3) offsets from the points sum_i bary_i corners_i of k triangles to their shading
+    points (Hanika, "Hacking the shadow terminator", Ray Tracing Gems II, 2021): the point
+    projected onto the tangent plane of each corner's normal where it lies below that plane,
+    the projections blended by the barycentric weights. On a curved surface this lifts the point
+    from the flat facet towards the smooth surface its normals describe, so that a shadow ray
+    leaving it towards a light the shading normal faces is not stopped by the neighbouring
+    facets (the faceted terminator). Zero where the corners' planes all lie below the point
+    (flat or concave). corners, corner_normals (k, 3, 3), the normals on the lit side; bary
+    (k, 3)."""
+    out = np.empty((len(corners), 3))
+    lift_rows(np.ascontiguousarray(corners, np.float64), np.ascontiguousarray(corner_normals, np.float64),
+              np.ascontiguousarray(bary, np.float64), out)
+    return out

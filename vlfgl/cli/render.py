@@ -177,6 +177,7 @@ def lights_and_directions(args, scene, cam):
     import numpy as np
 
     from ..camera import OrthographicCamera
+    from ..directions import PARALLEL_TOL
     from ..lights import AmbientLight, DirectionalLight
 
     lights = scene_lights(args.scene)
@@ -186,7 +187,8 @@ def lights_and_directions(args, scene, cam):
     if args.sun is not None:
         sun = DirectionalLight(direction=tuple(args.sun), intensity=3.0)
         lights = (lights if lights is not None else [AmbientLight(intensity=0.12)]) + [sun]
-        if not extra or abs(float(np.dot(extra[0], sun.direction))) < 1.0 - 1e-12:
+        # along the view's direction already: one stored direction serves both
+        if not extra or abs(float(np.dot(extra[0], sun.direction))) < 1.0 - PARALLEL_TOL:
             extra.append(sun.direction)
     return lights, (np.array(extra) if extra else None)
 
@@ -195,10 +197,12 @@ def camera_summary(cam) -> str:
     """One line naming the camera a command chose: kind, eye, viewing direction, up, field of view."""
     import numpy as np
 
+    from ..camera import OrthographicCamera
+
     eye = np.round(cam.position, 3).tolist()
     fwd = np.round(cam.forward, 3).tolist()
     up = np.round(cam.pose[:3, 1] / np.linalg.norm(cam.pose[:3, 1]), 3).tolist()
-    if getattr(cam, "yfov", None) is None:
+    if isinstance(cam, OrthographicCamera):
         view = f"orthographic {2 * cam.xmag:.3g} x {2 * cam.ymag:.3g}"
     else:
         view = f"pinhole, vertical field of view {np.degrees(cam.yfov):.0f} deg"

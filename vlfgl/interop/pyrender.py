@@ -26,6 +26,7 @@ import numpy as np
 
 from .._validate import as_int_in_range
 from ..camera import Camera, OrthographicCamera
+from .._linalg import box_corners
 
 
 def _pyrender():
@@ -226,11 +227,12 @@ def build_pyrender_scene(scene, cam: Camera, lights=None, background=(0.0, 0.0, 
     pr = pyrender.Scene(ambient_light=ambient, bg_color=[*bg, 1.0])
     for mid, rec in enumerate(scene.meshes):
         pr.add(_pyrender_mesh(pyrender, scene, mid, materials), pose=rec.pose, name=rec.name)
-    b = scene.bounds()
-    corners = np.array([[b[i][0], b[j][1], b[k][2]] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
-    # beyond the scene's farthest corner: a parallel view's depth range has to end somewhere
-    far = 1.01 * float(cam.depth_of(corners).max()) + 1e-6
-    pr.add(camera_to_pyrender(cam, zfar=max(far, 2.0 * cam.znear + 1e-6)), pose=cam.pose)
+    far = None
+    if isinstance(cam, OrthographicCamera) and cam.zfar is None:
+        # beyond the scene's farthest corner: a parallel view's depth range has to end somewhere
+        far = 1.01 * float(cam.depth_of(box_corners(scene.bounds())).max()) + 1e-6
+        far = max(far, 2.0 * cam.znear + 1e-6)
+    pr.add(camera_to_pyrender(cam, zfar=far), pose=cam.pose)
     for light in lights:
         if isinstance(light, PointLight):
             pose = np.eye(4)
