@@ -177,6 +177,22 @@ def _window_chunk(arr: np.ndarray, a: int, b: int) -> np.ndarray:
     return np.ascontiguousarray(arr[a:b], dtype=np.float64)
 
 
+def rays_from_one_point(directions, t_min, t_max):
+    """float64 (directions, t_min, t_max) of rays that all leave one point (checked by the
+    caller): RayBatch's checks and messages without a row of origins to copy."""
+    d = np.ascontiguousarray(as_numeric_rows("directions", directions), dtype=np.float64)
+    n = d.shape[0]
+    lo = _window_chunk(_window_raw("t_min", t_min, n), 0, n)
+    hi = _window_chunk(_window_raw("t_max", t_max, n), 0, n)
+    flags = np.empty(n, np.uint8)
+    # the directions stand in for the origins in the one pass: their origin bits are dropped
+    if _flag_bad_rays(d, d, lo, hi, flags):
+        flags &= np.uint8(~BAD_ORIGIN & 0xFF)
+        if flags.any():
+            _raise_first_bad(d, d, lo, hi, flags, 0)
+    return d, lo, hi
+
+
 def as_rays(origins, directions, t_min, t_max):
     """Validate a whole batch of rays; returns float64 (origins, directions, t_min, t_max)."""
     batch = RayBatch(origins, directions, t_min, t_max)

@@ -38,6 +38,7 @@ from .instances import InstanceGrid, Prototypes
 from .lists import TILE_START_MASK, morton_order, order_static_lists, stamp_lists
 from .mover_pencils import MoverPencils, PencilScratch
 from .origin_map import OriginMap, shared_origin, static_near
+from .pencil import Pencil
 from .ray_order import counting_order, gather_rays, incoherent, origin_cells
 from .scene import MOVERS, Scene
 from .tiling import BACKENDS, make_tiler
@@ -102,10 +103,12 @@ class VisibilityField:
                         "dynamic_tile_seconds": 0.0, "update_pose_seconds": 0.0,
                         "update_prototype_seconds": 0.0, "update_instance_place_seconds": 0.0,
                         "update_retile_seconds": 0.0, "origin_map_seconds": 0.0,
-                        "static_near_seconds": 0.0, "pencils_seconds": 0.0}
+                        "static_near_seconds": 0.0, "pencils_seconds": 0.0,
+                        "pencil_build_seconds": 0.0}
         self._origin_map = None     # (the movers' corners it was made for, OriginMap)
         self._mover_scratch = {}    # any_hit -> (answers, windows) of _trace_movers_from
         self._pencil_scratch = PencilScratch()
+        self._kept_pencils = {}     # render's pencils: ("camera",), ("light", i) -> Pencil
         # (origin, resolution, static version) -> its static_near bound, None until its second use
         self._static_near = {}
         self._static_near_last = None   # the bound the last batch from one point used
@@ -361,12 +364,18 @@ class VisibilityField:
         grid = self._instance_grid
         if len(grid.mesh) == 0 or len(o) < ORIGIN_MAP_MIN_RAYS or not shared_origin(o):
             return None
+        return self._origin_map_at(o[0])
+
+    def _origin_map_at(self, point):
+        """The origin map of the movers around ``point`` (kept while the movers and the point
+        stay; the field holds one)."""
+        grid = self._instance_grid
         cache = self._origin_map
         # the grid's corners are a new array at every placing of the movers (held here, so that
         # the identity cannot be reused)
-        if cache is None or cache[0] is not grid.corners or cache[1].origin.tolist() != o[0].tolist():
+        if cache is None or cache[0] is not grid.corners or cache[1].origin.tolist() != list(map(float, point)):
             t0 = time.perf_counter()
-            omap = OriginMap(o[0], grid.corners, grid.local_lo, grid.local_hi, grid.inv)
+            omap = OriginMap(point, grid.corners, grid.local_lo, grid.local_hi, grid.inv)
             self._timing["origin_map_seconds"] = time.perf_counter() - t0
             self._origin_map = cache = (grid.corners, omap)
         return cache[1]
@@ -417,7 +426,11 @@ class VisibilityField:
         (..., 3) arrays of one shape (an image of rays: the answers come shaped (...));
         t_min, t_max: scalars or arrays of the rays' shape."""
         origins, directions, t_min, t_max, shape = flat_batch(origins, directions, t_min, t_max)
-        t, tri, inst, uv, normal, _ = self._run(origins, directions, t_min, t_max, False)
+        return self._hits(*self._run(origins, directions, t_min, t_max, False)[:5], shape)
+
+    def _hits(self, t, tri, inst, uv, normal, shape) -> RayHits:
+        """RayHits of a trace's answers (triangles and instances named as scene mesh and face),
+        shaped ``shape`` (None: flat)."""
         mesh_id = np.empty(len(t), np.int64)
         prim_id = np.empty(len(t), np.int64)
         store = self._prototypes
@@ -435,6 +448,34 @@ class VisibilityField:
         origins, directions, t_min, t_max, shape = flat_batch(origins, directions, t_min, t_max)
         out = self._run(origins, directions, t_min, t_max, True)[5]
         return out if shape is None else out.reshape(shape)
+
+    def pencil(self, centre=None, *, frustum=None, resolution=None) -> Pencil:
+        """Tile lists around one point (pencil.py), for rays that all pass through it: with
+        ``frustum`` a perspective Camera, one face framing its view (``resolution``: cells across
+        the image's width, default a cell per 4 x 4 pixels; ``centre``: its eye, or None); else
+        a cube map of six faces around ``centre`` (``resolution`` cells a side, default 64), for
+        a point light. Its cast_rays / occluded answer exactly as the field's do, for rays from
+        the centre; it follows the field's updates, and move() re-tiles it around a new point."""
+        p = Pencil(self, centre, frustum=frustum, resolution=resolution)
+        self._timing["pencil_build_seconds"] = p.stats()["build_seconds"]
+        return p
+
+    def _kept_pencil(self, key, centre=None, frustum=None) -> Pencil:
+        """The pencil kept on the field under ``key`` (render's: its camera's, each point
+        light's), made at first use and re-tiled (Pencil.move) when its point or view moved."""
+        p = self._kept_pencils.get(key)
+        if p is None:
+            p = self._kept_pencils[key] = self.pencil(centre, frustum=frustum)
+        elif frustum is not None:
+            old = p.frustum
+            if not (np.array_equal(old.pose, frustum.pose) and old.yfov == frustum.yfov
+                    and (old.width, old.height) == (frustum.width, frustum.height)):
+                p.move(frustum)
+                self._timing["pencil_build_seconds"] = p.stats()["build_seconds"]
+        elif not np.array_equal(p.centre, centre):
+            p.move(centre)
+            self._timing["pencil_build_seconds"] = p.stats()["build_seconds"]
+        return p
 
     def __repr__(self) -> str:
         return (f"VisibilityField({self.backend}, level {self.directions.level}, {len(self.directions)} directions, "
@@ -494,6 +535,9 @@ class VisibilityField:
             # whether the last batch from one point had the static scene's bound around it
             # (origin_map.static_near)
             "static_near_bound": self._static_near_last is not None,
+            # the pencils render keeps on the field (pencil.py): their entries and last query
+            "kept_pencils": len(self._kept_pencils),
+            "kept_pencil_entries": int(sum(p.stats()["entries"] for p in self._kept_pencils.values())),
             "proxy_triangles": int(grid.proxy_triangles),
             "retiled_meshes": int(len(np.unique(self._d_mesh))),
         }

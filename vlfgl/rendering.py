@@ -19,7 +19,7 @@ from dataclasses import dataclass, field as dc_field
 
 import numpy as np
 
-from .camera import Camera
+from .camera import Camera, OrthographicCamera
 from .colour import encode_srgb8, srgb_to_linear
 # the lights are re-exported: vlfgl.rendering.PointLight etc. were their first home
 from .lights import AmbientLight, DirectionalLight, PointLight, check_lights, default_lights  # noqa: F401
@@ -169,10 +169,36 @@ class _Tracer:
         self.rays = {"primary": 0, "shadow": 0, "ao": 0, "reflection": 0}
         self.footprint = (0.0, 0.0)     # Camera.footprint_model: a + b * distance
         self.ao_directions = "random"
+        self.use_pencils = False
+        self.camera_pencil = None       # the camera's pencil (pencil.py), when render uses one
 
     def trace(self, origins, dirs, t_min, t_max, kind):
         self.rays[kind] += len(origins)
+        if kind == "primary" and self.camera_pencil is not None:
+            # every camera ray leaves the eye: its pencil answers them (the same hits)
+            return _timed(self.clock, "trace", self.camera_pencil.cast_rays, dirs, t_min=t_min, t_max=t_max)
         return _timed(self.clock, "trace", self.field.cast_rays, origins, dirs, t_min=t_min, t_max=t_max)
+
+    def light_pencil(self, index, light):
+        """The pencil around point light ``index`` (kept on the field), or None."""
+        if not self.use_pencils:
+            return None
+        t0 = time.perf_counter()
+        p = self.field._kept_pencil(("light", index), centre=np.asarray(light.position, np.float64))
+        self.clock.add("pencils", time.perf_counter() - t0)
+        return p
+
+    def shadow_occluded(self, pencil, points, dirs, t_max):
+        """Is each shadow segment from points along unit dirs up to t_max blocked: through the
+        light's pencil (the segment traced from the light back to the point, which is the same
+        segment: t in [1 - t_max / |light - point|, 1] of light + t (point - light)) when it has
+        one."""
+        if pencil is None:
+            return self.occluded(points, dirs, t_max, "shadow")
+        self.rays["shadow"] += len(points)
+        far = np.linalg.norm(pencil.centre - points, axis=1)
+        t_min = 1.0 - t_max / np.where(far > 0.0, far, 1.0)
+        return _timed(self.clock, "shadow", pencil.occluded, points, t_min=np.clip(t_min, 0.0, 1.0))
 
     def occluded(self, origins, dirs, t_max, kind):
         self.rays[kind] += len(origins)
@@ -225,7 +251,7 @@ class _Tracer:
         cos = np.empty(m)
         s_dir = np.empty((m, 3))
         s_tmax = np.empty(m)
-        for light in self.lights:
+        for k, light in enumerate(self.lights):
             if isinstance(light, AmbientLight):
                 continue
             t0 = time.perf_counter()
@@ -242,7 +268,8 @@ class _Tracer:
             self.clock.add("shade", time.perf_counter() - t0)
             if self.shadows and lit.any():
                 li = np.flatnonzero(lit)
-                occ = self.occluded(shadow_off[li], s_dir[li], s_tmax[li], "shadow")
+                pencil = self.light_pencil(k, light) if point else None
+                occ = self.shadow_occluded(pencil, shadow_off[li], s_dir[li], s_tmax[li])
                 lit[li[occ]] = False
             if not lit.any():
                 continue
@@ -293,7 +320,7 @@ class _Tracer:
 def render(field, cam: Camera, lights=None, shadows: bool = True, reflections: int = 0,
            ao_samples: int = 0, *, materials=None, background=(0.0, 0.0, 0.0), ao_distance=None,
            epsilon=None, seed: int = 0, ao_directions: str = "random",
-           samples_per_pixel: int = 1) -> RenderResult:
+           samples_per_pixel: int = 1, pencils: bool = True) -> RenderResult:
     """Ray-trace ``field``'s scene as seen by ``cam``.
 
     lights: a list of PointLight / DirectionalLight / AmbientLight (None: default_lights()).
@@ -307,6 +334,9 @@ def render(field, cam: Camera, lights=None, shadows: bool = True, reflections: i
     centre and k - 1 more at low-discrepancy points inside it (subpixel_samples), each with its
     own shadow, AO and mirror rays, their linear colours averaged; depth, normal and mesh_id
     stay the centre's.
+    pencils: trace the camera's rays through a pencil around its eye and each point light's
+    shadow rays through one around the light (VisibilityField.pencil; the same hits as the
+    field's, faster), kept on the field and re-tiled when the camera or light moves.
     materials: {mesh_id: Material or dict} overrides for this call only.  background: sRGB colour
     (0-1 floats or 0-255 integers) of pixels that hit nothing, written as is (as pyrender's
     bg_color).  seed: random state of the AO samples (images are reproducible).
@@ -358,6 +388,11 @@ def render(field, cam: Camera, lights=None, shadows: bool = True, reflections: i
                      np.random.default_rng(seed))
     tracer.ao_directions = ao_directions
     tracer.footprint = cam.footprint_model
+    tracer.use_pencils = bool(pencils) and hasattr(field, "_kept_pencil")
+    if tracer.use_pencils and not isinstance(cam, OrthographicCamera):
+        t0 = time.perf_counter()
+        tracer.camera_pencil = field._kept_pencil(("camera",), frustum=cam)
+        clock.add("pencils", time.perf_counter() - t0)
     hits = tracer.trace(origins, dirs, t_min, t_max, "primary")
     linear, nrm = tracer.shade(origins, dirs, hits, int(reflections), primary=True)
     hit = np.isfinite(hits.t)
