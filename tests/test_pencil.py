@@ -190,6 +190,12 @@ def test_pencils_follow_the_movers_across_updates(backend):
             assert_exact(_FromCentre(field, p), snap, o, d, label=f"{p.kind} step {step}")
         if step == 2:
             assert light.stats()["dynamic_entries"] > 0 and light.stats()["dynamic_generation"] == field.generation
+    # a pencil inside a mover's box: that mover has no pencil of its own around the centre, and
+    # the rays that meet its box take the field's walk
+    inner = field.pencil(scene.mesh(ids[0]).pose[:3, 3])
+    o, d = _rays_from(inner.centre, targets, rng, n=1500)
+    assert_exact(_FromCentre(field, inner), snap, o, d, label="inside a mover")
+    assert inner._rays_outside > 0
     light.move(np.array([0.1, 0.2, 1.4]))
     view.move(_camera([1.5, 0.8, 2.0], [0.5, 0.5, 0.5], 64, 48))
     snap = Snapshot(scene)

@@ -52,9 +52,10 @@ import numpy as np
 
 from ._validate import as_int_in_range, as_numeric_rows, rays_from_one_point
 from .frames import GridFrames
-from .geometry import barycentric, intersect_sheared_at, ray_shear, unit_normal
-from .hits import RayHits
 from .lists import stamp_lists
+from .mover_pencils import N_FRAME
+from .pencil_cells import PencilDynamic, PencilLists
+from .traversal import Answers, trace_pencil
 
 NEAR = 1e-5            # a triangle nearer c than this x (its and c's largest |coordinate|) is everywhere
 CELL_MARGIN = 1e-7     # cell units: the plane bound's cells are widened by this much
@@ -129,6 +130,35 @@ def _plane(tris, t, c, size):
     return h > SHAPE_MIN * reach + 4e-12 * size, nx, ny, nz, h, reach
 
 
+# columns of a triangle's row in info (_prepare): the lower bound of its distance from c (<= 0:
+# it is listed everywhere), its and c's largest |coordinate|, its unit normal (oriented away
+# from c) and h less their rounding when the plane bound applies (else h_lo = 0)
+I_DIST, I_SIZE, I_NX, I_NY, I_NZ, I_HLO = 0, 1, 2, 3, 4, 5
+N_INFO = 6
+
+
+@nb.njit(parallel=True, cache=True)
+def _prepare(tris, c, faces, info, z_min):
+    """info[t]: what every face and cell of the build asks of triangle t (I_* columns);
+    z_min[t, f]: its corners' least depth in face f."""
+    for t in nb.prange(tris.shape[0]):
+        for f in range(faces.shape[0]):
+            z = np.inf
+            for k in range(3):
+                q0, q1, q2 = tris[t, k, 0] - c[0], tris[t, k, 1] - c[1], tris[t, k, 2] - c[2]
+                z = min(z, faces[f, 2, 0] * q0 + faces[f, 2, 1] * q1 + faces[f, 2, 2] * q2)
+            z_min[t, f] = z
+        dist, size = _distance_bound(tris, t, c)
+        ok, nx, ny, nz, h, reach = _plane(tris, t, c, size)
+        info[t, I_DIST] = dist if dist > NEAR * size else 0.0
+        info[t, I_SIZE] = size
+        h_lo = h - NORMAL_ERROR * reach - 4e-12 * size
+        if ok and h_lo > 0.0:
+            info[t, I_NX], info[t, I_NY], info[t, I_NZ], info[t, I_HLO] = nx, ny, nz, h_lo
+        else:
+            info[t, I_NX] = info[t, I_NY] = info[t, I_NZ] = info[t, I_HLO] = 0.0
+
+
 @nb.njit(cache=True, inline="always")
 def _clip(px, py, pz, n, axis, bound, keep_above, qx, qy, qz):
     """Sutherland-Hodgman: the polygon (px, py, pz)[:n] cut to coordinate ``axis`` >= bound
@@ -180,10 +210,14 @@ def _face_polygon(tris, t, c, faces, win, f, nx, ny, delta, everywhere, px, py, 
         for k in range(n):
             px[k], py[k], pz[k] = qx[k], qy[k], qz[k]
     u0, v0, su, sv = win[f, 0], win[f, 1], win[f, 2], win[f, 3]
+    inside = True
     for k in range(n):
         px[k] = (px[k] / pz[k] - u0) * su
         py[k] = (py[k] / pz[k] - v0) * sv
         pz[k] = 0.0
+        inside = inside and px[k] >= lo_x and px[k] <= hi_x and py[k] >= lo_y and py[k] <= hi_y
+    if inside:
+        return n
     for axis in range(2):
         for side in range(2):
             bound = (lo_x if side == 0 else hi_x) if axis == 0 else (lo_y if side == 0 else hi_y)
@@ -196,7 +230,7 @@ def _face_polygon(tris, t, c, faces, win, f, nx, ny, delta, everywhere, px, py, 
 
 
 @nb.njit(parallel=True, cache=True)
-def _project(tris, c, faces, win, nx, ny, reach_uv, counts, first, fill, out, src):
+def _project(tris, c, info, faces, win, nx, ny, reach_uv, counts, first, fill, out, src):
     """Count (fill False: counts[t] = the fan triangles of triangle t over all faces) or write
     (out[first[t]:], src = t) the projected triangles, in the tiler's cell units: face f's
     cells at columns (f % ATLAS_COLUMNS) (nx + 1) and rows (f // ATLAS_COLUMNS) (ny + 1)."""
@@ -210,8 +244,8 @@ def _project(tris, c, faces, win, nx, ny, reach_uv, counts, first, fill, out, sr
         qy = np.empty(MAX_POLY)
         qz = np.empty(MAX_POLY)
         for t in range(blk * TRI_BLOCK, min(T, (blk + 1) * TRI_BLOCK)):
-            dist, size = _distance_bound(tris, t, c)
-            everywhere = not dist > NEAR * size
+            dist = info[t, I_DIST]
+            everywhere = dist == 0.0
             delta = 0.5 * dist / reach_uv
             k = first[t]
             total = 0
@@ -236,42 +270,51 @@ def _project(tris, c, faces, win, nx, ny, reach_uv, counts, first, fill, out, sr
 
 
 @nb.njit(cache=True, inline="always")
-def _entry_bound(tris, t, c, faces, win, f, i, j, reach_uv):
-    """The depth bound of triangle t through cell (i, j) of face f (the module's docstring),
-    or -1 when it cannot be hit through that cell."""
-    dist, size = _distance_bound(tris, t, c)
-    if not dist > NEAR * size:
+def _entry_bound(t, info, z_min, faces, f, u_lo, u_hi, v_lo, v_hi, d_hi, reach_uv):
+    """The depth bound of triangle t through the cell [u_lo, u_hi] x [v_lo, v_hi] of face f,
+    whose directions D have |D| <= d_hi (the module's docstring), or -1 when it cannot be hit
+    through that cell."""
+    dist = info[t, I_DIST]
+    if dist == 0.0:
         return 0.0
-    z_min = np.inf
-    for k in range(3):
-        q0, q1, q2 = tris[t, k, 0] - c[0], tris[t, k, 1] - c[1], tris[t, k, 2] - c[2]
-        z_min = min(z_min, faces[f, 2, 0] * q0 + faces[f, 2, 1] * q1 + faces[f, 2, 2] * q2)
-    bound = max(0.5 * dist / reach_uv, z_min)
-    ok, nx, ny, nz, h, reach = _plane(tris, t, c, size)
-    if ok:
+    bound = max(0.5 * dist / reach_uv, z_min[t, f])
+    h_lo = info[t, I_HLO]
+    if h_lo > 0.0:
+        nx, ny, nz = info[t, I_NX], info[t, I_NY], info[t, I_NZ]
         a = nx * faces[f, 0, 0] + ny * faces[f, 0, 1] + nz * faces[f, 0, 2]
         b = nx * faces[f, 1, 0] + ny * faces[f, 1, 1] + nz * faces[f, 1, 2]
         e = nx * faces[f, 2, 0] + ny * faces[f, 2, 1] + nz * faces[f, 2, 2]
-        w_hi = -np.inf
-        d_hi = 0.0
-        for corner in range(4):
-            ci = i + (1.0 + CELL_MARGIN if corner & 1 else -CELL_MARGIN)
-            cj = j + (1.0 + CELL_MARGIN if corner & 2 else -CELL_MARGIN)
-            u = win[f, 0] + ci / win[f, 2]
-            v = win[f, 1] + cj / win[f, 3]
-            w_hi = max(w_hi, a * u + b * v + e)
-            d_hi = max(d_hi, np.sqrt(u * u + v * v + 1.0))
-        w_hi += NORMAL_ERROR * d_hi
-        h_lo = h - NORMAL_ERROR * reach - 4e-12 * size
+        # n.D is affine in (u, v): largest at a corner of the cell
+        w_hi = max(a * u_lo, a * u_hi) + max(b * v_lo, b * v_hi) + e + NORMAL_ERROR * d_hi
         if not w_hi > 0.0:
             return -1.0            # the plane lies behind every direction of the cell
-        if h_lo > 0.0:
-            bound = max(bound, h_lo / w_hi)
-    return max(bound * (1.0 - DEPTH_SLACK) - 1e-3 * DEPTH_SLACK * size, 0.0)
+        bound = max(bound, h_lo / w_hi)
+    return max(bound * (1.0 - DEPTH_SLACK) - 1e-3 * DEPTH_SLACK * info[t, I_SIZE], 0.0)
+
+
+SHELL_GAPS = np.array([701, 301, 132, 57, 23, 10, 4, 1], np.int64)    # Ciura's
+
+
+@nb.njit(cache=True, inline="always")
+def _sort_entries(depth, tri, a, b):
+    """Sort entries [a, b) by (depth bound, triangle) in place: a Shell sort, which needs no
+    scratch (most lists are short, a few run to hundreds)."""
+    for g in SHELL_GAPS:
+        if g >= b - a:
+            continue
+        for p in range(a + g, b):
+            kd, kt = depth[p], tri[p]
+            q = p
+            while q - g >= a and (depth[q - g] > kd or (depth[q - g] == kd and tri[q - g] > kt)):
+                depth[q] = depth[q - g]
+                tri[q] = tri[q - g]
+                q -= g
+            depth[q] = kd
+            tri[q] = kt
 
 
 @nb.njit(parallel=True, cache=True)
-def _refine(offsets, ids, src, tris, c, faces, win, nx, ny, atlas_n, reach_uv, depth, tri, kept):
+def _refine(offsets, ids, src, info, z_min, faces, win, nx, ny, atlas_n, reach_uv, depth, tri, kept):
     """Per cell of the tiler's grid that belongs to a face: its entries' source triangles and
     depth bounds in place (depth, tri, aligned with ids), sorted by (bound, triangle), without
     duplicates or entries that cannot be hit; kept[cell] = how many (cells numbered face by
@@ -286,31 +329,26 @@ def _refine(offsets, ids, src, tris, c, faces, win, nx, ny, atlas_n, reach_uv, d
                 continue
             tile = row * atlas_n + col
             a, b = offsets[tile], offsets[tile + 1]
+            if a == b:
+                kept[(f * ny + j) * nx + i] = 0
+                continue
+            # the cell, widened; |D| is convex, so largest at a corner too
+            u_lo = win[f, 0] + (i - CELL_MARGIN) / win[f, 2]
+            u_hi = win[f, 0] + (i + 1.0 + CELL_MARGIN) / win[f, 2]
+            v_lo = win[f, 1] + (j - CELL_MARGIN) / win[f, 3]
+            v_hi = win[f, 1] + (j + 1.0 + CELL_MARGIN) / win[f, 3]
+            um = max(abs(u_lo), abs(u_hi))
+            vm = max(abs(v_lo), abs(v_hi))
+            d_hi = np.sqrt(um * um + vm * vm + 1.0)
             m = 0
             for e in range(a, b):
                 t = src[ids[e]]
-                bound = _entry_bound(tris, t, c, faces, win, f, i, j, reach_uv)
+                bound = _entry_bound(t, info, z_min, faces, f, u_lo, u_hi, v_lo, v_hi, d_hi, reach_uv)
                 if bound >= 0.0:
                     depth[a + m] = bound
                     tri[a + m] = t
                     m += 1
-            if m > 16:
-                order = np.argsort(depth[a:a + m])
-                dd = depth[a:a + m][order]
-                tt = tri[a:a + m][order]
-                depth[a:a + m] = dd
-                tri[a:a + m] = tt
-            # insertion sort by (bound, triangle): the whole sort for a short list, and the
-            # ties' order after the argsort of a long one (nearly sorted already)
-            for p in range(a + 1, a + m):
-                kd, kt = depth[p], tri[p]
-                q = p - 1
-                while q >= a and (depth[q] > kd or (depth[q] == kd and tri[q] > kt)):
-                    depth[q + 1] = depth[q]
-                    tri[q + 1] = tri[q]
-                    q -= 1
-                depth[q + 1] = kd
-                tri[q + 1] = kt
+            _sort_entries(depth, tri, a, a + m)
             u = 0
             for p in range(a, a + m):
                 if u > 0 and tri[a + u - 1] == tri[p]:
@@ -348,9 +386,12 @@ def build_lists(tiler, tris, centre, faces, window, nx, ny):
     empty = (np.zeros(n_cells + 1, np.int64), np.zeros(0, np.int32), np.zeros(0), 0)
     if len(tris) == 0:
         return empty
+    info = np.empty((len(tris), N_INFO))
+    z_min = np.empty((len(tris), F))
+    _prepare(tris, c, faces, info, z_min)
     counts = np.zeros(len(tris), np.int64)
     first = np.zeros(len(tris) + 1, np.int64)
-    _project(tris, c, faces, window, nx, ny, reach_uv, counts, first, False, np.empty((0, 3, 3)),
+    _project(tris, c, info, faces, window, nx, ny, reach_uv, counts, first, False, np.empty((0, 3, 3)),
              np.empty(0, np.int64))
     np.cumsum(counts, out=first[1:])
     k = int(first[-1])
@@ -358,7 +399,7 @@ def build_lists(tiler, tris, centre, faces, window, nx, ny):
         return empty
     flat = np.empty((k, 3, 3))
     src = np.empty(k, np.int64)
-    _project(tris, c, faces, window, nx, ny, reach_uv, counts, first, True, flat, src)
+    _project(tris, c, info, faces, window, nx, ny, reach_uv, counts, first, True, flat, src)
     rows = -(-F // ATLAS_COLUMNS)
     atlas_n = max(min(F, ATLAS_COLUMNS) * (nx + 1), rows * (ny + 1))
     frames = GridFrames(basis=np.eye(3)[None].copy(), centre=np.zeros(3), origin=np.zeros((1, 2)),
@@ -367,7 +408,7 @@ def build_lists(tiler, tris, centre, faces, window, nx, ny):
     depth = np.empty(len(ids))
     tri = np.empty(len(ids), np.int32)
     kept = np.zeros(n_cells, np.int64)
-    _refine(offsets, ids, src, tris, c, faces, window, nx, ny, atlas_n, reach_uv, depth, tri, kept)
+    _refine(offsets, ids, src, info, z_min, faces, window, nx, ny, atlas_n, reach_uv, depth, tri, kept)
     start = np.zeros(n_cells + 1, np.int64)
     np.cumsum(kept, out=start[1:])
     out_depth = np.empty(int(start[-1]))
@@ -383,126 +424,11 @@ def _window_bounds(window, nx, ny):
     return u, v
 
 
-# -- queries ------------------------------------------------------------------------------------
-@nb.njit(cache=True, inline="always")
-def _ray_cell(d0, d1, d2, faces, win, nx, ny, cube):
-    """(cell, the ray's depth rate e3.d) of direction d, or (-1, 0) outside the pencil (a camera
-    pencil's window; a cube map holds every direction)."""
-    if cube:
-        a0, a1, a2 = abs(d0), abs(d1), abs(d2)
-        if a0 >= a1 and a0 >= a2:
-            f = 0 if d0 > 0.0 else 1
-            z, x, y = a0, d1, d2
-        elif a1 >= a2:
-            f = 2 if d1 > 0.0 else 3
-            z, x, y = a1, d0, d2
-        else:
-            f = 4 if d2 > 0.0 else 5
-            z, x, y = a2, d0, d1
-    else:
-        f = 0
-        x = faces[0, 0, 0] * d0 + faces[0, 0, 1] * d1 + faces[0, 0, 2] * d2
-        y = faces[0, 1, 0] * d0 + faces[0, 1, 1] * d1 + faces[0, 1, 2] * d2
-        z = faces[0, 2, 0] * d0 + faces[0, 2, 1] * d1 + faces[0, 2, 2] * d2
-        if not z > 0.0:
-            return -1, 0.0
-    fi = (x / z - win[f, 0]) * win[f, 2]
-    fj = (y / z - win[f, 1]) * win[f, 3]
-    if cube:
-        i = min(max(int(np.floor(fi)), 0), nx - 1)
-        j = min(max(int(np.floor(fj)), 0), ny - 1)
-    else:
-        if not (fi >= 0.0 and fj >= 0.0 and fi < nx and fj < ny):
-            return -1, 0.0
-        i, j = int(fi), int(fj)
-    return (f * ny + j) * nx + i, z
-
-
-@nb.njit(cache=True, inline="always")
-def _search(start_a, start_b, e_tri, e_depth, tris, okx, oky, okz, kx, ky, kz, sx, sy, sz, rate, t_lo, best_t,
-            any_hit):
-    """The nearest hit in [t_lo, best_t] among entries [start_a, start_b) of a cell, nearest
-    bound first: (t, triangle or -1, u, v)."""
-    best_i = -1
-    best_u = 0.0
-    best_v = 0.0
-    for e in range(start_a, start_b):
-        if e_depth[e] > best_t * rate:
-            break           # this and every later entry begin deeper than the best hit
-        t, u, v = intersect_sheared_at(okx, oky, okz, kx, ky, kz, sx, sy, sz, tris, e_tri[e], t_lo, best_t)
-        if t < np.inf:
-            best_t, best_i, best_u, best_v = t, e_tri[e], u, v
-            if any_hit:
-                break
-    return best_t, best_i, best_u, best_v
-
-
-@nb.njit(parallel=True, cache=True)
-def trace_pencil(c, dirs, t_min, t_max, any_hit, faces, win, nx, ny, cube, s_start, s_tri, s_depth, tris,
-                 d_start, d_count, d_stamp, generation, d_tri, d_depth, d_tris, n_store,
-                 out_t, out_tri, out_inst, out_uv, out_normal, out_occluded, inside):
-    """Closest hit (or occlusion) of every ray from c through the pencil: the static lists
-    (triangles of ``tris``, the field's store), then the dynamic ones of cells stamped
-    ``generation`` (triangles of d_tris, reported as n_store + index); answers as
-    traversal.trace writes them. inside[r] = False for a ray outside the pencil (untouched)."""
-    n = dirs.shape[0]
-    for r in nb.prange(n):
-        d0, d1, d2 = dirs[r, 0], dirs[r, 1], dirs[r, 2]
-        cell, rate = _ray_cell(d0, d1, d2, faces, win, nx, ny, cube)
-        inside[r] = cell >= 0
-        if cell < 0:
-            continue
-        kx, ky, kz, sx, sy, sz = ray_shear(d0, d1, d2)
-        okx = c[0] if kx == 0 else (c[1] if kx == 1 else c[2])
-        oky = c[0] if ky == 0 else (c[1] if ky == 1 else c[2])
-        okz = c[0] if kz == 0 else (c[1] if kz == 1 else c[2])
-        t_lo = t_min[r]
-        best_t, best_i, best_u, best_v = _search(s_start[cell], s_start[cell + 1], s_tri, s_depth, tris, okx, oky,
-                                                 okz, kx, ky, kz, sx, sy, sz, rate, t_lo, t_max[r], any_hit)
-        hit = best_i >= 0
-        if not (any_hit and hit) and d_stamp.shape[0] > 0 and d_stamp[cell] == generation:
-            t, i, u, v = _search(d_start[cell], d_start[cell] + d_count[cell], d_tri, d_depth, d_tris, okx, oky,
-                                 okz, kx, ky, kz, sx, sy, sz, rate, t_lo, best_t, any_hit)
-            # a tie with a static triangle: the static one stands (as in traversal.trace)
-            if i >= 0 and not (hit and t == best_t):
-                best_t, best_i, best_u, best_v = t, n_store + i, u, v
-                hit = True
-        if any_hit:
-            out_occluded[r] = hit
-            continue
-        if hit:
-            o = (c[0], c[1], c[2])
-            d = (d0, d1, d2)
-            out_t[r] = best_t
-            out_tri[r] = best_i
-            out_inst[r] = -1
-            if best_i < n_store:
-                nx_, ny_, nz_ = unit_normal(tris, best_i)
-                best_u, best_v = barycentric(tris, best_i, o, d, best_t)
-            else:
-                nx_, ny_, nz_ = unit_normal(d_tris, best_i - n_store)
-                best_u, best_v = barycentric(d_tris, best_i - n_store, o, d, best_t)
-            out_uv[r, 0] = best_u
-            out_uv[r, 1] = best_v
-            out_normal[r, 0] = nx_
-            out_normal[r, 1] = ny_
-            out_normal[r, 2] = nz_
-        else:
-            out_t[r] = np.inf
-            out_tri[r] = -1
-            out_inst[r] = -1
-            out_uv[r, 0] = 0.0
-            out_uv[r, 1] = 0.0
-            out_normal[r, 0] = 0.0
-            out_normal[r, 1] = 0.0
-            out_normal[r, 2] = 0.0
-
-
 # -- the pencil -----------------------------------------------------------------------------------
-def _answers(n_hits: int, n_flags: int):
-    """Output arrays of a query (as field._answers): t, triangle, instance, uv, normal, flags."""
-    return (np.empty(n_hits), np.empty(n_hits, np.int64), np.empty(n_hits, np.int64), np.empty((n_hits, 2)),
-            np.empty((n_hits, 3)), np.zeros(n_flags, np.bool_))
+_NO_STAMPS = np.zeros(0, np.int32)
+# an origin map and movers' pencils of no mover (the bundle's types stay those of real ones)
+_NO_CELLS = (1, np.zeros(6, np.int64), np.zeros(6, np.int64), np.zeros(0, np.int64))
+_NO_PENCILS = (np.zeros((0, N_FRAME)), np.zeros(1, np.int64), np.zeros(0, np.int32), np.zeros(0))
 
 
 def _centre(value) -> np.ndarray:
@@ -545,6 +471,7 @@ class Pencil:
 
     def __init__(self, field, centre, frustum=None, resolution=None):
         self._field = field
+        self._buffers = {}
         self._timing = {"build_seconds": 0.0, "static_tile_seconds": 0.0, "dynamic_tile_seconds": 0.0,
                         "query_seconds": 0.0}
         self._set_view(centre, frustum, resolution)
@@ -657,28 +584,29 @@ class Pencil:
         f = self._field
         self._refresh()
         n = len(d)
-        out = _answers(0 if any_hit else n, n if any_hit else 0)
-        movers = None
-        cut = hi
-        if len(f._instance_grid.mesh) and n:
-            # the movers first, through the origin map around the centre, cutting the windows
-            movers, cut = f._trace_movers_from(f._origin_map_at(self._centre), d, lo, hi, any_hit)
-        inside = np.empty(n, np.bool_)
+        # what the caller gets is fresh; what only this query reads (triangles and instances
+        # before they are named, which rays were inside) is scratch kept from call
+        # to call (fresh pages cost a fair part of a query)
+        k = 0 if any_hit else n
+        tri, inst, inside = (self._scratch("tri", k, np.int64), self._scratch("inst", k, np.int64),
+                             self._scratch("inside", n, np.bool_))
+        out = (np.empty(k), tri, inst, np.empty((k, 2)), np.empty((k, 3)), np.zeros(n if any_hit else 0, np.bool_))
         store = f._prototypes
-        trace_pencil(self._centre, d, lo, cut, any_hit, self._faces, self._window, self._nx, self._ny,
-                     self.frustum is None, self._s_start, self._s_tri, self._s_depth, store.tris,
-                     self._d_offsets, self._d_counts, self._d_stamp if len(f._d_tris) else np.zeros(0, np.int32),
-                     f.generation, self._d_tri, self._d_depth, f._d_tris, len(store.tris), *out, inside)
-        if movers is not None:
-            if any_hit:
-                np.logical_or(out[5], movers[5], out=out[5])
-            else:
-                from .traversal import keep_mover_hits
-
-                keep_mover_hits(*movers[:5], *out[:5])
+        lists = PencilLists(self._faces, self._window, self._nx, self._ny, self.frustum is None, self._s_start,
+                            self._s_tri, self._s_depth)
+        dynamic = PencilDynamic(self._d_offsets, self._d_counts, self._d_stamp if len(f._d_tris) else _NO_STAMPS,
+                                f.generation, self._d_tri, self._d_depth, f._d_tris, len(store.tris))
+        if len(f._instance_grid.mesh) and n:
+            # the movers around the centre: the field's origin map there and its movers' pencils
+            omap = f._origin_map_at(self._centre)
+            cells, pencils = omap.cells, f._pencils_for(omap).arrays
+        else:
+            cells, pencils = _NO_CELLS, _NO_PENCILS
+        trace_pencil(self._centre, d, lo, hi, any_hit, lists, dynamic, cells, pencils,
+                     f._instance_grid.trace_arrays(store, walk=False), store.tris, Answers(*out), inside)
         rest = np.flatnonzero(~inside)
         if len(rest):
-            # outside a camera pencil's window: the field's own walk, with the full windows
+            # outside a camera pencil's window: the field's own walk
             sub = f._run(np.broadcast_to(self._centre, (len(rest), 3)), d[rest], lo[rest], hi[rest], any_hit)
             for dst, src in zip(out, sub):
                 if len(dst):
@@ -686,6 +614,12 @@ class Pencil:
         self._timing["query_seconds"] = time.perf_counter() - t0
         self._rays_outside = len(rest)
         return out
+
+    def _scratch(self, name, n, dtype):
+        buf = self._buffers.get(name)
+        if buf is None or len(buf) < n:
+            buf = self._buffers[name] = np.empty(n + n // 4, dtype)
+        return buf[:n]
 
     def cast_rays(self, directions, t_min=0.0, t_max=np.inf) -> RayHits:
         """The nearest hit in [t_min, t_max] of every ray from the centre along ``directions``

@@ -32,6 +32,7 @@ from .lists import (COVER_SHIFT, ENTRY_FAR_SHIFT, ENTRY_Q_MAX, Q_MAX, TILE_FAR_S
                     TILE_START_MASK, occupancy_bins, sub_cover)
 from .mover_pencils import F_G as PEN_G, F_LO as PEN_LO, pencil_search
 from .origin_map import ray_cell
+from .pencil_cells import pencil_cell, search_pencil, world_surface
 
 WALK_EPS = 1e-9   # tile units; << frames.LIST_EPS, the widening every stored list already has
 BOX_PAD = 1e-9    # x (diagonal + largest |coordinate|): how far every corner lies inside its box
@@ -719,3 +720,100 @@ def keep_mover_hits(m_t, m_tri, m_inst, m_uv, m_normal, out_t, out_tri, out_inst
             out_uv[r, 1] = m_uv[r, 1]
             for c in range(3):
                 out_normal[r, c] = m_normal[r, c]
+
+
+@nb.njit(parallel=True, cache=True)
+def trace_pencil(c, dirs, t_min, t_max, any_hit, lists, dynamic, cells, pencils, instances, s_tris, out, inside):
+    """Closest hit (or occlusion) of every ray from c through a pencil field (pencil.py): the
+    movers its origin-map cell lists (``cells``, as trace_movers_from reads them), each through
+    its cell of the movers' pencils (``pencils``), then the pencil's static lists and its
+    dynamic ones stamped GV over the window they left (``lists``, ``dynamic``: pencil_cells'
+    bundles); answers as trace writes them (``out``: Answers). inside[r] = False leaves ray r to
+    the field's walk: outside a camera pencil's window, or meeting the box of a mover that has
+    no pencil around c (c inside or beside its box)."""
+    faces, win, nx, ny, cube, s_start, s_tri, s_depth = lists
+    d_start, d_count, d_stamp, generation, d_tri, d_depth, d_tris, n_store = dynamic
+    res, c_start, c_count, c_ids = cells
+    pen_frames, pen_start, pen_tri, pen_depth = pencils
+    (_, _, _, _, _, _, _, _, _, _, inst_inv, inst_sign, inst_proto, _, _, _, _, p_box) = instances
+    out_t, out_tri, out_inst, out_uv, out_normal, out_occluded = out
+    n_inst = inst_sign.shape[0]
+    o = (c[0], c[1], c[2])
+    n = dirs.shape[0]
+    for blk in nb.prange((n + RAY_BLOCK - 1) // RAY_BLOCK):
+        cand_t = np.empty(max(n_inst, 1))
+        cand_m = np.empty(max(n_inst, 1), np.int64)
+        for r in range(blk * RAY_BLOCK, min(n, (blk + 1) * RAY_BLOCK)):
+            d = (dirs[r, 0], dirs[r, 1], dirs[r, 2])
+            cell, rate = pencil_cell(d[0], d[1], d[2], faces, win, nx, ny, cube)
+            inside[r] = cell >= 0
+            if cell < 0:
+                continue
+            t_lo = t_min[r]
+            best_t = t_max[r]
+            best_i = -1
+            best_u = 0.0
+            best_v = 0.0
+            best_inst = -1
+            hit = False
+            if n_inst > 0:
+                m_cell = ray_cell(d[0], d[1], d[2], res)
+                n_cand = 0
+                walked = False
+                for k in range(c_start[m_cell], c_start[m_cell] + c_count[m_cell]):
+                    m = c_ids[k]
+                    lo_o = (pen_frames[m, PEN_LO], pen_frames[m, PEN_LO + 1], pen_frames[m, PEN_LO + 2])
+                    lo_d = map_vector(inst_inv, m, d[0], d[1], d[2])
+                    te = _box_entry(lo_o, lo_d, inst_proto[m], p_box, t_lo, best_t)
+                    if te != np.inf:
+                        if pen_frames[m, PEN_G] == 0.0:
+                            walked = True        # a mover only its own field's walk can search
+                            break
+                        n_cand = _insert_candidate(cand_t, cand_m, n_cand, te, m)
+                if walked:
+                    inside[r] = False
+                    continue
+                for k in range(n_cand):
+                    if cand_t[k] > best_t or (any_hit and hit):
+                        break
+                    m = cand_m[k]
+                    lo_o = (pen_frames[m, PEN_LO], pen_frames[m, PEN_LO + 1], pen_frames[m, PEN_LO + 2])
+                    lo_d = map_vector(inst_inv, m, d[0], d[1], d[2])
+                    t, i, u, v = pencil_search(pen_frames, pen_start, pen_tri, pen_depth, m, lo_o, lo_d, s_tris,
+                                               t_lo, best_t, any_hit)
+                    if i >= 0:
+                        hit = True
+                        # a tie with a lower instance: theirs stands (as in _visit_instances)
+                        if not (t == best_t and best_i >= 0 and best_inst < m):
+                            best_t, best_i, best_u, best_v, best_inst = t, i, u, v, m
+            if not (any_hit and hit):
+                # a world triangle at the mover's t wins (the search takes t <= best_t), as in trace
+                t, i, u, v = search_pencil(o, d, cell, rate, t_lo, best_t, any_hit, s_start, s_tri, s_depth, s_tris,
+                                           d_start, d_count, d_stamp, generation, d_tri, d_depth, d_tris, n_store)
+                if i >= 0:
+                    best_t, best_i, best_u, best_v, best_inst, hit = t, i, u, v, -1, True
+            if any_hit:
+                out_occluded[r] = hit
+                continue
+            out_inst[r] = best_inst
+            if not hit:
+                out_t[r] = np.inf
+                out_tri[r] = -1
+                out_uv[r, 0] = 0.0
+                out_uv[r, 1] = 0.0
+                out_normal[r, 0] = 0.0
+                out_normal[r, 1] = 0.0
+                out_normal[r, 2] = 0.0
+                continue
+            if best_inst >= 0:
+                best_u, best_v, nx_, ny_, nz_ = _mover_surface(s_tris, inst_inv, inst_sign, best_inst, best_i, o, d,
+                                                               best_t)
+            else:
+                best_u, best_v, nx_, ny_, nz_ = world_surface(s_tris, d_tris, n_store, best_i, o, d, best_t)
+            out_t[r] = best_t
+            out_tri[r] = best_i
+            out_uv[r, 0] = best_u
+            out_uv[r, 1] = best_v
+            out_normal[r, 0] = nx_
+            out_normal[r, 1] = ny_
+            out_normal[r, 2] = nz_
