@@ -2,7 +2,7 @@
 
     cd /work/main && PYTHONPATH=. /work/venv/bin/python -m bench            # full run, 7-10 min here (2 cores)
     cd /work/main && PYTHONPATH=. /work/venv/bin/python -m bench --quick    # < ~5 min (2 cores)
-    python -m bench --only scenes|curves|size|dynamic|secondary|room|bunny|bunny261k|mix ...  [--out DIR]
+    python -m bench --only scenes|curves|size|dynamic|secondary|pencils|room|bunny|bunny261k|mix ...  [--out DIR]
     python -m bench --replot [--out DIR]     # re-render results.md + PNGs from DIR/results.json
 
 Writes DIR/results.json (everything measured), DIR/results.md (tables), DIR/fig2_dynamic.csv and

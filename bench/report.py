@@ -235,6 +235,7 @@ def markdown(res: dict) -> str:
 
     L.extend(_dynamic_markdown(res))
     L.extend(_secondary_markdown(res))
+    L.extend(_pencils_markdown(res))
     if res.get("errors"):
         L.append("## Errors\n")
         for e in res["errors"]:
@@ -353,6 +354,9 @@ def plots(res: dict, out: Path) -> list[str]:
     if _g(res, "secondary", "scenes"):
         _plot_secondary(res, out, plt)
         made.append("secondary_rays.png")
+    if _g(res, "pencils", "scenes"):
+        _plot_pencils(res, out, plt)
+        made.append("pencils.png")
     return made
 
 
@@ -748,3 +752,76 @@ def _plot_secondary(res, out, plt):
     fig.savefig(out / "secondary_rays.png", dpi=110)
     plt.close(fig)
 
+
+
+# -- the pencils section ---------------------------------------------------------------------------
+
+PENCIL_LABELS = {"camera": "camera rays, fixed camera's pencil", "camera_moving": "camera rays, pencil re-tiled each call",
+                 "shadow": "shadow rays to the point light (cube pencil)",
+                 "frame": "demo room frame: update + primary + shadows + shading",
+                 "frame_mirrors": "demo room frame with two mirror bounces"}
+
+
+def _pencil_table_rows(groups):
+    L = []
+    for sc in groups:
+        if "error" in sc:
+            L.append(f"| {sc['scene']} ({sc.get('backend')}) | | error: {sc['error']} | | | | | | |")
+            continue
+        for r in sc["rows"]:
+            tgt = r.get("target")
+            verdict = "" if tgt is None else ("pass" if r["ratio_vs_open3d"] >= tgt else "**miss**")
+            check = "" if r.get("checked") is None else f"{r['mismatches']} of {r['checked']} differ"
+            if r["kind"] == "frame":
+                check = f"{100 * r['pixels_same_mesh']:.2f}% pixels same mesh"
+                speed = (f"{1e3 * r['vlfgl']['median']:.1f} ms", f"{1e3 * r['open3d']['median']:.1f} ms")
+            else:
+                speed = (_rate(r["vlfgl_rays_per_s"]), _rate(r["open3d_rays_per_s"]))
+            L.append(f"| {sc['scene']} ({sc['backend']}) | {sc['triangles']:,} | {PENCIL_LABELS.get(r['workload'], r['workload'])} "
+                     f"| {speed[0]} | {speed[1]} | {r['ratio_vs_open3d']:.2f} | {'' if tgt is None else f'>= {tgt}'} "
+                     f"| {verdict} | {check} |")
+    return L
+
+
+def _pencils_markdown(res: dict) -> list[str]:
+    sec = res.get("pencils")
+    if not sec or not (sec.get("scenes") or sec.get("frames")):
+        return []
+    L = ["## Pencil fields (camera and point-light rays through tile lists around their point)\n",
+         "| scene | tris | workload | vlfgl | Open3D | x O3D | target | pass / miss | brute force |",
+         "|---|---:|---|---:|---:|---:|---:|---|---:|"]
+    L += _pencil_table_rows(sec.get("scenes", []) + sec.get("frames", []))
+    L.append("")
+    builds = [sc for sc in sec.get("scenes", []) if "rows" in sc]
+    if builds:
+        L.append("Pencil builds: " + "; ".join(
+            f"{sc['scene']} ({sc['backend']}): camera {1e3 * sc['camera_pencil_build_s']:.1f} ms, "
+            f"light {1e3 * sc['light_pencil_build_s']:.1f} ms" for sc in builds) + "\n")
+    return L
+
+
+def _plot_pencils(res, out, plt):
+    sec = res["pencils"]
+    groups = [g for g in sec.get("scenes", []) + sec.get("frames", []) if "rows" in g]
+    fig, ax = plt.subplots(figsize=(10, 4.5))
+    labels, ratios, targets = [], [], []
+    for g in groups:
+        for r in g["rows"]:
+            labels.append(f"{PENCIL_LABELS.get(r['workload'], r['workload'])}\n{g['scene']}, {g['backend']}")
+            ratios.append(r["ratio_vs_open3d"])
+            targets.append(r.get("target"))
+    xs = np.arange(len(labels))
+    bars = ax.bar(xs, ratios, 0.7)
+    for b, v in zip(bars, ratios):
+        ax.text(b.get_x() + b.get_width() / 2, v, f"{v:.2f}", ha="center", va="bottom", fontsize=8)
+    for x, tgt in zip(xs, targets):
+        if tgt:
+            ax.hlines(tgt, x - 0.4, x + 0.4, colors="k", linestyles="dashed", linewidth=1)
+    ax.axhline(1.0, color="grey", linewidth=0.8)
+    ax.set_xticks(xs)
+    ax.set_xticklabels([lab.replace(", ", ",\n", 1) for lab in labels], fontsize=6)
+    ax.set_ylabel("Open3D time / vlfgl time")
+    ax.set_title("Pencil fields against Open3D on the same rays (dashed: issue #23's targets)")
+    fig.tight_layout()
+    fig.savefig(out / "pencils.png", dpi=110)
+    plt.close(fig)

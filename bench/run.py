@@ -8,10 +8,10 @@ import time
 import traceback
 from pathlib import Path
 
-from . import curves, dynamic, report, secondary, static
+from . import curves, dynamic, pencils, report, secondary, static
 from .common import Config, jsonable, log, machine_facts, vlfgl_defaults, write_json
 
-SECTIONS = ("scenes", "curves", "size", "dynamic", "secondary")
+SECTIONS = ("scenes", "curves", "size", "dynamic", "secondary", "pencils")
 SCENE_NAMES = ("room", "bunny", "bunny261k", "mix")
 
 
@@ -140,6 +140,10 @@ def _main(quick: bool, only: list[str], out: Path, argv: list[str]) -> int:
         t_sec = time.perf_counter()
         section("secondary", lambda: res.__setitem__("secondary", secondary.secondary(cfg)))
         res["secondary_seconds"] = time.perf_counter() - t_sec
+    if "pencils" in wanted:
+        t_pen = time.perf_counter()
+        section("pencils", lambda: res.__setitem__("pencils", pencils.pencils(cfg)))
+        res["pencils_seconds"] = time.perf_counter() - t_pen
     save(plots=True)
     log(f"done in {time.perf_counter() - t0:.0f} s: {out / 'results.json'}, {out / 'results.md'}, "
         + ", ".join(res.get("plots", [])))

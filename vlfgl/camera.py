@@ -116,16 +116,21 @@ class Camera:
         """(x, y) normalised device coordinates (H*W,) of every pixel's sample point, row-major
         from the top row: the pixel centre, or ``subpixel`` ((2,) or (H*W, 2): the point's
         (column, row) fraction inside its pixel, in [0, 1); 0.5, 0.5 is the centre)."""
-        cols = np.tile(np.arange(self.width, dtype=np.float64), self.height)
-        rows = np.repeat(np.arange(self.height, dtype=np.float64), self.width)
+        cols = np.arange(self.width, dtype=np.float64)
+        rows = np.arange(self.height, dtype=np.float64)
         if subpixel is None:
-            fx = fy = 0.5
-        else:
-            sp = np.asarray(subpixel, dtype=np.float64)
-            if sp.shape not in ((2,), (self.height * self.width, 2)) or not np.all(np.isfinite(sp)):
-                raise ValueError(f"subpixel: expected (2,) or ({self.height * self.width}, 2) finite fractions, "
-                                 f"got shape {sp.shape}")
-            fx, fy = (sp[0], sp[1]) if sp.ndim == 1 else (sp[:, 0], sp[:, 1])
+            # a row of columns and a column of rows, broadcast (the same numbers as whole arrays)
+            x = 2.0 * (cols + 0.5) / self.width - 1.0
+            y = 1.0 - 2.0 * (rows + 0.5) / self.height
+            shape = (self.height, self.width)
+            return np.broadcast_to(x[None, :], shape).reshape(-1), np.broadcast_to(y[:, None], shape).reshape(-1)
+        sp = np.asarray(subpixel, dtype=np.float64)
+        if sp.shape not in ((2,), (self.height * self.width, 2)) or not np.all(np.isfinite(sp)):
+            raise ValueError(f"subpixel: expected (2,) or ({self.height * self.width}, 2) finite fractions, "
+                             f"got shape {sp.shape}")
+        cols = np.tile(cols, self.height)
+        rows = np.repeat(rows, self.width)
+        fx, fy = (sp[0], sp[1]) if sp.ndim == 1 else (sp[:, 0], sp[:, 1])
         return 2.0 * (cols + fx) / self.width - 1.0, 1.0 - 2.0 * (rows + fy) / self.height
 
     def camera_directions(self, subpixel=None) -> np.ndarray:
@@ -149,7 +154,7 @@ class Camera:
         samples for anti-aliasing)."""
         d = transform_rows(self.camera_directions(subpixel), self._pose[:3, :3])
         if normalize:
-            d /= np.linalg.norm(d, axis=1, keepdims=True)
+            d /= np.sqrt(np.einsum("ij,ij->i", d, d))[:, None]
         o = np.broadcast_to(self._pose[:3, 3], d.shape).copy()
         return o, np.ascontiguousarray(d)
 

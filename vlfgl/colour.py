@@ -1,6 +1,7 @@
 """sRGB and linear colour: the conversions, and the 8-bit encoding of a picture."""
 from __future__ import annotations
 
+import numba as nb
 import numpy as np
 
 
@@ -20,9 +21,29 @@ _SRGB8_LUT = np.round(linear_to_srgb(np.arange(_LUT_SIZE, dtype=np.float64) / (_
 
 
 def encode_srgb8(linear) -> np.ndarray:
-    """Linear RGB floats (clipped to [0, 1]) to sRGB-encoded uint8, what a PNG viewer expects.
+    """Linear RGB floats (clipped to [0, 1]; NaN as 0) to sRGB-encoded uint8, what a PNG viewer
+    expects.
 
     Through a 65536-entry table: exact to the uint8 step (the table's linear spacing is far
     finer than one sRGB step even at the dark end) and several times faster than the power."""
-    x = np.clip(np.nan_to_num(np.asarray(linear, dtype=np.float32), nan=0.0), 0.0, 1.0)
-    return _SRGB8_LUT[np.rint(x * (_LUT_SIZE - 1)).astype(np.int64)]
+    x = np.asarray(linear)
+    if x.dtype not in (np.float32, np.float64):
+        x = x.astype(np.float32)
+    flat = np.ascontiguousarray(x).reshape(-1)
+    out = np.empty(flat.shape, np.uint8)
+    _encode(flat, _SRGB8_LUT, out)
+    return out.reshape(x.shape)
+
+
+@nb.njit(parallel=True, cache=True)
+def _encode(x, lut, out):
+    """out[i] = lut[round(clip(x[i], 0, 1) (len(lut) - 1))], NaN as 0: one pass (the numpy
+    chain of clip, scale, round, cast and gather made five temporaries of the image)."""
+    top = lut.shape[0] - 1
+    for i in nb.prange(x.shape[0]):
+        v = np.float32(x[i])
+        if not v > 0.0:          # NaN and negatives
+            v = np.float32(0.0)
+        elif v > 1.0:
+            v = np.float32(1.0)
+        out[i] = lut[int(np.rint(v * np.float32(top)))]

@@ -216,13 +216,15 @@ class _Tracer:
         if not hit.any():
             return out, None
         idx = np.flatnonzero(hit)
-        d = dirs[idx]
-        p = origins[idx] + d * hits.t[idx, None]
+        every = len(idx) == n       # (a closed room): the rows as they are, no gathered copies
+        d = dirs if every else dirs[idx]
+        p = origins + d * hits.t[:, None] if every else origins[idx] + d * hits.t[idx, None]
         t0 = time.perf_counter()
-        ng = hits.normal[idx].astype(np.float64)
+        ng = np.array(hits.normal if every else hits.normal[idx], dtype=np.float64)
         ng *= np.where(_dot(ng, d) > 0, -1.0, 1.0)[:, None]  # double-sided: face the viewer
-        dist = hits.t[idx] + (0.0 if travelled is None else travelled[idx])
-        surf = surface_at(self.scene, hits.mesh_id[idx], hits.prim_id[idx], hits.uv[idx], ng,
+        dist = (hits.t if every else hits.t[idx]) + (0.0 if travelled is None else travelled[idx])
+        surf = surface_at(self.scene, hits.mesh_id if every else hits.mesh_id[idx],
+                          hits.prim_id if every else hits.prim_id[idx], hits.uv if every else hits.uv[idx], ng,
                           self.materials, footprint=self.footprint[0] + dist * self.footprint[1],
                           cos_view=np.abs(_dot(ng, d)))
         self.clock.add("materials", time.perf_counter() - t0)
@@ -294,6 +296,8 @@ class _Tracer:
             rc, _ = self.shade(ro, rd, rh, depth_left - 1, travelled=dist[ri])
             k = refl[ri, None]
             color[ri] = (1.0 - k) * color[ri] + k * rc
+        if every:
+            return color, nrm
         out[idx] = color
         return out, nrm
 
@@ -418,12 +422,16 @@ def render(field, cam: Camera, lights=None, shadows: bool = True, reflections: i
     # Pixels no sample hit keep the background exactly as given (no sRGB round trip), as
     # pyrender does.
     color.reshape(-1, 3)[~seen] = np.round(bg_disp * 255.0).astype(np.uint8)
-    depth = np.zeros(H * W, np.float32)
-    if hit.any():
-        depth[hit] = cam.depth_of(origins[hit] + dirs[hit] * hits.t[hit, None])
-    normal = np.zeros((H * W, 3), np.float32)
-    if nrm is not None:
-        normal[hit] = nrm
+    if hit.all():       # every pixel hit (a closed room): whole rows, no gathered copies
+        depth = cam.depth_of(origins + dirs * hits.t[:, None]).astype(np.float32)
+        normal = nrm.astype(np.float32)
+    else:
+        depth = np.zeros(H * W, np.float32)
+        if hit.any():
+            depth[hit] = cam.depth_of(origins[hit] + dirs[hit] * hits.t[hit, None])
+        normal = np.zeros((H * W, 3), np.float32)
+        if nrm is not None:
+            normal[hit] = nrm
     clock.add("encode", time.perf_counter() - t0)
     clock.t["total"] = time.perf_counter() - t_start
     return RenderResult(color=color, depth=depth.reshape(H, W), normal=normal.reshape(H, W, 3),
