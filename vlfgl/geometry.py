@@ -67,6 +67,22 @@ def intersect_sheared_at(okx, oky, okz, kx, ky, kz, sx, sy, sz, tris, i, t_lo, t
     cx = tris[i, 2, kx] - okx
     cy = tris[i, 2, ky] - oky
     cz = tris[i, 2, kz] - okz
+    return _sheared_test(ax, ay, az, bx, by, bz, cx, cy, cz, sx, sy, sz, t_lo, t_hi)
+
+
+@nb.njit(cache=True, inline="always", fastmath=False)
+def intersect_sheared_rel(q, e, kx, ky, kz, sx, sy, sz, t_lo, t_hi):
+    """intersect_sheared_at of a triangle whose corners less the ray's origin are held already
+    (q[e]: a pencil's entries, every ray of which leaves one point): the same numbers, to the
+    bit, without the subtractions or the look-up of the triangle."""
+    return _sheared_test(q[e, 0, kx], q[e, 0, ky], q[e, 0, kz], q[e, 1, kx], q[e, 1, ky], q[e, 1, kz],
+                         q[e, 2, kx], q[e, 2, ky], q[e, 2, kz], sx, sy, sz, t_lo, t_hi)
+
+
+@nb.njit(cache=True, inline="always", fastmath=False)
+def _sheared_test(ax, ay, az, bx, by, bz, cx, cy, cz, sx, sy, sz, t_lo, t_hi):
+    """The watertight test's shear, edge functions and t of corners a, b, c taken relative to
+    the ray's origin and permuted to (kx, ky, kz)."""
     ax = ax - sx * az
     ay = ay - sy * az
     bx = bx - sx * bz

@@ -65,7 +65,7 @@ DEPTH_SLACK = 1e-9     # bounds deflated by this much of themselves, and 1e-3 of
 CLIP_BEYOND = 0.5      # cell units: projected polygons are clipped to the window widened by this
 MAX_POLY = 12          # vertices a clipped polygon can have (3, +1 at the near plane, +4 at the window)
 TRI_BLOCK = 256        # triangles a parallel iteration projects (sharing its polygon scratch)
-CUBE_RESOLUTION = 64   # cells a side of each cube face by default
+CUBE_RESOLUTION = 128   # cells a side of each cube face by default
 FRUSTUM_PIXELS = 4     # a camera pencil's cells span about this many pixels a side by default
 MAX_CELLS = 1 << 24    # cells a pencil may have in all
 ATLAS_COLUMNS = 3      # the faces sit in the tiler's grid 3 a row (a cube: 3 x 2)
@@ -360,8 +360,9 @@ def _refine(offsets, ids, src, info, z_min, faces, win, nx, ny, atlas_n, reach_u
 
 
 @nb.njit(parallel=True, cache=True)
-def _compact(offsets, depth, tri, nx, ny, atlas_n, start, out_depth, out_tri):
-    """The kept entries of every face cell, in the pencil's own CSR (start)."""
+def _compact(offsets, depth, tri, nx, ny, atlas_n, start, tris, c, out_depth, out_tri, out_q):
+    """The kept entries of every face cell, in the pencil's own CSR (start), each with its
+    triangle's corners less the centre (the same subtraction the ray's test would make)."""
     F = (start.shape[0] - 1) // (nx * ny)
     for cell in nb.prange(F * nx * ny):
         f = cell // (nx * ny)
@@ -370,20 +371,26 @@ def _compact(offsets, depth, tri, nx, ny, atlas_n, start, out_depth, out_tri):
         tile = ((f // ATLAS_COLUMNS) * (ny + 1) + j) * atlas_n + (f % ATLAS_COLUMNS) * (nx + 1) + i
         a = offsets[tile]
         for k in range(start[cell + 1] - start[cell]):
-            out_depth[start[cell] + k] = depth[a + k]
-            out_tri[start[cell] + k] = tri[a + k]
+            e = start[cell] + k
+            t = tri[a + k]
+            out_depth[e] = depth[a + k]
+            out_tri[e] = t
+            for v in range(3):
+                for x in range(3):
+                    out_q[e, v, x] = tris[t, v, x] - c[x]
 
 
 def build_lists(tiler, tris, centre, faces, window, nx, ny):
     """The pencil's lists of triangles ``tris`` (T, 3, 3): CSR (start (cells + 1,), triangle,
-    depth bound) over the faces' cells, and the number of projected triangles tiled."""
+    depth bound, corners less the centre) over the faces' cells, and the number of projected
+    triangles tiled."""
     F = len(faces)
     n_cells = F * nx * ny
     tris = np.ascontiguousarray(tris, np.float64)
     c = np.ascontiguousarray(centre, np.float64)
     reach_uv = float(np.sqrt(1.0 + np.max(np.abs(_window_bounds(window, nx, ny)[0])) ** 2
                              + np.max(np.abs(_window_bounds(window, nx, ny)[1])) ** 2))
-    empty = (np.zeros(n_cells + 1, np.int64), np.zeros(0, np.int32), np.zeros(0), 0)
+    empty = (np.zeros(n_cells + 1, np.int64), np.zeros(0, np.int32), np.zeros(0), np.zeros((0, 3, 3)), 0)
     if len(tris) == 0:
         return empty
     info = np.empty((len(tris), N_INFO))
@@ -413,8 +420,9 @@ def build_lists(tiler, tris, centre, faces, window, nx, ny):
     np.cumsum(kept, out=start[1:])
     out_depth = np.empty(int(start[-1]))
     out_tri = np.empty(int(start[-1]), np.int32)
-    _compact(offsets, depth, tri, nx, ny, atlas_n, start, out_depth, out_tri)
-    return start, out_tri, out_depth, k
+    out_q = np.empty((int(start[-1]), 3, 3))
+    _compact(offsets, depth, tri, nx, ny, atlas_n, start, tris, c, out_depth, out_tri, out_q)
+    return start, out_tri, out_depth, out_q, k
 
 
 def _window_bounds(window, nx, ny):
@@ -520,7 +528,7 @@ class Pencil:
         f = self._field
         n_static = f._prototypes.n_static_tris
         self._static_source = f._s_tris
-        self._s_start, self._s_tri, self._s_depth, self._projected = build_lists(
+        self._s_start, self._s_tri, self._s_depth, self._s_q, self._projected = build_lists(
             f._tiler, f._s_tris[:n_static], self._centre, self._faces, self._window, self._nx, self._ny)
         t1 = time.perf_counter()
         n_cells = len(self._s_start) - 1
@@ -529,6 +537,7 @@ class Pencil:
         self._d_counts = np.zeros(n_cells, np.int32)
         self._d_tri = np.zeros(0, np.int32)
         self._d_depth = np.zeros(0)
+        self._d_q = np.zeros((0, 3, 3))
         self._d_generation = None
         self._d_projected = 0
         self._timing["static_tile_seconds"] = t1 - t0
@@ -546,10 +555,10 @@ class Pencil:
         t0 = time.perf_counter()
         if self._d_generation is not None and f.generation < self._d_generation:
             self._d_stamp[:] = -1        # the field's generation wrapped: every old stamp is stale
-        start, tri, depth, k = build_lists(f._tiler, f._d_tris, self._centre, self._faces, self._window,
-                                           self._nx, self._ny)
+        start, tri, depth, q, k = build_lists(f._tiler, f._d_tris, self._centre, self._faces, self._window,
+                                              self._nx, self._ny)
         stamp_lists(self._d_stamp, self._d_offsets, self._d_counts, start, f.generation)
-        self._d_tri, self._d_depth, self._d_projected = tri, depth, k
+        self._d_tri, self._d_depth, self._d_q, self._d_projected = tri, depth, q, k
         self._d_generation = f.generation
         self._timing["dynamic_tile_seconds"] = time.perf_counter() - t0
 
@@ -593,9 +602,9 @@ class Pencil:
         out = (np.empty(k), tri, inst, np.empty((k, 2)), np.empty((k, 3)), np.zeros(n if any_hit else 0, np.bool_))
         store = f._prototypes
         lists = PencilLists(self._faces, self._window, self._nx, self._ny, self.frustum is None, self._s_start,
-                            self._s_tri, self._s_depth)
+                            self._s_tri, self._s_depth, self._s_q)
         dynamic = PencilDynamic(self._d_offsets, self._d_counts, self._d_stamp if len(f._d_tris) else _NO_STAMPS,
-                                f.generation, self._d_tri, self._d_depth, f._d_tris, len(store.tris))
+                                f.generation, self._d_tri, self._d_depth, self._d_q, f._d_tris, len(store.tris))
         if len(f._instance_grid.mesh) and n:
             # the movers around the centre: the field's origin map there and its movers' pencils
             omap = f._origin_map_at(self._centre)
@@ -654,9 +663,9 @@ class Pencil:
             "projected_triangles": int(self._projected),
             "dynamic_entries": int(len(self._d_tri)),
             "dynamic_generation": self._d_generation,
-            "bytes": int(self._s_start.nbytes + self._s_tri.nbytes + self._s_depth.nbytes + self._d_stamp.nbytes
-                         + self._d_offsets.nbytes + self._d_counts.nbytes + self._d_tri.nbytes
-                         + self._d_depth.nbytes),
+            "bytes": int(sum(a.nbytes for a in (self._s_start, self._s_tri, self._s_depth, self._s_q, self._d_stamp,
+                                                self._d_offsets, self._d_counts, self._d_tri, self._d_depth,
+                                                self._d_q))),
             **self._timing,
         }
 

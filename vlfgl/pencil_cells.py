@@ -9,15 +9,16 @@ from collections import namedtuple
 import numba as nb
 import numpy as np
 
-from .geometry import barycentric, intersect_sheared_at, ray_shear, unit_normal
+from .geometry import barycentric, intersect_sheared_rel, ray_shear, unit_normal
 
 # The bundles trace_movers_from takes for a pencil (unpacked before its parallel loop).
 # Its static lists: the faces (rows e1, e2, e3), windows (u0, v0, cells per unit of u and of v),
-# cells a side, whether a cube map, and the CSR (start, triangle of the store, depth bound).
-PencilLists = namedtuple("PencilLists", "faces win nx ny cube start tri depth")
+# cells a side, whether a cube map, and the CSR (start, triangle of the store, depth bound, and
+# the triangle's corners less the centre, in entry order: what the ray's test reads).
+PencilLists = namedtuple("PencilLists", "faces win nx ny cube start tri depth q")
 # Its dynamic lists: the stamped cells (start, count, stamp) of generation ``generation``, their
 # entries (triangle of ``tris``, the field's re-tiled triangles, reported as n_store + index).
-PencilDynamic = namedtuple("PencilDynamic", "start count stamp generation tri depth tris n_store")
+PencilDynamic = namedtuple("PencilDynamic", "start count stamp generation tri depth q tris n_store")
 @nb.njit(cache=True, inline="always")
 def pencil_cell(d0, d1, d2, faces, win, nx, ny, cube):
     """(cell, the ray's depth rate e3.d) of direction d, or (-1, 0) outside the pencil (a camera
@@ -53,8 +54,7 @@ def pencil_cell(d0, d1, d2, faces, win, nx, ny, cube):
 
 
 @nb.njit(cache=True, inline="always")
-def _search_cell(start_a, start_b, e_tri, e_depth, tris, okx, oky, okz, kx, ky, kz, sx, sy, sz, rate, t_lo, best_t,
-            any_hit):
+def _search_cell(start_a, start_b, e_tri, e_depth, e_q, kx, ky, kz, sx, sy, sz, rate, t_lo, best_t, any_hit):
     """The nearest hit in [t_lo, best_t] among entries [start_a, start_b) of a cell, nearest
     bound first: (t, triangle or -1, u, v)."""
     best_i = -1
@@ -63,7 +63,7 @@ def _search_cell(start_a, start_b, e_tri, e_depth, tris, okx, oky, okz, kx, ky, 
     for e in range(start_a, start_b):
         if e_depth[e] > best_t * rate:
             break           # this and every later entry begin deeper than the best hit
-        t, u, v = intersect_sheared_at(okx, oky, okz, kx, ky, kz, sx, sy, sz, tris, e_tri[e], t_lo, best_t)
+        t, u, v = intersect_sheared_rel(e_q, e, kx, ky, kz, sx, sy, sz, t_lo, best_t)
         if t < np.inf:
             best_t, best_i, best_u, best_v = t, e_tri[e], u, v
             if any_hit:
@@ -72,21 +72,18 @@ def _search_cell(start_a, start_b, e_tri, e_depth, tris, okx, oky, okz, kx, ky, 
 
 
 @nb.njit(cache=True, inline="always")
-def search_pencil(c, d, cell, rate, t_lo, best_t, any_hit, s_start, s_tri, s_depth, tris, d_start, d_count,
-                  d_stamp, generation, d_tri, d_depth, d_tris, n_store):
-    """The nearest hit in [t_lo, best_t] of the ray (c, d: tuples) in its cell of the pencil:
-    the static lists, then the dynamic ones when the cell's stamp is GV (their triangles
-    reported as n_store + index; a tie stays with the static one). Returns (t, triangle or -1,
-    u, v)."""
+def search_pencil(d, cell, rate, t_lo, best_t, any_hit, s_start, s_tri, s_depth, s_q, d_start, d_count, d_stamp,
+                  generation, d_tri, d_depth, d_q, n_store):
+    """The nearest hit in [t_lo, best_t] of the ray (direction d, a tuple) in its cell of the
+    pencil: the static lists, then the dynamic ones when the cell's stamp is GV (their
+    triangles reported as n_store + index; a tie stays with the static one). Returns (t,
+    triangle or -1, u, v)."""
     kx, ky, kz, sx, sy, sz = ray_shear(d[0], d[1], d[2])
-    okx = c[0] if kx == 0 else (c[1] if kx == 1 else c[2])
-    oky = c[0] if ky == 0 else (c[1] if ky == 1 else c[2])
-    okz = c[0] if kz == 0 else (c[1] if kz == 1 else c[2])
-    best_t, best_i, best_u, best_v = _search_cell(s_start[cell], s_start[cell + 1], s_tri, s_depth, tris, okx, oky,
-                                                  okz, kx, ky, kz, sx, sy, sz, rate, t_lo, best_t, any_hit)
+    best_t, best_i, best_u, best_v = _search_cell(s_start[cell], s_start[cell + 1], s_tri, s_depth, s_q, kx, ky, kz,
+                                                  sx, sy, sz, rate, t_lo, best_t, any_hit)
     if not (any_hit and best_i >= 0) and d_stamp.shape[0] > 0 and d_stamp[cell] == generation:
-        t, i, u, v = _search_cell(d_start[cell], d_start[cell] + d_count[cell], d_tri, d_depth, d_tris, okx, oky,
-                                  okz, kx, ky, kz, sx, sy, sz, rate, t_lo, best_t, any_hit)
+        t, i, u, v = _search_cell(d_start[cell], d_start[cell] + d_count[cell], d_tri, d_depth, d_q, kx, ky, kz, sx,
+                                  sy, sz, rate, t_lo, best_t, any_hit)
         if i >= 0 and not (best_i >= 0 and t == best_t):
             best_t, best_i, best_u, best_v = t, n_store + i, u, v
     return best_t, best_i, best_u, best_v

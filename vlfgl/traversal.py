@@ -731,8 +731,8 @@ def trace_pencil(c, dirs, t_min, t_max, any_hit, lists, dynamic, cells, pencils,
     bundles); answers as trace writes them (``out``: Answers). inside[r] = False leaves ray r to
     the field's walk: outside a camera pencil's window, or meeting the box of a mover that has
     no pencil around c (c inside or beside its box)."""
-    faces, win, nx, ny, cube, s_start, s_tri, s_depth = lists
-    d_start, d_count, d_stamp, generation, d_tri, d_depth, d_tris, n_store = dynamic
+    faces, win, nx, ny, cube, s_start, s_tri, s_depth, s_q = lists
+    d_start, d_count, d_stamp, generation, d_tri, d_depth, d_q, d_tris, n_store = dynamic
     res, c_start, c_count, c_ids = cells
     pen_frames, pen_start, pen_tri, pen_depth = pencils
     (_, _, _, _, _, _, _, _, _, _, inst_inv, inst_sign, inst_proto, _, _, _, _, p_box) = instances
@@ -788,8 +788,8 @@ def trace_pencil(c, dirs, t_min, t_max, any_hit, lists, dynamic, cells, pencils,
                             best_t, best_i, best_u, best_v, best_inst = t, i, u, v, m
             if not (any_hit and hit):
                 # a world triangle at the mover's t wins (the search takes t <= best_t), as in trace
-                t, i, u, v = search_pencil(o, d, cell, rate, t_lo, best_t, any_hit, s_start, s_tri, s_depth, s_tris,
-                                           d_start, d_count, d_stamp, generation, d_tri, d_depth, d_tris, n_store)
+                t, i, u, v = search_pencil(d, cell, rate, t_lo, best_t, any_hit, s_start, s_tri, s_depth, s_q,
+                                           d_start, d_count, d_stamp, generation, d_tri, d_depth, d_q, n_store)
                 if i >= 0:
                     best_t, best_i, best_u, best_v, best_inst, hit = t, i, u, v, -1, True
             if any_hit:
