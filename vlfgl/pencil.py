@@ -50,7 +50,7 @@ import time
 import numba as nb
 import numpy as np
 
-from ._validate import as_int_in_range, as_numeric_rows, rays_from_one_point
+from ._validate import _window_chunk, _window_raw, as_int_in_range, as_numeric_rows, rays_from_one_point
 from .frames import GridFrames
 from .lists import stamp_lists
 from .mover_pencils import N_FRAME
@@ -432,6 +432,24 @@ def _window_bounds(window, nx, ny):
     return u, v
 
 
+@nb.njit(cache=True)
+def _first_bad_segment(p, c, lo, hi):
+    """(row, why) of the first bad segment from c to p[row] (why: 1 the point is not finite, 2 it
+    is c, 3 t_min is NaN, 4 t_max is NaN, 5 t_min > t_max), or (-1, 0)."""
+    for r in range(p.shape[0]):
+        if not (np.isfinite(p[r, 0]) and np.isfinite(p[r, 1]) and np.isfinite(p[r, 2])):
+            return r, 1
+        if p[r, 0] - c[0] == 0.0 and p[r, 1] - c[1] == 0.0 and p[r, 2] - c[2] == 0.0:
+            return r, 2
+        if np.isnan(lo[r]):
+            return r, 3
+        if np.isnan(hi[r]):
+            return r, 4
+        if lo[r] > hi[r]:
+            return r, 5
+    return -1, 0
+
+
 # -- the pencil -----------------------------------------------------------------------------------
 _NO_STAMPS = np.zeros(0, np.int32)
 # an origin map and movers' pencils of no mover (the bundle's types stay those of real ones)
@@ -587,8 +605,9 @@ class Pencil:
         return "cube" if self.frustum is None else "camera"
 
     # -- queries --------------------------------------------------------------------------------
-    def _query(self, d, lo, hi, any_hit):
-        """Answers (field._answers' layout) of rays d (validated, float64) from the centre."""
+    def _query(self, d, lo, hi, any_hit, to_points=False):
+        """Answers (field._answers' layout) of rays d (validated, float64) from the centre (with
+        to_points, d holds points and the rays run from the centre towards them)."""
         t0 = time.perf_counter()
         f = self._field
         self._refresh()
@@ -612,11 +631,12 @@ class Pencil:
         else:
             cells, pencils = _NO_CELLS, _NO_PENCILS
         trace_pencil(self._centre, d, lo, hi, any_hit, lists, dynamic, cells, pencils,
-                     f._instance_grid.trace_arrays(store, walk=False), store.tris, Answers(*out), inside)
+                     f._instance_grid.trace_arrays(store, walk=False), store.tris, Answers(*out), inside, to_points)
         rest = np.flatnonzero(~inside)
         if len(rest):
-            # outside a camera pencil's window: the field's own walk
-            sub = f._run(np.broadcast_to(self._centre, (len(rest), 3)), d[rest], lo[rest], hi[rest], any_hit)
+            # outside a camera pencil's window, or at a mover without a pencil: the field's walk
+            d_rest = d[rest] - self._centre if to_points else d[rest]
+            sub = f._run(np.broadcast_to(self._centre, (len(rest), 3)), d_rest, lo[rest], hi[rest], any_hit)
             for dst, src in zip(out, sub):
                 if len(dst):
                     dst[rest] = src
@@ -640,18 +660,17 @@ class Pencil:
         c + t (p - c) for t in [t_min, t_max] (the whole segment by default, its ends
         included: a point on a surface is hidden by that surface; lift it off first, as
         render does)."""
-        p = as_numeric_rows("points", points)
-        d = np.subtract(p, self._centre, dtype=np.float64)
-        try:
-            rays = rays_from_one_point(d, t_min, t_max)
-        except ValueError as e:
-            if not str(e).startswith("directions:"):
-                raise
-            bad = ~np.all(np.isfinite(p), axis=1)
-            row = int(np.flatnonzero(bad)[0]) if bad.any() else int(np.flatnonzero(~np.any(d != 0.0, axis=1))[0])
-            why = f"is not finite ({np.asarray(p[row]).tolist()})" if bad.any() else "is the pencil's centre (no segment)"
-            raise ValueError(f"points: row {row} {why}") from None
-        return self._query(*rays, True)[5]
+        p = np.ascontiguousarray(as_numeric_rows("points", points), dtype=np.float64)
+        n = len(p)
+        lo = _window_chunk(_window_raw("t_min", t_min, n), 0, n)
+        hi = _window_chunk(_window_raw("t_max", t_max, n), 0, n)
+        row, why = _first_bad_segment(p, self._centre, lo, hi)
+        if row >= 0:
+            name, what = {1: ("points", f"is not finite ({p[row].tolist()})"),
+                          2: ("points", "is the pencil's centre (no segment)"), 3: ("t_min", "is NaN"),
+                          4: ("t_max", "is NaN"), 5: ("t_min", f"is greater than t_max ({lo[row]} > {hi[row]})")}[why]
+            raise ValueError(f"{name}: row {row} {what}")
+        return self._query(p, lo, hi, True, to_points=True)[5]
 
     def stats(self) -> dict:
         """Its kind, cells, entries and costs (the last build and query)."""

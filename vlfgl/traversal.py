@@ -723,14 +723,17 @@ def keep_mover_hits(m_t, m_tri, m_inst, m_uv, m_normal, out_t, out_tri, out_inst
 
 
 @nb.njit(parallel=True, cache=True)
-def trace_pencil(c, dirs, t_min, t_max, any_hit, lists, dynamic, cells, pencils, instances, s_tris, out, inside):
+def trace_pencil(c, dirs, t_min, t_max, any_hit, lists, dynamic, cells, pencils, instances, s_tris, out, inside,
+                 to_points):
     """Closest hit (or occlusion) of every ray from c through a pencil field (pencil.py): the
     movers its origin-map cell lists (``cells``, as trace_movers_from reads them), each through
     its cell of the movers' pencils (``pencils``), then the pencil's static lists and its
     dynamic ones stamped GV over the window they left (``lists``, ``dynamic``: pencil_cells'
     bundles); answers as trace writes them (``out``: Answers). inside[r] = False leaves ray r to
     the field's walk: outside a camera pencil's window, or meeting the box of a mover that has
-    no pencil around c (c inside or beside its box)."""
+    no pencil around c (c inside or beside its box). to_points: ``dirs`` holds points, and ray r
+    runs from c towards dirs[r], its direction dirs[r] - c (the subtraction a caller would make,
+    made here: a fresh array of directions costs more than the search)."""
     faces, win, nx, ny, cube, s_start, s_tri, s_depth, s_q = lists
     d_start, d_count, d_stamp, generation, d_tri, d_depth, d_q, d_tris, n_store = dynamic
     res, c_start, c_count, c_ids = cells
@@ -744,7 +747,10 @@ def trace_pencil(c, dirs, t_min, t_max, any_hit, lists, dynamic, cells, pencils,
         cand_t = np.empty(max(n_inst, 1))
         cand_m = np.empty(max(n_inst, 1), np.int64)
         for r in range(blk * RAY_BLOCK, min(n, (blk + 1) * RAY_BLOCK)):
-            d = (dirs[r, 0], dirs[r, 1], dirs[r, 2])
+            if to_points:
+                d = (dirs[r, 0] - c[0], dirs[r, 1] - c[1], dirs[r, 2] - c[2])
+            else:
+                d = (dirs[r, 0], dirs[r, 1], dirs[r, 2])
             cell, rate = pencil_cell(d[0], d[1], d[2], faces, win, nx, ny, cube)
             inside[r] = cell >= 0
             if cell < 0:
