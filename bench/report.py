@@ -804,14 +804,20 @@ def _plot_pencils(res, out, plt):
     sec = res["pencils"]
     groups = [g for g in sec.get("scenes", []) + sec.get("frames", []) if "rows" in g]
     fig, ax = plt.subplots(figsize=(10, 4.5))
-    labels, ratios, targets = [], [], []
+    short = {"camera": "camera", "camera_moving": "camera,\nre-tiled", "shadow": "shadow", "frame": "frame",
+             "frame_mirrors": "frame,\nmirrors"}
+    labels, ratios, targets, colours = [], [], [], []
     for g in groups:
         for r in g["rows"]:
-            labels.append(f"{PENCIL_LABELS.get(r['workload'], r['workload'])}\n{g['scene']}, {g['backend']}")
+            labels.append(f"{short.get(r['workload'], r['workload'])}\n{g['scene']}")
             ratios.append(r["ratio_vs_open3d"])
             targets.append(r.get("target"))
+            colours.append("tab:blue" if g["backend"] == "gl" else "tab:orange")
     xs = np.arange(len(labels))
-    bars = ax.bar(xs, ratios, 0.7)
+    bars = ax.bar(xs, ratios, 0.7, color=colours)
+    ax.bar([0], [0], color="tab:blue", label="gl tiler")
+    ax.bar([0], [0], color="tab:orange", label="cpu tiler")
+    ax.legend(fontsize=8, loc="upper right")
     for b, v in zip(bars, ratios):
         ax.text(b.get_x() + b.get_width() / 2, v, f"{v:.2f}", ha="center", va="bottom", fontsize=8)
     for x, tgt in zip(xs, targets):
@@ -819,7 +825,7 @@ def _plot_pencils(res, out, plt):
             ax.hlines(tgt, x - 0.4, x + 0.4, colors="k", linestyles="dashed", linewidth=1)
     ax.axhline(1.0, color="grey", linewidth=0.8)
     ax.set_xticks(xs)
-    ax.set_xticklabels([lab.replace(", ", ",\n", 1) for lab in labels], fontsize=6)
+    ax.set_xticklabels(labels, fontsize=7)
     ax.set_ylabel("Open3D time / vlfgl time")
     ax.set_title("Pencil fields against Open3D on the same rays (dashed: issue #23's targets)")
     fig.tight_layout()
