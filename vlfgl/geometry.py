@@ -112,7 +112,26 @@ def _sheared_test(ax, ay, az, bx, by, bz, cx, cy, cz, sx, sy, sz, t_lo, t_hi):
 
 
 @nb.njit(cache=True, inline="always")
-def _edges_and_normal(tris, i):
+def bounding_sphere(tris, t, c0, c1, c2):
+    """(size, centroid x, y, z, squared radius) of triangle t: size the largest |coordinate| of
+    its corners and of the point (c0, c1, c2), the sphere about the centroid through its
+    farthest corner."""
+    size = max(abs(c0), max(abs(c1), abs(c2)))
+    m0 = m1 = m2 = 0.0
+    for k in range(3):
+        for q in range(3):
+            size = max(size, abs(tris[t, k, q]))
+        m0 += tris[t, k, 0] / 3.0
+        m1 += tris[t, k, 1] / 3.0
+        m2 += tris[t, k, 2] / 3.0
+    r2 = 0.0
+    for k in range(3):
+        r2 = max(r2, (tris[t, k, 0] - m0) ** 2 + (tris[t, k, 1] - m1) ** 2 + (tris[t, k, 2] - m2) ** 2)
+    return size, m0, m1, m2, r2
+
+
+@nb.njit(cache=True, inline="always")
+def edges_and_normal(tris, i):
     """Edges e1 = p1 - p0, e2 = p2 - p0 of triangle i and their (unnormalised) cross product."""
     e1x = tris[i, 1, 0] - tris[i, 0, 0]
     e1y = tris[i, 1, 1] - tris[i, 0, 1]
@@ -126,7 +145,7 @@ def _edges_and_normal(tris, i):
 
 @nb.njit(cache=True, inline="always")
 def unit_normal(tris, i):
-    nx, ny, nz = _edges_and_normal(tris, i)[6:]
+    nx, ny, nz = edges_and_normal(tris, i)[6:]
     s = np.sqrt(nx * nx + ny * ny + nz * nz)
     if s == 0.0:
         return 0.0, 0.0, 0.0
@@ -141,7 +160,7 @@ def barycentric(tris, i, o, d, t):
     triangle is a sliver and those ratios lose most of their digits; the 3D solve is as well
     conditioned as the triangle itself.
     """
-    e1x, e1y, e1z, e2x, e2y, e2z, nx, ny, nz = _edges_and_normal(tris, i)
+    e1x, e1y, e1z, e2x, e2y, e2z, nx, ny, nz = edges_and_normal(tris, i)
     wx = o[0] + t * d[0] - tris[i, 0, 0]
     wy = o[1] + t * d[1] - tris[i, 0, 1]
     wz = o[2] + t * d[2] - tris[i, 0, 2]

@@ -30,7 +30,7 @@ import functools
 import numba as nb
 import numpy as np
 
-from .geometry import BOX_EDGES, map_point
+from .geometry import BOX_EDGES, bounding_sphere, edges_and_normal, map_point
 
 # cells a side of each cube face: a cell subtends ~1.8 degrees, so that a mover's box is listed
 # in few cells outside its own image
@@ -216,32 +216,17 @@ def _static_near(o, tris, edges, res, centre, cos_r, sin_r, near):
     """near[cell] = a lower bound of the distance from o of every triangle point seen through
     the cell (inf: none), or 0 everywhere when a triangle lies within NEAR of o."""
     near[:] = np.inf
-    o_size = max(abs(o[0]), max(abs(o[1]), abs(o[2])))
     rects = np.empty((6, 4), np.int64)
     for t in range(tris.shape[0]):
         # scalars throughout: an array made per triangle would cost an allocation each
-        size = o_size
-        c0 = c1 = c2 = 0.0
-        for k in range(3):
-            for q in range(3):
-                size = max(size, abs(tris[t, k, q]))
-            c0 += tris[t, k, 0] / 3.0
-            c1 += tris[t, k, 1] / 3.0
-            c2 += tris[t, k, 2] / 3.0
+        size, c0, c1, c2, r2 = bounding_sphere(tris, t, o[0], o[1], o[2])
         oc2 = (c0 - o[0]) ** 2 + (c1 - o[1]) ** 2 + (c2 - o[2]) ** 2
-        r2 = 0.0
-        for k in range(3):
-            r2 = max(r2, (tris[t, k, 0] - c0) ** 2 + (tris[t, k, 1] - c1) ** 2 + (tris[t, k, 2] - c2) ** 2)
         edge = 2.0 * np.sqrt(r2)
         # lower bounds of the distance: the bounding sphere about the centroid's, and (for a
         # triangle whose normal is well defined) its plane's h and the origin's distance from
         # the triangle within that plane, less their rounding
         dist = np.sqrt(oc2) - np.sqrt(r2) - 4e-12 * size
-        u0, u1, u2 = tris[t, 1, 0] - tris[t, 0, 0], tris[t, 1, 1] - tris[t, 0, 1], tris[t, 1, 2] - tris[t, 0, 2]
-        v0, v1, v2 = tris[t, 2, 0] - tris[t, 0, 0], tris[t, 2, 1] - tris[t, 0, 1], tris[t, 2, 2] - tris[t, 0, 2]
-        nx = u1 * v2 - u2 * v1
-        ny = u2 * v0 - u0 * v2
-        nz = u0 * v1 - u1 * v0
+        u0, u1, u2, v0, v1, v2, nx, ny, nz = edges_and_normal(tris, t)
         nn = np.sqrt(nx * nx + ny * ny + nz * nz)
         plane = nn > 1e-6 * max(u0 ** 2 + u1 ** 2 + u2 ** 2, v0 ** 2 + v1 ** 2 + v2 ** 2)
         h = 0.0

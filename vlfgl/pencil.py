@@ -52,6 +52,7 @@ import numpy as np
 
 from ._validate import _window_chunk, _window_raw, as_int_in_range, as_numeric_rows, rays_from_one_point
 from .frames import GridFrames
+from .geometry import bounding_sphere, edges_and_normal
 from .lists import stamp_lists
 from .mover_pencils import N_FRAME
 from .pencil_cells import PencilDynamic, PencilLists
@@ -90,17 +91,7 @@ def cube_faces() -> np.ndarray:
 def _distance_bound(tris, t, c):
     """(a lower bound of the distance of triangle t from c, the largest |coordinate| of c and t):
     its bounding sphere's about the centroid, and its plane's."""
-    size = max(abs(c[0]), max(abs(c[1]), abs(c[2])))
-    m0 = m1 = m2 = 0.0
-    for k in range(3):
-        for q in range(3):
-            size = max(size, abs(tris[t, k, q]))
-        m0 += tris[t, k, 0] / 3.0
-        m1 += tris[t, k, 1] / 3.0
-        m2 += tris[t, k, 2] / 3.0
-    r2 = 0.0
-    for k in range(3):
-        r2 = max(r2, (tris[t, k, 0] - m0) ** 2 + (tris[t, k, 1] - m1) ** 2 + (tris[t, k, 2] - m2) ** 2)
+    size, m0, m1, m2, r2 = bounding_sphere(tris, t, c[0], c[1], c[2])
     dist = np.sqrt((m0 - c[0]) ** 2 + (m1 - c[1]) ** 2 + (m2 - c[2]) ** 2) - np.sqrt(r2) - 4e-12 * size
     ok, nx, ny, nz, h, reach = _plane(tris, t, c, size)
     if ok:
@@ -112,11 +103,7 @@ def _distance_bound(tris, t, c):
 def _plane(tris, t, c, size):
     """(well shaped, unit normal oriented away from c, h = its plane's distance from c, reach: a
     bound of |p - c| over the triangle)."""
-    u0, u1, u2 = tris[t, 1, 0] - tris[t, 0, 0], tris[t, 1, 1] - tris[t, 0, 1], tris[t, 1, 2] - tris[t, 0, 2]
-    v0, v1, v2 = tris[t, 2, 0] - tris[t, 0, 0], tris[t, 2, 1] - tris[t, 0, 1], tris[t, 2, 2] - tris[t, 0, 2]
-    nx = u1 * v2 - u2 * v1
-    ny = u2 * v0 - u0 * v2
-    nz = u0 * v1 - u1 * v0
+    u0, u1, u2, v0, v1, v2, nx, ny, nz = edges_and_normal(tris, t)
     nn = np.sqrt(nx * nx + ny * ny + nz * nz)
     q0, q1, q2 = tris[t, 0, 0] - c[0], tris[t, 0, 1] - c[1], tris[t, 0, 2] - c[2]
     reach = np.sqrt(q0 * q0 + q1 * q1 + q2 * q2) + np.sqrt(u0 * u0 + u1 * u1 + u2 * u2) \

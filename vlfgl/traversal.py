@@ -477,6 +477,65 @@ def _visit_instances(o, d, k0, k1, basis, grid, cell_offsets, cell_items, vector
     return best_t, best_i, best_u, best_v, best_inst, hit
 
 
+@nb.njit(cache=True, inline="always")
+def _candidates_from_point(d, t_lo, best_t, cell, c_start, c_count, c_ids, pen_frames, inst_inv, inst_proto, p_box,
+                           cand_t, cand_m, stop_without_pencil):
+    """The movers of origin-map cell ``cell`` whose boxes the ray (direction d, a tuple, from the
+    map's origin) enters in [t_lo, best_t], into cand_t / cand_m sorted by entry: their count,
+    or -1 at the first such mover with no pencil around the origin when stop_without_pencil."""
+    n_cand = 0
+    for k in range(c_start[cell], c_start[cell] + c_count[cell]):
+        m = c_ids[k]
+        # the origin in the mover's frame: the pencils hold it for every mover
+        lo_o = (pen_frames[m, PEN_LO], pen_frames[m, PEN_LO + 1], pen_frames[m, PEN_LO + 2])
+        lo_d = map_vector(inst_inv, m, d[0], d[1], d[2])
+        te = _box_entry(lo_o, lo_d, inst_proto[m], p_box, t_lo, best_t)
+        if te != np.inf:
+            if stop_without_pencil and pen_frames[m, PEN_G] == 0.0:
+                return -1
+            n_cand = _insert_candidate(cand_t, cand_m, n_cand, te, m)
+    return n_cand
+
+
+@nb.njit(cache=True, inline="always")
+def _mover_pencil_hit(d, m, pen_frames, pen_start, pen_tri, pen_depth, inst_inv, s_tris, t_lo, best_t, best_i,
+                      best_u, best_v, best_inst, any_hit):
+    """Mover m searched through its cell of the movers' pencils (mover_pencils.pencil_search)
+    with the ray mapped as the walk maps it (the pencil's origin is map_point's, to the bit):
+    the best hit so far updated (a tie with a lower instance: theirs stands, as in
+    _visit_instances), and whether m was hit."""
+    lo_o = (pen_frames[m, PEN_LO], pen_frames[m, PEN_LO + 1], pen_frames[m, PEN_LO + 2])
+    lo_d = map_vector(inst_inv, m, d[0], d[1], d[2])
+    t, i, u, v = pencil_search(pen_frames, pen_start, pen_tri, pen_depth, m, lo_o, lo_d, s_tris, t_lo, best_t,
+                               any_hit)
+    if i >= 0 and not (t == best_t and best_i >= 0 and best_inst < m):
+        return t, i, u, v, m, True
+    return best_t, best_i, best_u, best_v, best_inst, i >= 0
+
+
+@nb.njit(cache=True, inline="always")
+def _write_answer(out_t, out_tri, out_inst, out_uv, out_normal, r, hit, t, i, inst, u, v, nx, ny, nz):
+    """Row r of a trace's hit answers: the hit, or a miss (inf, -1, -1, zeros)."""
+    if hit:
+        out_t[r] = t
+        out_tri[r] = i
+        out_inst[r] = inst
+        out_uv[r, 0] = u
+        out_uv[r, 1] = v
+        out_normal[r, 0] = nx
+        out_normal[r, 1] = ny
+        out_normal[r, 2] = nz
+    else:
+        out_t[r] = np.inf
+        out_tri[r] = -1
+        out_inst[r] = -1
+        out_uv[r, 0] = 0.0
+        out_uv[r, 1] = 0.0
+        out_normal[r, 0] = 0.0
+        out_normal[r, 1] = 0.0
+        out_normal[r, 2] = 0.0
+
+
 @nb.njit(parallel=True, cache=True)
 def trace(origins, dirs, t_min, t_max, any_hit, ray_dir, basis, centre, n, lookup, static, dynamic, instances, out):
     """Closest hit (any_hit=False) or occlusion (any_hit=True) for every ray; ray_dir[r] is ray
@@ -569,33 +628,15 @@ def trace(origins, dirs, t_min, t_max, any_hit, ray_dir, basis, centre, n, looku
             if any_hit:
                 out_occluded[r] = hit
                 continue
+            nx = ny = nz = 0.0
             if hit:
-                out_t[r] = best_t
-                out_tri[r] = best_i
-                out_inst[r] = best_inst
                 if best_inst >= 0:
                     best_u, best_v, nx, ny, nz = _mover_surface(s_tris, inst_inv, inst_sign, best_inst, best_i,
                                                                 ot, dt, best_t)
-                elif best_i < n_static:
-                    nx, ny, nz = unit_normal(s_tris, best_i)
-                    best_u, best_v = barycentric(s_tris, best_i, o, d, best_t)
                 else:
-                    nx, ny, nz = unit_normal(d_tris, best_i - n_static)
-                    best_u, best_v = barycentric(d_tris, best_i - n_static, o, d, best_t)
-                out_uv[r, 0] = best_u
-                out_uv[r, 1] = best_v
-                out_normal[r, 0] = nx
-                out_normal[r, 1] = ny
-                out_normal[r, 2] = nz
-            else:
-                out_t[r] = np.inf
-                out_tri[r] = -1
-                out_inst[r] = -1
-                out_uv[r, 0] = 0.0
-                out_uv[r, 1] = 0.0
-                out_normal[r, 0] = 0.0
-                out_normal[r, 1] = 0.0
-                out_normal[r, 2] = 0.0
+                    best_u, best_v, nx, ny, nz = world_surface(s_tris, d_tris, n_static, best_i, o, d, best_t)
+            _write_answer(out_t, out_tri, out_inst, out_uv, out_normal, r, hit, best_t, best_i, best_inst, best_u,
+                          best_v, nx, ny, nz)
 
 
 @nb.njit(parallel=True, cache=True)
@@ -650,15 +691,8 @@ def trace_movers_from(origin, dirs, t_min, t_max, any_hit, basis, lookup, cells,
             t_lo = t_min[r]
             best_t = t_max[r]
             cell = ray_cell(d[0], d[1], d[2], res)
-            n_cand = 0
-            for k in range(c_start[cell], c_start[cell] + c_count[cell]):
-                m = c_ids[k]
-                # the origin in the mover's frame: the pencils hold it for every mover
-                lo_o = (pen_frames[m, PEN_LO], pen_frames[m, PEN_LO + 1], pen_frames[m, PEN_LO + 2])
-                lo_d = map_vector(inst_inv, m, d[0], d[1], d[2])
-                te = _box_entry(lo_o, lo_d, inst_proto[m], p_box, t_lo, best_t)
-                if te != np.inf:
-                    n_cand = _insert_candidate(cand_t, cand_m, n_cand, te, m)
+            n_cand = _candidates_from_point(d, t_lo, best_t, cell, c_start, c_count, c_ids, pen_frames, inst_inv,
+                                            inst_proto, p_box, cand_t, cand_m, False)
             best_i = -1
             best_u = 0.0
             best_v = 0.0
@@ -669,16 +703,10 @@ def trace_movers_from(origin, dirs, t_min, t_max, any_hit, basis, lookup, cells,
                     break
                 m = cand_m[c]
                 if pen_frames[m, PEN_G] > 0.0:
-                    # the mapped ray as the walk takes it (the pencil's origin is map_point's, to the bit)
-                    lo_o = (pen_frames[m, PEN_LO], pen_frames[m, PEN_LO + 1], pen_frames[m, PEN_LO + 2])
-                    lo_d = map_vector(inst_inv, m, d[0], d[1], d[2])
-                    t, i, u, v = pencil_search(pen_frames, pen_start, pen_tri, pen_depth, m, lo_o, lo_d, s_tris,
-                                               t_lo, best_t, any_hit)
-                    if i >= 0:
-                        hit = True
-                        # a tie with a lower instance: theirs stands (as in _visit_instances)
-                        if not (t == best_t and best_i >= 0 and (best_inst < 0 or best_inst < m)):
-                            best_t, best_i, best_u, best_v, best_inst = t, i, u, v, m
+                    best_t, best_i, best_u, best_v, best_inst, found = _mover_pencil_hit(
+                        d, m, pen_frames, pen_start, pen_tri, pen_depth, inst_inv, s_tris, t_lo, best_t, best_i,
+                        best_u, best_v, best_inst, any_hit)
+                    hit = hit or found
                 else:
                     best_t, best_i, best_u, best_v, best_inst, found = _visit_instances(
                         o, d, c, c + 1, basis, grid, cell_offsets, cell_items, vectors, inst_inv, inst_proto,
@@ -694,15 +722,10 @@ def trace_movers_from(origin, dirs, t_min, t_max, any_hit, basis, lookup, cells,
             if hit:
                 if n_near > 0 and best_t * np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) < near[cell]:
                     windows[r] = -np.inf
-                out_t[r] = best_t
-                out_tri[r] = best_i
                 best_u, best_v, nx, ny, nz = _mover_surface(s_tris, inst_inv, inst_sign, best_inst, best_i,
                                                             o, d, best_t)
-                out_uv[r, 0] = best_u
-                out_uv[r, 1] = best_v
-                out_normal[r, 0] = nx
-                out_normal[r, 1] = ny
-                out_normal[r, 2] = nz
+                _write_answer(out_t, out_tri, out_inst, out_uv, out_normal, r, True, best_t, best_i, best_inst,
+                              best_u, best_v, nx, ny, nz)
             else:
                 out_t[r] = np.inf
                 out_tri[r] = -1
@@ -763,35 +786,18 @@ def trace_pencil(c, dirs, t_min, t_max, any_hit, lists, dynamic, cells, pencils,
             best_inst = -1
             hit = False
             if n_inst > 0:
-                m_cell = ray_cell(d[0], d[1], d[2], res)
-                n_cand = 0
-                walked = False
-                for k in range(c_start[m_cell], c_start[m_cell] + c_count[m_cell]):
-                    m = c_ids[k]
-                    lo_o = (pen_frames[m, PEN_LO], pen_frames[m, PEN_LO + 1], pen_frames[m, PEN_LO + 2])
-                    lo_d = map_vector(inst_inv, m, d[0], d[1], d[2])
-                    te = _box_entry(lo_o, lo_d, inst_proto[m], p_box, t_lo, best_t)
-                    if te != np.inf:
-                        if pen_frames[m, PEN_G] == 0.0:
-                            walked = True        # a mover only its own field's walk can search
-                            break
-                        n_cand = _insert_candidate(cand_t, cand_m, n_cand, te, m)
-                if walked:
-                    inside[r] = False
+                n_cand = _candidates_from_point(d, t_lo, best_t, ray_cell(d[0], d[1], d[2], res), c_start, c_count,
+                                                c_ids, pen_frames, inst_inv, inst_proto, p_box, cand_t, cand_m, True)
+                if n_cand < 0:
+                    inside[r] = False       # a mover only its own field's walk can search
                     continue
                 for k in range(n_cand):
                     if cand_t[k] > best_t or (any_hit and hit):
                         break
-                    m = cand_m[k]
-                    lo_o = (pen_frames[m, PEN_LO], pen_frames[m, PEN_LO + 1], pen_frames[m, PEN_LO + 2])
-                    lo_d = map_vector(inst_inv, m, d[0], d[1], d[2])
-                    t, i, u, v = pencil_search(pen_frames, pen_start, pen_tri, pen_depth, m, lo_o, lo_d, s_tris,
-                                               t_lo, best_t, any_hit)
-                    if i >= 0:
-                        hit = True
-                        # a tie with a lower instance: theirs stands (as in _visit_instances)
-                        if not (t == best_t and best_i >= 0 and best_inst < m):
-                            best_t, best_i, best_u, best_v, best_inst = t, i, u, v, m
+                    best_t, best_i, best_u, best_v, best_inst, found = _mover_pencil_hit(
+                        d, cand_m[k], pen_frames, pen_start, pen_tri, pen_depth, inst_inv, s_tris, t_lo, best_t,
+                        best_i, best_u, best_v, best_inst, any_hit)
+                    hit = hit or found
             if not (any_hit and hit):
                 # a world triangle at the mover's t wins (the search takes t <= best_t), as in trace
                 t, i, u, v = search_pencil(d, cell, rate, t_lo, best_t, any_hit, s_start, s_tri, s_depth, s_q,
@@ -801,25 +807,12 @@ def trace_pencil(c, dirs, t_min, t_max, any_hit, lists, dynamic, cells, pencils,
             if any_hit:
                 out_occluded[r] = hit
                 continue
-            out_inst[r] = best_inst
-            if not hit:
-                out_t[r] = np.inf
-                out_tri[r] = -1
-                out_uv[r, 0] = 0.0
-                out_uv[r, 1] = 0.0
-                out_normal[r, 0] = 0.0
-                out_normal[r, 1] = 0.0
-                out_normal[r, 2] = 0.0
-                continue
-            if best_inst >= 0:
-                best_u, best_v, nx_, ny_, nz_ = _mover_surface(s_tris, inst_inv, inst_sign, best_inst, best_i, o, d,
-                                                               best_t)
-            else:
-                best_u, best_v, nx_, ny_, nz_ = world_surface(s_tris, d_tris, n_store, best_i, o, d, best_t)
-            out_t[r] = best_t
-            out_tri[r] = best_i
-            out_uv[r, 0] = best_u
-            out_uv[r, 1] = best_v
-            out_normal[r, 0] = nx_
-            out_normal[r, 1] = ny_
-            out_normal[r, 2] = nz_
+            nx_ = ny_ = nz_ = 0.0
+            if hit:
+                if best_inst >= 0:
+                    best_u, best_v, nx_, ny_, nz_ = _mover_surface(s_tris, inst_inv, inst_sign, best_inst, best_i, o, d,
+                                                                   best_t)
+                else:
+                    best_u, best_v, nx_, ny_, nz_ = world_surface(s_tris, d_tris, n_store, best_i, o, d, best_t)
+            _write_answer(out_t, out_tri, out_inst, out_uv, out_normal, r, hit, best_t, best_i, best_inst, best_u,
+                          best_v, nx_, ny_, nz_)
