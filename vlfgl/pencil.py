@@ -37,11 +37,14 @@ not positive the plane is behind every direction of the cell and the entry is dr
 are deflated by DEPTH_SLACK of themselves and of the coordinates. So the search may stop at the
 first entry whose bound exceeds t (e3.d) of the best hit.
 
-Movers. Rigid movers held as instances are searched first through the field's origin map and
-movers' pencils around c (origin_map.py, mover_pencils.py), which cut each ray's window; the
-meshes the field re-tiles (deforming ones) are tiled into the pencil's dynamic lists when the
-field's generation GV has moved on, each written cell stamped V = GV, and a cell whose stamp
-is older is passed over without a look at its stale entries.
+Movers. Rigid movers held as instances are searched first, through the field's origin map and
+movers' pencils around c (origin_map.py, mover_pencils.py), and their hit cuts the window the
+pencil's lists are searched over; a ray that meets the box of a mover with no pencil around c
+(c inside or beside the box) is left to the field's own walk, as is a ray outside a camera
+pencil's window. The meshes the field re-tiles (deforming ones) are tiled into the pencil's
+dynamic lists at the first query after the field's generation GV has moved on, each written
+cell stamped V = GV; a cell whose stamp is older is passed over without a look at its stale
+entries.
 """
 from __future__ import annotations
 
@@ -66,7 +69,7 @@ DEPTH_SLACK = 1e-9     # bounds deflated by this much of themselves, and 1e-3 of
 CLIP_BEYOND = 0.5      # cell units: projected polygons are clipped to the window widened by this
 MAX_POLY = 12          # vertices a clipped polygon can have (3, +1 at the near plane, +4 at the window)
 TRI_BLOCK = 256        # triangles a parallel iteration projects (sharing its polygon scratch)
-CUBE_RESOLUTION = 128   # cells a side of each cube face by default
+CUBE_RESOLUTION = 128  # cells a side of each cube face by default
 FRUSTUM_PIXELS = 4     # a camera pencil's cells span about this many pixels a side by default
 MAX_CELLS = 1 << 24    # cells a pencil may have in all
 ATLAS_COLUMNS = 3      # the faces sit in the tiler's grid 3 a row (a cube: 3 x 2)
