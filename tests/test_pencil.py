@@ -265,3 +265,26 @@ def test_render_through_pencils_matches_render_without():
         assert np.array_equal(a.depth, b.depth) and np.array_equal(a.mesh_id, b.mesh_id)
         assert np.array_equal(a.color, b.color)
         assert field.stats()["kept_pencils"] == 2
+
+
+def test_render_keeps_no_reference_cycle_on_the_field():
+    """render() keeps its pencils on the field; the pencils must not hold the field back (a
+    cycle would leave a GL field's release to the cyclic collector, at any moment): the field
+    goes as soon as its last reference does, and a pencil kept past it says so."""
+    import gc
+    import weakref
+
+    scene, _ = _movers_scene()
+    field = vlfgl.VisibilityField(scene, level=1, resolution=8, backend="cpu")
+    vlfgl.render(field, _camera([0.5, 0.5, 2.5], [0.5, 0.5, 0.5], 16, 12),
+                 lights=[vlfgl.PointLight(position=(0.5, 1.5, 1.2))])
+    pencil = field._kept_pencils[("camera",)]
+    gone = weakref.ref(field)
+    gc.disable()
+    try:
+        del field
+        assert gone() is None, "the field outlived its last reference (a reference cycle)"
+    finally:
+        gc.enable()
+    with pytest.raises(ValueError, match="VisibilityField is gone"):
+        pencil.cast_rays([[0.0, 0.0, -1.0]])

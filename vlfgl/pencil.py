@@ -49,6 +49,7 @@ entries.
 from __future__ import annotations
 
 import time
+import weakref
 
 import numba as nb
 import numpy as np
@@ -486,7 +487,11 @@ class Pencil:
     the field's updates by itself."""
 
     def __init__(self, field, centre, frustum=None, resolution=None):
-        self._field = field
+        # a weak reference: the field keeps render's pencils (field._kept_pencils), and a cycle
+        # would leave a GL field to the cyclic collector, whose finalisers (releasing GL objects,
+        # making the tiler's context current) then run at any moment, in the middle of another
+        # library's rendering too
+        self._field_ref = weakref.ref(field)
         self._buffers = {}
         self._timing = {"build_seconds": 0.0, "static_tile_seconds": 0.0, "dynamic_tile_seconds": 0.0,
                         "query_seconds": 0.0}
@@ -585,6 +590,14 @@ class Pencil:
         else:
             self._set_view(centre, None, self._nx)
         self._build()
+
+    @property
+    def _field(self):
+        field = self._field_ref()
+        if field is None:
+            raise ValueError("pencil: its VisibilityField is gone (a pencil answers through the field it "
+                             "was made from; keep a reference to that field)")
+        return field
 
     @property
     def centre(self) -> np.ndarray:
