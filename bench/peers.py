@@ -149,7 +149,7 @@ class Open3DEngine(Engine):
         t = r["t_hit"].numpy().astype(np.float64)
         tri = r["primitive_ids"].numpy().astype(np.int64)
         tri[~np.isfinite(t)] = -1
-        return {"t": t, "tri": tri, "normal": r["primitive_normals"].numpy()}
+        return {"t": t, "tri": tri, "normal": r["primitive_normals"].numpy(), "uv": r["primitive_uvs"].numpy()}
 
     def occluded(self, o, d, t_max) -> np.ndarray:
         import open3d as o3d

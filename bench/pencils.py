@@ -27,7 +27,7 @@ import time
 import numpy as np
 
 from .common import log, seconds_summary
-from .scenes import room
+from .scenes import room, world_meshes
 
 OFFSET = 1e-4               # of the diagonal: shadow rays leave their hit lifted off the surface
 CHECKED_RAYS = 1000
@@ -35,64 +35,47 @@ TARGETS = {"camera": 2.0, "camera_moving": 1.0, "shadow": 2.0, "frame": 1.0}
 
 
 class Open3DRays:
-    """Open3D's RaycastingScene behind the two queries render() asks of a field (cast_rays,
-    occluded) over every triangle of a vlfgl Scene at its current poses; rebuild() makes a new
-    RaycastingScene (what a frame with moving objects costs there)."""
+    """Open3D's RaycastingScene (peers.Open3DEngine) behind the two queries render() asks of a
+    field (cast_rays, occluded) over every triangle of a vlfgl Scene at its current poses;
+    rebuild() makes a new RaycastingScene (what a frame with moving objects costs there)."""
 
     def __init__(self, scene):
+        from .peers import Open3DEngine
+
         self.scene = scene
+        self._engine = Open3DEngine()
         self.rebuild()
 
     def rebuild(self) -> None:
-        import open3d as o3d
-
-        tris, mesh_of, prim_of = self.scene.all_triangles()
-        self._mesh_of, self._prim_of = mesh_of, prim_of
-        v = np.ascontiguousarray(tris.reshape(-1, 3), np.float32)
-        f = np.arange(len(v), dtype=np.uint32).reshape(-1, 3)
-        self._rs = o3d.t.geometry.RaycastingScene()
-        self._rs.add_triangles(o3d.core.Tensor(v), o3d.core.Tensor(f))
+        meshes = world_meshes(self.scene)
+        # the merged faces' order is the meshes' (scenes.merged): a hit's face names its mesh
+        counts = [len(f) for _, f in meshes]
+        self._mesh_of = np.repeat(np.arange(len(meshes)), counts)
+        self._prim_of = np.concatenate([np.arange(k) for k in counts])
+        self._engine.build(meshes)
 
     def cast_rays(self, origins, directions, t_min=0.0, t_max=np.inf):
         """RayHits of the nearest hits in [t_min, t_max] (the window's start by moving the
         origins along the rays, its end by dropping farther hits)."""
-        import open3d as o3d
-
         from vlfgl.hits import RayHits
 
         o, d = np.asarray(origins, np.float64), np.asarray(directions, np.float64)
         lo = np.broadcast_to(np.asarray(t_min, np.float64), (len(o),))
         hi = np.broadcast_to(np.asarray(t_max, np.float64), (len(o),))
-        start = o + d * lo[:, None]
-        r = self._rs.cast_rays(o3d.core.Tensor(np.hstack([start, d]).astype(np.float32)))
-        t = r["t_hit"].numpy().astype(np.float64) + lo
-        prim = r["primitive_ids"].numpy().astype(np.int64)
+        r = self._engine.cast(o + d * lo[:, None], d)
+        t = r["t"] + lo
         hit = np.isfinite(t) & (t <= hi)
         t[~hit] = np.inf
-        k = np.where(hit, prim, 0)
-        mesh_id = np.where(hit, self._mesh_of[k], -1)
-        prim_id = np.where(hit, self._prim_of[k], -1)
-        uv = np.where(hit[:, None], r["primitive_uvs"].numpy().astype(np.float64), 0.0)
-        normal = np.where(hit[:, None], r["primitive_normals"].numpy().astype(np.float64), 0.0)
-        return RayHits(t=t, mesh_id=mesh_id, prim_id=prim_id, uv=uv, normal=normal)
+        k = np.where(hit, r["tri"], 0)
+        return RayHits(t=t, mesh_id=np.where(hit, self._mesh_of[k], -1), prim_id=np.where(hit, self._prim_of[k], -1),
+                       uv=np.where(hit[:, None], r["uv"].astype(np.float64), 0.0),
+                       normal=np.where(hit[:, None], r["normal"].astype(np.float64), 0.0))
 
     def occluded(self, origins, directions, t_max=np.inf, t_min=0.0):
-        import open3d as o3d
-
         o, d = np.asarray(origins, np.float64), np.asarray(directions, np.float64)
         lo = np.broadcast_to(np.asarray(t_min, np.float64), (len(o),))
         hi = np.broadcast_to(np.asarray(t_max, np.float64), (len(o),))
-        out = np.empty(len(o), bool)
-        fin = np.isfinite(hi)
-        if fin.any():
-            # the segment [t_min, t_max] as t in [0, 1] of a direction scaled to its length
-            rays = np.hstack([o[fin] + d[fin] * lo[fin, None], d[fin] * (hi[fin] - lo[fin])[:, None]])
-            out[fin] = self._rs.test_occlusions(o3d.core.Tensor(rays.astype(np.float32)), tnear=0.0,
-                                                tfar=1.0).numpy()
-        if (~fin).any():
-            rays = np.hstack([o[~fin] + d[~fin] * lo[~fin, None], d[~fin]])
-            out[~fin] = self._rs.test_occlusions(o3d.core.Tensor(rays.astype(np.float32))).numpy()
-        return out
+        return self._engine.occluded(o + d * lo[:, None], d, hi - lo)
 
 
 def _vlfgl_camera(bs):

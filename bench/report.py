@@ -705,6 +705,14 @@ SECONDARY_LABELS = {"sun": "sun shadows (stored direction)", "sun_unstored": "su
                     "ao_random": "AO, random directions", "bounce": "diffuse bounce (closest hit)"}
 
 
+def _target_cells(row) -> str:
+    """The "target | pass / miss" cells of a row measured against Open3D (empty without a target)."""
+    tgt = row.get("target")
+    if tgt is None:
+        return " | "
+    return f">= {tgt} | " + ("pass" if row["ratio_vs_open3d"] >= tgt else "**miss**")
+
+
 def _secondary_markdown(res: dict) -> list[str]:
     sec = res.get("secondary")
     if not sec or not sec.get("scenes"):
@@ -717,11 +725,9 @@ def _secondary_markdown(res: dict) -> list[str]:
             L.append(f"| {sc['scene']} | | error: {sc['error']} | | | | | | |")
             continue
         for r in sc["rows"]:
-            tgt = r.get("target")
-            verdict = "" if tgt is None else ("pass" if r["ratio_vs_open3d"] >= tgt else "**miss**")
             L.append(f"| {sc['scene']} ({sc['backend']}) | {sc['triangles']:,} | {SECONDARY_LABELS.get(r['workload'], r['workload'])} "
                      f"| {_rate(r['vlfgl_rays_per_s'])} | {_rate(r['open3d_rays_per_s'])} | {r['ratio_vs_open3d']:.2f} "
-                     f"| {'' if tgt is None else f'>= {tgt}'} | {verdict} | {r['mismatches']} of {r['checked']} differ |")
+                     f"| {_target_cells(r)} | {r['mismatches']} of {r['checked']} differ |")
     L.append("")
     return L
 
@@ -769,8 +775,6 @@ def _pencil_table_rows(groups):
             L.append(f"| {sc['scene']} ({sc.get('backend')}) | | error: {sc['error']} | | | | | | |")
             continue
         for r in sc["rows"]:
-            tgt = r.get("target")
-            verdict = "" if tgt is None else ("pass" if r["ratio_vs_open3d"] >= tgt else "**miss**")
             check = "" if r.get("checked") is None else f"{r['mismatches']} of {r['checked']} differ"
             if r["kind"] == "frame":
                 check = f"{100 * r['pixels_same_mesh']:.2f}% pixels same mesh"
@@ -778,8 +782,7 @@ def _pencil_table_rows(groups):
             else:
                 speed = (_rate(r["vlfgl_rays_per_s"]), _rate(r["open3d_rays_per_s"]))
             L.append(f"| {sc['scene']} ({sc['backend']}) | {sc['triangles']:,} | {PENCIL_LABELS.get(r['workload'], r['workload'])} "
-                     f"| {speed[0]} | {speed[1]} | {r['ratio_vs_open3d']:.2f} | {'' if tgt is None else f'>= {tgt}'} "
-                     f"| {verdict} | {check} |")
+                     f"| {speed[0]} | {speed[1]} | {r['ratio_vs_open3d']:.2f} | {_target_cells(r)} | {check} |")
     return L
 
 

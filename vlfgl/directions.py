@@ -16,7 +16,7 @@ from ._validate import as_float_rows, as_int_in_range
 
 MAX_LEVEL = 5   # 1957 directions; level 6 (8005) would need L x n^2 tiles no field can hold
 MAX_EXTRA = 1024    # directions of the caller's own, on top of the subdivision's
-PARALLEL_TOL = 1e-12    # |cos| >= 1 - this: two directions are one (about 1.4e-6 rad apart)
+PARALLEL_TOL = 1e-12    # |cos| >= 1 - this: two directions are one (their angle below about sqrt(2 PARALLEL_TOL))
 SOLID_ANGLE_SAMPLES = 1 << 20   # directions behind solid_angles(), in batches of SOLID_ANGLE_BATCH
 SOLID_ANGLE_BATCH = 1 << 18
 SOLID_ANGLE_SEED = 20260101

@@ -453,7 +453,7 @@ class VisibilityField:
         """Tile lists around one point (pencil.py), for rays that all pass through it: with
         ``frustum`` a perspective Camera, one face framing its view (``resolution``: cells across
         the image's width, default a cell per 4 x 4 pixels; ``centre``: its eye, or None); else
-        a cube map of six faces around ``centre`` (``resolution`` cells a side, default 64), for
+        a cube map of six faces around ``centre`` (``resolution`` cells a side, default 128), for
         a point light. Its cast_rays / occluded answer exactly as the field's do, for rays from
         the centre; it follows the field's updates, and move() re-tiles it around a new point."""
         p = Pencil(self, centre, frustum=frustum, resolution=resolution)
@@ -466,14 +466,15 @@ class VisibilityField:
         p = self._kept_pencils.get(key)
         if p is None:
             p = self._kept_pencils[key] = self.pencil(centre, frustum=frustum)
-        elif frustum is not None:
+            return p
+        if frustum is not None:
             old = p.frustum
-            if not (np.array_equal(old.pose, frustum.pose) and old.yfov == frustum.yfov
-                    and (old.width, old.height) == (frustum.width, frustum.height)):
-                p.move(frustum)
-                self._timing["pencil_build_seconds"] = p.stats()["build_seconds"]
-        elif not np.array_equal(p.centre, centre):
-            p.move(centre)
+            moved = not (np.array_equal(old.pose, frustum.pose) and old.yfov == frustum.yfov
+                         and (old.width, old.height) == (frustum.width, frustum.height))
+        else:
+            moved = not np.array_equal(p.centre, centre)
+        if moved:
+            p.move(frustum if frustum is not None else centre)
             self._timing["pencil_build_seconds"] = p.stats()["build_seconds"]
         return p
 

@@ -54,19 +54,24 @@ import weakref
 import numba as nb
 import numpy as np
 
+from .camera import Camera, OrthographicCamera
 from ._validate import _window_chunk, _window_raw, as_int_in_range, as_numeric_rows, rays_from_one_point
 from .frames import GridFrames
 from .geometry import bounding_sphere, edges_and_normal
 from .lists import stamp_lists
-from .mover_pencils import N_FRAME
+from .mover_pencils import N_FRAME, PencilScratch
 from .pencil_cells import PencilDynamic, PencilLists
 from .traversal import Answers, trace_pencil
 
 NEAR = 1e-5            # a triangle nearer c than this x (its and c's largest |coordinate|) is everywhere
 CELL_MARGIN = 1e-7     # cell units: the plane bound's cells are widened by this much
 NORMAL_ERROR = 1e-8    # the unit normal's and h's rounding, relative, for a well-shaped triangle
-SHAPE_MIN = 1e-6       # |e1 x e2| >= SHAPE_MIN |e|^2 and h >= SHAPE_MIN x reach: the plane bound applies
-DEPTH_SLACK = 1e-9     # bounds deflated by this much of themselves, and 1e-3 of it of the coordinates
+# the plane bound applies to a triangle whose normal is well defined (|e1 x e2| at least this x
+# its longer edge squared) and whose plane is not seen edge-on (h at least this x its reach)
+SHAPE_MIN = 1e-6
+COORD_ROUNDING = 4e-12  # a difference of coordinates rounds by at most this x their largest |value|
+DEPTH_SLACK = 1e-9     # depth bounds are deflated by this much of themselves ...
+DEPTH_SLACK_ABS = 1e-12    # ... and by this much of the coordinates' largest |value|
 CLIP_BEYOND = 0.5      # cell units: projected polygons are clipped to the window widened by this
 MAX_POLY = 12          # vertices a clipped polygon can have (3, +1 at the near plane, +4 at the window)
 TRI_BLOCK = 256        # triangles a parallel iteration projects (sharing its polygon scratch)
@@ -92,18 +97,6 @@ def cube_faces() -> np.ndarray:
 
 # -- building -------------------------------------------------------------------------------------
 @nb.njit(cache=True, inline="always")
-def _distance_bound(tris, t, c):
-    """(a lower bound of the distance of triangle t from c, the largest |coordinate| of c and t):
-    its bounding sphere's about the centroid, and its plane's."""
-    size, m0, m1, m2, r2 = bounding_sphere(tris, t, c[0], c[1], c[2])
-    dist = np.sqrt((m0 - c[0]) ** 2 + (m1 - c[1]) ** 2 + (m2 - c[2]) ** 2) - np.sqrt(r2) - 4e-12 * size
-    ok, nx, ny, nz, h, reach = _plane(tris, t, c, size)
-    if ok:
-        dist = max(dist, h - NORMAL_ERROR * reach - 4e-12 * size)
-    return dist, size
-
-
-@nb.njit(cache=True, inline="always")
 def _plane(tris, t, c, size):
     """(well shaped, unit normal oriented away from c, h = its plane's distance from c, reach: a
     bound of |p - c| over the triangle)."""
@@ -118,7 +111,7 @@ def _plane(tris, t, c, size):
     h = nx * q0 + ny * q1 + nz * q2
     if h < 0.0:
         nx, ny, nz, h = -nx, -ny, -nz, -h
-    return h > SHAPE_MIN * reach + 4e-12 * size, nx, ny, nz, h, reach
+    return h > SHAPE_MIN * reach + COORD_ROUNDING * size, nx, ny, nz, h, reach
 
 
 # columns of a triangle's row in info (_prepare): the lower bound of its distance from c (<= 0:
@@ -139,11 +132,16 @@ def _prepare(tris, c, faces, info, z_min):
                 q0, q1, q2 = tris[t, k, 0] - c[0], tris[t, k, 1] - c[1], tris[t, k, 2] - c[2]
                 z = min(z, faces[f, 2, 0] * q0 + faces[f, 2, 1] * q1 + faces[f, 2, 2] * q2)
             z_min[t, f] = z
-        dist, size = _distance_bound(tris, t, c)
+        # lower bounds of the distance from c: the bounding sphere's about the centroid, and
+        # (well shaped) the plane's, less their rounding
+        size, m0, m1, m2, r2 = bounding_sphere(tris, t, c[0], c[1], c[2])
+        dist = np.sqrt((m0 - c[0]) ** 2 + (m1 - c[1]) ** 2 + (m2 - c[2]) ** 2) - np.sqrt(r2) - COORD_ROUNDING * size
         ok, nx, ny, nz, h, reach = _plane(tris, t, c, size)
+        h_lo = h - NORMAL_ERROR * reach - COORD_ROUNDING * size
+        if ok:
+            dist = max(dist, h_lo)
         info[t, I_DIST] = dist if dist > NEAR * size else 0.0
         info[t, I_SIZE] = size
-        h_lo = h - NORMAL_ERROR * reach - 4e-12 * size
         if ok and h_lo > 0.0:
             info[t, I_NX], info[t, I_NY], info[t, I_NZ], info[t, I_HLO] = nx, ny, nz, h_lo
         else:
@@ -280,7 +278,7 @@ def _entry_bound(t, info, z_min, faces, f, u_lo, u_hi, v_lo, v_hi, d_hi, reach_u
         if not w_hi > 0.0:
             return -1.0            # the plane lies behind every direction of the cell
         bound = max(bound, h_lo / w_hi)
-    return max(bound * (1.0 - DEPTH_SLACK) - 1e-3 * DEPTH_SLACK * info[t, I_SIZE], 0.0)
+    return max(bound * (1.0 - DEPTH_SLACK) - DEPTH_SLACK_ABS * info[t, I_SIZE], 0.0)
 
 
 SHELL_GAPS = np.array([701, 301, 132, 57, 23, 10, 4, 1], np.int64)    # Ciura's
@@ -379,8 +377,8 @@ def build_lists(tiler, tris, centre, faces, window, nx, ny):
     n_cells = F * nx * ny
     tris = np.ascontiguousarray(tris, np.float64)
     c = np.ascontiguousarray(centre, np.float64)
-    reach_uv = float(np.sqrt(1.0 + np.max(np.abs(_window_bounds(window, nx, ny)[0])) ** 2
-                             + np.max(np.abs(_window_bounds(window, nx, ny)[1])) ** 2))
+    u, v = _window_bounds(window, nx, ny)
+    reach_uv = float(np.sqrt(1.0 + np.max(np.abs(u)) ** 2 + np.max(np.abs(v)) ** 2))
     empty = (np.zeros(n_cells + 1, np.int64), np.zeros(0, np.int32), np.zeros(0), np.zeros((0, 3, 3)), 0)
     if len(tris) == 0:
         return empty
@@ -492,7 +490,7 @@ class Pencil:
         # making the tiler's context current) then run at any moment, in the middle of another
         # library's rendering too
         self._field_ref = weakref.ref(field)
-        self._buffers = {}
+        self._scratch = PencilScratch()
         self._timing = {"build_seconds": 0.0, "static_tile_seconds": 0.0, "dynamic_tile_seconds": 0.0,
                         "query_seconds": 0.0}
         self._set_view(centre, frustum, resolution)
@@ -500,8 +498,6 @@ class Pencil:
 
     # -- building -------------------------------------------------------------------------------
     def _set_view(self, centre, frustum, resolution) -> None:
-        from .camera import Camera, OrthographicCamera
-
         if frustum is not None:
             if isinstance(frustum, OrthographicCamera):
                 raise ValueError("frustum: an orthographic camera's rays are parallel, not through one point "
@@ -578,8 +574,6 @@ class Pencil:
     def move(self, centre) -> None:
         """Re-tile the pencil around a new point: ``centre`` (3,) for a cube pencil; for a camera
         pencil, the moved Camera (its eye and view) or a point (the same view from there)."""
-        from .camera import Camera
-
         if self.frustum is not None:
             if not isinstance(centre, Camera):
                 old = self.frustum
@@ -619,8 +613,8 @@ class Pencil:
         # before they are named, which rays were inside) is scratch kept from call
         # to call (fresh pages cost a fair part of a query)
         k = 0 if any_hit else n
-        tri, inst, inside = (self._scratch("tri", k, np.int64), self._scratch("inst", k, np.int64),
-                             self._scratch("inside", n, np.bool_))
+        tri, inst, inside = (self._scratch.get("tri", k, np.int64), self._scratch.get("inst", k, np.int64),
+                             self._scratch.get("inside", n, np.bool_))
         out = (np.empty(k), tri, inst, np.empty((k, 2)), np.empty((k, 3)), np.zeros(n if any_hit else 0, np.bool_))
         store = f._prototypes
         lists = PencilLists(self._faces, self._window, self._nx, self._ny, self.frustum is None, self._s_start,
@@ -646,12 +640,6 @@ class Pencil:
         self._timing["query_seconds"] = time.perf_counter() - t0
         self._rays_outside = len(rest)
         return out
-
-    def _scratch(self, name, n, dtype):
-        buf = self._buffers.get(name)
-        if buf is None or len(buf) < n:
-            buf = self._buffers[name] = np.empty(n + n // 4, dtype)
-        return buf[:n]
 
     def cast_rays(self, directions, t_min=0.0, t_max=np.inf) -> RayHits:
         """The nearest hit in [t_min, t_max] of every ray from the centre along ``directions``
