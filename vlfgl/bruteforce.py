@@ -15,7 +15,7 @@ import numpy as np
 from ._linalg import world_to_local
 from ._validate import as_rays
 from .geometry import barycentric, intersect_sheared, map_ray_into, normal_to_world, ray_shear, unit_normal
-from .hits import RayHits
+from .hits import Intersections, RayHits
 from .scene import MOVERS
 
 
@@ -50,6 +50,16 @@ def scene_geometry(scene, movers: str = "instanced") -> SceneGeometry:
         inst_start=np.concatenate([[0], np.cumsum([len(x) for x in local])]).astype(np.int64),
         inst_inv=world_to_local(poses) if inst else np.zeros((0, 3, 4)),
         inst_sign=np.sign(np.linalg.det(poses[:, :3, :3])) if inst else np.zeros(0))
+
+
+def _geometry(scene_or_tris, movers: str) -> SceneGeometry:
+    """scene_geometry of a Scene, or a (T, 3, 3) array of triangles as mesh 0."""
+    if hasattr(scene_or_tris, "meshes"):
+        return scene_geometry(scene_or_tris, movers)
+    tris = np.ascontiguousarray(scene_or_tris, dtype=np.float64).reshape(-1, 3, 3)
+    return SceneGeometry(tris, np.zeros(len(tris), np.int64), np.arange(len(tris), dtype=np.int64),
+                         np.zeros(0, np.int64), np.zeros((0, 3, 3)), np.zeros(0, np.int64), np.zeros(1, np.int64),
+                         np.zeros((0, 3, 4)), np.zeros(0))
 
 
 @nb.njit(parallel=True, cache=True)
@@ -111,13 +121,7 @@ def cast_rays_bruteforce(scene_or_tris, origins, directions, t_min=0.0, t_max=np
     """Closest hit of each ray against every triangle of a Scene (current poses; rigid movers
     as instances with ``movers="instanced"``, as a field holds them) or a (T,3,3) array."""
     o, d, lo, hi = as_rays(origins, directions, t_min, t_max)
-    if hasattr(scene_or_tris, "meshes"):
-        g = scene_geometry(scene_or_tris, movers)
-    else:
-        tris = np.ascontiguousarray(scene_or_tris, dtype=np.float64).reshape(-1, 3, 3)
-        g = SceneGeometry(tris, np.zeros(len(tris), np.int64), np.arange(len(tris), dtype=np.int64),
-                          np.zeros(0, np.int64), np.zeros((0, 3, 3)), np.zeros(0, np.int64), np.zeros(1, np.int64),
-                          np.zeros((0, 3, 4)), np.zeros(0))
+    g = _geometry(scene_or_tris, movers)
     n = len(o)
     t = np.full(n, np.inf)
     tri_idx = np.full(n, -1, np.int64)
@@ -138,3 +142,76 @@ def cast_rays_bruteforce(scene_or_tris, origins, directions, t_min=0.0, t_max=np
     prim_id[in_inst] = g.inst_prim[k[in_inst]]
     uv = np.where(hit[:, None], uv, 0.0)
     return RayHits(t=t, mesh_id=mesh_id, prim_id=prim_id, uv=uv, normal=normal)
+
+
+@nb.njit(parallel=True, cache=True)
+def _every_hit(tris, mesh_of, prim_of, inst_tris, inst_prim, inst_start, inst_inv, inst_mesh, origins, dirs, t_lo,
+               t_hi, write, counts, starts, out_t, out_mesh, out_prim, out_uv):
+    """Every hit in [t_lo[r], t_hi[r]] of every ray r over the world triangles and every
+    instance's own: counts[r] (write=False), or the hits at rows starts[r].. (write=True), in
+    the order tested."""
+    for r in nb.prange(origins.shape[0]):
+        o = origins[r].copy()
+        d = dirs[r].copy()
+        lo_o = np.empty(3)
+        lo_d = np.empty(3)
+        kx, ky, kz, sx, sy, sz = ray_shear(d[0], d[1], d[2])
+        k = starts[r]
+        c = 0
+        for i in range(tris.shape[0]):
+            t, u, v = intersect_sheared(o, kx, ky, kz, sx, sy, sz, tris, i, t_lo[r], t_hi[r])
+            if t < np.inf:
+                if write:
+                    out_t[k + c] = t
+                    out_mesh[k + c] = mesh_of[i]
+                    out_prim[k + c] = prim_of[i]
+                    out_uv[k + c, 0], out_uv[k + c, 1] = barycentric(tris, i, o, d, t)
+                c += 1
+        for m in range(inst_start.shape[0] - 1):
+            map_ray_into(inst_inv, m, o[0], o[1], o[2], d[0], d[1], d[2], lo_o, lo_d)
+            kx, ky, kz, sx, sy, sz = ray_shear(lo_d[0], lo_d[1], lo_d[2])
+            for i in range(inst_start[m], inst_start[m + 1]):
+                t, u, v = intersect_sheared(lo_o, kx, ky, kz, sx, sy, sz, inst_tris, i, t_lo[r], t_hi[r])
+                if t < np.inf:
+                    if write:
+                        out_t[k + c] = t
+                        out_mesh[k + c] = inst_mesh[m]
+                        out_prim[k + c] = inst_prim[i]
+                        out_uv[k + c, 0], out_uv[k + c, 1] = barycentric(inst_tris, i, lo_o, lo_d, t)
+                    c += 1
+        if not write:
+            counts[r] = c
+
+
+def list_intersections_bruteforce(scene_or_tris, origins, directions, t_min=0.0, t_max=np.inf,
+                                  movers: str = "instanced") -> Intersections:
+    """Every hit in [t_min, t_max] of each ray against every triangle (as cast_rays_bruteforce
+    takes the scene), sorted along each ray by (t, mesh_id, prim_id): what a field's
+    list_intersections must answer."""
+    o, d, lo, hi = as_rays(origins, directions, t_min, t_max)
+    g = _geometry(scene_or_tris, movers)
+    n = len(o)
+    counts = np.zeros(n, np.int64)
+    args = (g.tris, g.mesh_of, g.prim_of, g.inst_tris, g.inst_prim, g.inst_start, g.inst_inv, g.inst_mesh, o, d, lo, hi)
+    _every_hit(*args, False, counts, counts, np.zeros(0), np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 2)))
+    splits = np.zeros(n + 1, np.int64)
+    np.cumsum(counts, out=splits[1:])
+    h = int(splits[-1])
+    t, mesh, prim, uv = np.empty(h), np.empty(h, np.int64), np.empty(h, np.int64), np.empty((h, 2))
+    _every_hit(*args, True, counts, splits[:-1].copy(), t, mesh, prim, uv)
+    ray_ids = np.repeat(np.arange(n, dtype=np.int64), counts)
+    order = np.lexsort((prim, mesh, t, ray_ids))
+    return Intersections(ray_splits=splits, ray_ids=ray_ids, t=t[order], mesh_id=mesh[order], prim_id=prim[order],
+                         uv=uv[order], shape=(n,))
+
+
+def count_intersections_bruteforce(scene_or_tris, origins, directions, t_min=0.0, t_max=np.inf,
+                                   movers: str = "instanced") -> np.ndarray:
+    """How many triangles each ray hits in [t_min, t_max], testing every one."""
+    o, d, lo, hi = as_rays(origins, directions, t_min, t_max)
+    g = _geometry(scene_or_tris, movers)
+    counts = np.zeros(len(o), np.int64)
+    _every_hit(g.tris, g.mesh_of, g.prim_of, g.inst_tris, g.inst_prim, g.inst_start, g.inst_inv, g.inst_mesh, o, d,
+               lo, hi, False, counts, counts, np.zeros(0), np.zeros(0, np.int64), np.zeros(0, np.int64),
+               np.zeros((0, 2)))
+    return counts

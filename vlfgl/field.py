@@ -33,10 +33,11 @@ from ._linalg import MAX_POSE_CONDITION, world_to_local
 from ._validate import RayBatch, as_int_in_range
 from .directions import DirectionSet, check_extra, nearest_many
 from .frames import GridFrames, direction_bases
-from .hits import RayHits
+from .hits import Intersections, RayHits
 from .instances import InstanceGrid, Prototypes
 from .lists import TILE_START_MASK, morton_order, order_static_lists, stamp_lists
 from .mover_pencils import MoverPencils, PencilScratch
+from .multi_hit import trace_all
 from .origin_map import OriginMap, shared_origin, static_near
 from .pencil import Pencil
 from .ray_order import counting_order, gather_rays, incoherent, origin_cells
@@ -448,6 +449,62 @@ class VisibilityField:
         origins, directions, t_min, t_max, shape = flat_batch(origins, directions, t_min, t_max)
         out = self._run(origins, directions, t_min, t_max, True)[5]
         return out if shape is None else out.reshape(shape)
+
+    def count_intersections(self, origins, directions, *, t_min=0.0, t_max=np.inf) -> np.ndarray:
+        """How many faces each ray hits in [t_min, t_max]: int64 of the rays' shape (see
+        cast_rays). Every face the watertight test hits counts once: a ray through an edge two
+        faces share counts both, through a vertex every face around it (see docs/api.md)."""
+        origins, directions, t_min, t_max, shape = flat_batch(origins, directions, t_min, t_max)
+        counts = self._all_hits(origins, directions, t_min, t_max, False)[0]
+        return counts if shape is None else counts.reshape(shape)
+
+    def list_intersections(self, origins, directions, *, t_min=0.0, t_max=np.inf) -> Intersections:
+        """Every face each ray hits in [t_min, t_max] (those count_intersections counts), as
+        Intersections: CSR over the rays (``ray_splits``), each ray's hits sorted by
+        (t, mesh_id, prim_id), with ``ray_ids``, ``t``, ``mesh_id``, ``prim_id``, ``uv``."""
+        origins, directions, t_min, t_max, shape = flat_batch(origins, directions, t_min, t_max)
+        counts, t, mesh, prim, uv = self._all_hits(origins, directions, t_min, t_max, True)
+        splits = np.zeros(len(counts) + 1, np.int64)
+        np.cumsum(counts, out=splits[1:])
+        ray_ids = np.repeat(np.arange(len(counts), dtype=np.int64), counts)
+        return Intersections(ray_splits=splits, ray_ids=ray_ids, t=t, mesh_id=mesh, prim_id=prim, uv=uv,
+                             shape=(len(counts),) if shape is None else tuple(shape))
+
+    def _all_hits(self, origins, directions, t_min, t_max, write: bool):
+        """multi_hit.trace_all over the batch, a chunk at a time: the hit counts, and with
+        ``write`` the hits (t, mesh, prim, uv), ray after ray."""
+        rays = RayBatch(origins, directions, t_min, t_max)
+        n = rays.n
+        counts = np.zeros(n, np.int64)
+        parts = []
+        store = self._prototypes
+        names = (store.mesh, store.prim, self._d_mesh, self._d_prim, self._instance_grid.mesh)
+        df = self._dynamic_frames
+        dynamic = DynamicGrid(self._d_box, df.n, df.origin, df.inv_size, df.depth, self._dyn_offsets, self._dyn_counts,
+                              self._dyn_ids, self._dyn_stamps, self.generation, self._d_tris)
+        instances = self._instance_grid.trace_arrays(store)
+        empty = (np.zeros(0), np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 2)))
+        for a in range(0, n, RAY_CHUNK):
+            b = min(n, a + RAY_CHUNK)
+            o, d, lo, hi = rays.chunk(a, b)
+            ray_dir = np.empty(b - a, np.int64)
+            nearest_many(d, *self.directions.lookup, ray_dir)
+            args = (o, d, lo, hi, ray_dir, self._basis, self._centre, self.resolution, self.directions.lookup,
+                    self._static_grid(), dynamic, instances, names)
+            c = counts[a:b]
+            trace_all(*args, False, c, c, *empty)
+            if write:
+                starts = np.zeros(b - a, np.int64)
+                np.cumsum(c[:-1], out=starts[1:])
+                h = int(c.sum())
+                out = (np.empty(h), np.empty(h, np.int64), np.empty(h, np.int64), np.empty((h, 2)))
+                trace_all(*args, True, c, starts, *out)
+                parts.append(out)
+        if not write:
+            return (counts,)
+        if not parts:
+            return (counts, *empty)
+        return (counts, *(np.concatenate([p[k] for p in parts]) for k in range(4)))
 
     def pencil(self, centre=None, *, frustum=None, resolution=None) -> Pencil:
         """Tile lists around one point (pencil.py), for rays that all pass through it: with

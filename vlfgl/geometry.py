@@ -5,6 +5,9 @@ double-sided: a ray through a shared edge or vertex of a closed mesh never slips
 triangles. A triangle whose sheared 2D area is below float64 noise (the ray lies in its plane, or
 it has no area) is never hit, so no ray picks up a phantom hit at a meaningless t. Both the field's traversal and the brute-force reference call this same function, so
 "exact" means: the field finds the same closest hit as testing every triangle.
+
+A t whose computed value lies within the test's rounding bound of 0 is 0 (an origin on a face
+meets that face at t = 0, inside any window that starts at or below 0).
 """
 from __future__ import annotations
 
@@ -13,6 +16,8 @@ import numpy as np
 
 NO_HIT = np.inf
 DET_NOISE = 2.0 ** -48   # a few dozen ulps of the 2x2 products behind the edge functions
+# the same margin for the numerator of t: below it, t's sign is rounding's, and t counts as 0
+T_NOISE = 2.0 ** -48
 
 # the 12 triangles of a box from its 8 corners (corner c has x = c & 1, y = c >> 1 & 1, z = c >> 2:
 # _linalg.box_corners)
@@ -105,7 +110,15 @@ def _sheared_test(ax, ay, az, bx, by, bz, cx, cy, cz, sx, sy, sz, t_lo, t_hi):
     rc = abs(cx) + abs(cy)
     if abs(det) <= DET_NOISE * (rb * rc + rc * ra + ra * rb):
         return NO_HIT, 0.0, 0.0
-    t = (eu * az + ev * bz + ew * cz) * sz / det
+    # An origin on the triangle's plane has t = 0 exactly, but the numerator's rounding leaves a
+    # residue of either sign, so such a face would be found at t = 0 by a window from 0 half of
+    # the time. The residue is bounded by a few ulps of the products that form it (each edge
+    # function is bounded by the corners' sheared sizes): a numerator within that bound of 0 is 0.
+    num = eu * az + ev * bz + ew * cz
+    if abs(num) <= T_NOISE * (rb * rc * abs(az) + rc * ra * abs(bz) + ra * rb * abs(cz)):
+        t = 0.0
+    else:
+        t = num * sz / det
     if not ((t >= t_lo) & (t <= t_hi)):
         return NO_HIT, 0.0, 0.0
     return t, ev / det, ew / det

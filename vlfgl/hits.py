@@ -32,3 +32,39 @@ class RayHits:
     def __getitem__(self, key):
         return {"t": self.t, "mesh_id": self.mesh_id, "prim_id": self.prim_id,
                 "uv": self.uv, "normal": self.normal}[key]
+
+
+@dataclass(repr=False)
+class Intersections:
+    """Every hit of a batch of rays (list_intersections), as CSR: ray r's hits are rows
+    ray_splits[r] .. ray_splits[r + 1] - 1 of the hit arrays, sorted by (t, mesh_id, prim_id).
+    For rays given as (..., 3) arrays the rays are numbered in C order of that shape
+    (``shape``), as Open3D's list_intersections numbers them."""
+
+    ray_splits: np.ndarray   # (N + 1,) int64
+    ray_ids: np.ndarray      # (H,) int64: the ray of each hit
+    t: np.ndarray            # (H,) float64
+    mesh_id: np.ndarray      # (H,) int64
+    prim_id: np.ndarray      # (H,) int64
+    uv: np.ndarray           # (H, 2) float64 barycentric (u, v), as RayHits.uv
+    shape: tuple = ()        # the rays' batch shape: (N,) for a flat batch
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    @property
+    def counts(self) -> np.ndarray:
+        """The number of hits of each ray, in the rays' shape."""
+        return np.diff(self.ray_splits).reshape(self.shape)
+
+    def of_ray(self, r: int) -> dict:
+        """Ray r's hits (r: its flat index), as a dict of arrays."""
+        a, b = int(self.ray_splits[r]), int(self.ray_splits[r + 1])
+        return {"t": self.t[a:b], "mesh_id": self.mesh_id[a:b], "prim_id": self.prim_id[a:b], "uv": self.uv[a:b]}
+
+    def __getitem__(self, key):
+        return {"ray_splits": self.ray_splits, "ray_ids": self.ray_ids, "t": self.t, "mesh_id": self.mesh_id,
+                "prim_id": self.prim_id, "uv": self.uv}[key]
+
+    def __repr__(self) -> str:
+        return f"Intersections({len(self.ray_splits) - 1} rays, {len(self.t)} hits)"
