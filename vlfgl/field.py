@@ -49,6 +49,18 @@ from .traversal import (Answers, DynamicGrid, StaticGrid, hit_ids, keep_mover_hi
 log = logging.getLogger("vlfgl")
 
 MAX_RESOLUTION = 4096
+# contains_points' votes: fixed unit directions far from the axes and from one another (an
+# odd number, so that the vote has no tie)
+CONTAINS_DIRECTIONS = np.array([[0.4395064455, 0.617598629942, 0.652231566745],
+                                [-0.7258771, 0.3141592, 0.6119210],
+                                [0.2718281, -0.8281828, 0.4901639],
+                                [-0.3819660, -0.4472136, -0.8090170],
+                                [0.8660254, 0.1234567, -0.4841229]])
+CONTAINS_DIRECTIONS /= np.linalg.norm(CONTAINS_DIRECTIONS, axis=1)[:, None]
+# hits of one ray closer than this (times the scene's largest |coordinate|, for unit directions)
+# are one crossing of a surface: the faces around an edge or a vertex the ray passes through,
+# whose t differ by rounding alone
+COINCIDENT_REL = 2.0 ** -36
 RAY_CHUNK = 1 << 20          # rays per traversal call: bounds the temporaries of huge batches
 _NO_BOUND = np.zeros(0)      # trace_movers_from's `near` when the scene's grids get no bound
 STATIC_NEAR_KEPT = 4         # points (a camera, its point lights) whose static bound a field keeps
@@ -469,6 +481,33 @@ class VisibilityField:
         ray_ids = np.repeat(np.arange(len(counts), dtype=np.int64), counts)
         return Intersections(ray_splits=splits, ray_ids=ray_ids, t=t, mesh_id=mesh, prim_id=prim, uv=uv,
                              shape=(len(counts),) if shape is None else tuple(shape))
+
+    def contains_points(self, points) -> np.ndarray:
+        """Is each point inside the scene's closed surfaces: bool of the points' shape ((..., 3)
+        in). A point is inside when rays from it cross the surfaces an odd number of times: the
+        vote of CONTAINS_DIRECTIONS rays in fixed directions, each ray's hits through a shared
+        edge or vertex counted once (Intersections.merge_coincident). Meant for closed meshes
+        (an open one answers as a closed one would that has a hole's rays leak); a point on a
+        surface may come out either way; a point outside the scene's bounds is outside."""
+        pts = np.asarray(points, dtype=np.float64)
+        if pts.ndim == 0 or pts.shape[-1] != 3:
+            raise ValueError(f"points: expected an (..., 3) array, got shape {pts.shape}")
+        shape = pts.shape[:-1]
+        flat = pts.reshape(-1, 3)
+        if not np.all(np.isfinite(flat)):
+            raise ValueError(f"points: row {int(np.flatnonzero(~np.isfinite(flat).all(1))[0])} is not finite")
+        inside = np.zeros(len(flat), bool)
+        lo, hi = self.scene.bounds()
+        near = np.flatnonzero(np.all((flat >= lo) & (flat <= hi), axis=1))
+        if len(near) and len(self.scene.all_triangles()[0]):
+            k = len(CONTAINS_DIRECTIONS)
+            o = np.repeat(flat[near], k, axis=0)
+            d = np.tile(CONTAINS_DIRECTIONS, (len(near), 1))
+            scale = float(np.max(np.abs(np.concatenate([lo, hi])))) or 1.0
+            hits = self.list_intersections(o, d).merge_coincident(COINCIDENT_REL * scale)
+            odd = (np.diff(hits.ray_splits) % 2).reshape(len(near), k)
+            inside[near] = 2 * odd.sum(axis=1) > k
+        return inside.reshape(shape)
 
     def _all_hits(self, origins, directions, t_min, t_max, write: bool):
         """multi_hit.trace_all over the batch, a chunk at a time: the hit counts, and with

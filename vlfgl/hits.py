@@ -66,5 +66,23 @@ class Intersections:
         return {"ray_splits": self.ray_splits, "ray_ids": self.ray_ids, "t": self.t, "mesh_id": self.mesh_id,
                 "prim_id": self.prim_id, "uv": self.uv}[key]
 
+    def merge_coincident(self, t_tolerance) -> "Intersections":
+        """The same hits with those of a ray that lie within ``t_tolerance`` (in t: a scalar or
+        one per ray) of the ray's previous hit dropped: where a ray passes through an edge or a
+        vertex, the faces that share it are one crossing of the surface (as trimesh's and
+        Open3D's multi-hit queries count them). Of each run the first stays (the lowest t, then
+        mesh and face)."""
+        n_rays = len(self.ray_splits) - 1
+        tol = np.broadcast_to(np.asarray(t_tolerance, np.float64).reshape(-1), (n_rays,))
+        keep = np.ones(len(self.t), bool)
+        if len(self.t) > 1:
+            same_ray = self.ray_ids[1:] == self.ray_ids[:-1]
+            keep[1:] = ~(same_ray & (self.t[1:] - self.t[:-1] <= tol[self.ray_ids[1:]]))
+        ray_ids = self.ray_ids[keep]
+        splits = np.zeros(n_rays + 1, np.int64)
+        np.cumsum(np.bincount(ray_ids, minlength=n_rays), out=splits[1:])
+        return Intersections(ray_splits=splits, ray_ids=ray_ids, t=self.t[keep], mesh_id=self.mesh_id[keep],
+                             prim_id=self.prim_id[keep], uv=self.uv[keep], shape=self.shape)
+
     def __repr__(self) -> str:
         return f"Intersections({len(self.ray_splits) - 1} rays, {len(self.t)} hits)"

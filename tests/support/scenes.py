@@ -172,3 +172,44 @@ def scaled_copy(mesh, scale=1.0, offset=0.0):
     else:
         v, f = mesh
     return np.asarray(v, float) * scale + offset, np.asarray(f)
+
+
+def voxel_surface(filled, cell=1.0, origin=(0.0, 0.0, 0.0)):
+    """The closed surface of a boolean voxel array as a trimesh: a quad (two triangles, facing
+    out) wherever a filled cell meets an empty one or the array's end, vertices shared."""
+    import trimesh
+
+    filled = np.asarray(filled, bool)
+    quads = []
+    for idx in np.argwhere(filled):
+        for axis in range(3):
+            for side in (0, 1):
+                nb = idx.copy()
+                nb[axis] += 1 if side else -1
+                if 0 <= nb[axis] < filled.shape[axis] and filled[tuple(nb)]:
+                    continue
+                u, v = [a for a in range(3) if a != axis]
+                corner = idx.astype(float)
+                corner[axis] += side
+                q = []
+                for du, dv in ((0, 0), (1, 0), (1, 1), (0, 1)):
+                    p = corner.copy()
+                    p[u] += du
+                    p[v] += dv
+                    q.append(p)
+                normal = np.zeros(3)
+                normal[axis] = 1.0 if side else -1.0
+                if np.dot(np.cross(q[1] - q[0], q[2] - q[0]), normal) < 0:
+                    q = q[::-1]
+                quads.append(q)
+    quads = np.asarray(quads) * cell + np.asarray(origin, float)
+    tris = np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]])
+    return trimesh.Trimesh(vertices=tris.reshape(-1, 3), faces=np.arange(len(tris) * 3).reshape(-1, 3), process=True)
+
+
+def seven_eighths_cube():
+    """A 10-unit cube about the origin less its (+x, +y, +z) octant: trimesh's 7/8 cube test mesh
+    rebuilt (its inner corner is the origin, its inner edges lie along the positive axes)."""
+    filled = np.ones((2, 2, 2), bool)
+    filled[1, 1, 1] = False
+    return voxel_surface(filled, cell=5.0, origin=(-5.0, -5.0, -5.0))
