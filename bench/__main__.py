@@ -2,7 +2,7 @@
 
     cd /work/main && PYTHONPATH=. /work/venv/bin/python -m bench            # full run, 7-10 min here (2 cores)
     cd /work/main && PYTHONPATH=. /work/venv/bin/python -m bench --quick    # < ~5 min (2 cores)
-    python -m bench --only scenes|curves|size|dynamic|secondary|pencils|room|bunny|bunny261k|mix ...  [--out DIR]
+    python -m bench --only scenes|curves|size|dynamic|secondary|pencils|multihit|room|bunny|bunny261k|mix ...  [--out DIR]
     python -m bench --replot [--out DIR]     # re-render results.md + PNGs from DIR/results.json
 
 Writes DIR/results.json (everything measured), DIR/results.md (tables), DIR/fig2_dynamic.csv and
@@ -23,6 +23,9 @@ Sections:
            ~267k rooms, update() against mover size (320 .. 20,480 triangles), the frame with 64
            movers against the static room alone, "update time follows the dynamic triangles
            only", and a "Dynamic targets" table (results.md) of the issue's targets, pass/miss.
+  multihit count_intersections and list_intersections against Open3D's on the same rays (the room
+           and the bunny: camera rays and rays through the whole scene), checked against brute
+           force, the counts compared with Open3D's.
 --quick: 320x240 images, 3 repeats, fewer scenes/backends/points (see bench/common.py Config.make).
 """
 from __future__ import annotations

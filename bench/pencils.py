@@ -54,7 +54,7 @@ class Open3DRays:
         self._prim_of = np.concatenate([np.arange(k) for k in counts])
         self._engine.build(meshes)
 
-    def cast_rays(self, origins, directions, t_min=0.0, t_max=np.inf):
+    def cast_rays(self, origins, directions, *, t_min=0.0, t_max=np.inf):
         """RayHits of the nearest hits in [t_min, t_max] (the window's start by moving the
         origins along the rays, its end by dropping farther hits)."""
         from vlfgl.hits import RayHits
@@ -71,11 +71,11 @@ class Open3DRays:
                        uv=np.where(hit[:, None], r["uv"].astype(np.float64), 0.0),
                        normal=np.where(hit[:, None], r["normal"].astype(np.float64), 0.0))
 
-    def occluded(self, origins, directions, t_max=np.inf, t_min=0.0):
+    def occluded(self, origins, directions, *, t_min=0.0, t_max=np.inf):
         o, d = np.asarray(origins, np.float64), np.asarray(directions, np.float64)
         lo = np.broadcast_to(np.asarray(t_min, np.float64), (len(o),))
         hi = np.broadcast_to(np.asarray(t_max, np.float64), (len(o),))
-        return self._engine.occluded(o + d * lo[:, None], d, hi - lo)
+        return self._engine.occluded(o + d * lo[:, None], d, t_max=hi - lo)
 
 
 def _vlfgl_camera(bs):
@@ -194,7 +194,7 @@ def ray_rows(bs, backend, cfg) -> dict:
     lamp = field.pencil(light)
     light_build = time.perf_counter() - t0
     to_light = light - start
-    sv, so, occ = _turn_about(lambda: lamp.occluded(start), lambda: o3d.occluded(start, to_light, 1.0), cfg.repeats)
+    sv, so, occ = _turn_about(lambda: lamp.occluded(start), lambda: o3d.occluded(start, to_light, t_max=1.0), cfg.repeats)
     # the pencil's own rays (from the light back to each point) against brute force
     bad, checked = _mismatches(scene, np.broadcast_to(light, start.shape).copy(), start - light, 0.0, 1.0, occ,
                                "occlusion", rng)

@@ -235,6 +235,7 @@ def markdown(res: dict) -> str:
 
     L.extend(_dynamic_markdown(res))
     L.extend(_secondary_markdown(res))
+    L.extend(_multihit_markdown(res))
     L.extend(_pencils_markdown(res))
     if res.get("errors"):
         L.append("## Errors\n")
@@ -834,3 +835,27 @@ def _plot_pencils(res, out, plt):
     fig.tight_layout()
     fig.savefig(out / "pencils.png", dpi=110)
     plt.close(fig)
+
+
+# -- the multi-hit section ------------------------------------------------------------------------
+def _multihit_markdown(res: dict) -> list[str]:
+    sec = res.get("multihit")
+    if not sec or not sec.get("scenes"):
+        return []
+    L = ["## Multi-hit queries (count_intersections / list_intersections, same rays as Open3D)\n",
+         "| scene | tris | rays | query | vlfgl rays/s | Open3D rays/s | x O3D | hits | brute force | counts as Open3D's |",
+         "|---|---:|---|---|---:|---:|---:|---:|---:|---:|"]
+    for sc in sec["scenes"]:
+        if "error" in sc:
+            L.append(f"| {sc['scene']} | | error: {sc['error']} | | | | | | | |")
+            continue
+        for r in sc["rows"]:
+            checks = " | | "
+            if r["query"] == "list":
+                checks = (f"{r['hits']:,} | {r['mismatches']} of {r['checked']} differ | "
+                          f"{100 * r['counts_as_open3d']:.2f}%")
+            L.append(f"| {sc['scene']} ({sc['backend']}) | {sc['triangles']:,} | {r['workload']} ({r['rays']:,}) "
+                     f"| {r['query']} | {_rate(r['vlfgl_rays_per_s'])} | {_rate(r['open3d_rays_per_s'])} "
+                     f"| {r['ratio_vs_open3d']:.2f} | {checks} |")
+    L.append("")
+    return L

@@ -8,10 +8,10 @@ import time
 import traceback
 from pathlib import Path
 
-from . import curves, dynamic, pencils, report, secondary, static
+from . import curves, dynamic, multihit, pencils, report, secondary, static
 from .common import Config, jsonable, log, machine_facts, vlfgl_defaults, write_json
 
-SECTIONS = ("scenes", "curves", "size", "dynamic", "secondary", "pencils")
+SECTIONS = ("scenes", "curves", "size", "dynamic", "secondary", "pencils", "multihit")
 SCENE_NAMES = ("room", "bunny", "bunny261k", "mix")
 
 
@@ -144,6 +144,10 @@ def _main(quick: bool, only: list[str], out: Path, argv: list[str]) -> int:
         t_pen = time.perf_counter()
         section("pencils", lambda: res.__setitem__("pencils", pencils.pencils(cfg)))
         res["pencils_seconds"] = time.perf_counter() - t_pen
+    if "multihit" in wanted:
+        t_mh = time.perf_counter()
+        section("multihit", lambda: res.__setitem__("multihit", multihit.multihit(cfg)))
+        res["multihit_seconds"] = time.perf_counter() - t_mh
     save(plots=True)
     log(f"done in {time.perf_counter() - t0:.0f} s: {out / 'results.json'}, {out / 'results.md'}, "
         + ", ".join(res.get("plots", [])))

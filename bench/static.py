@@ -90,7 +90,7 @@ def engines_for(cfg, scene_name: str, n_tris: int):
 def _call(engine, wl, sub):
     if wl.kind == "closest":
         return engine.cast(sub.o, sub.d)
-    return engine.occluded(sub.o, sub.d, sub.t_max)
+    return engine.occluded(sub.o, sub.d, t_max=sub.t_max)
 
 
 def bench_scene(name: str, cfg, results: dict) -> dict:

@@ -389,8 +389,8 @@ def test_inputs_are_not_modified(fields):
     o0, d0 = o.copy(), d.copy()
     lo = np.zeros(100)
     hi = np.full(100, 5.0)
-    field.cast_rays(o, d, lo, hi)
-    field.occluded(o, d, hi, lo)
+    field.cast_rays(o, d, t_min=lo, t_max=hi)
+    field.occluded(o, d, t_min=lo, t_max=hi)
     assert np.array_equal(o, o0) and np.array_equal(d, d0)
     assert np.all(lo == 0) and np.all(hi == 5)
 

@@ -28,16 +28,16 @@ def test_two_million_rays_in_one_call_equal_four_chunks(small_scene, backend):
     d = random_directions(rng, N)
     lo = np.where(rng.random(N) < 0.1, rng.uniform(0, 0.5, N), 0.0)
     hi = np.where(rng.random(N) < 0.2, rng.uniform(0.5, 2.0, N), np.inf)
-    whole = field.cast_rays(o, d, lo, hi)
-    occ = field.occluded(o, d, hi, lo)
+    whole = field.cast_rays(o, d, t_min=lo, t_max=hi)
+    occ = field.occluded(o, d, t_min=lo, t_max=hi)
     assert whole.t.shape == (N,) and occ.shape == (N,)
-    parts = [field.cast_rays(o[a:a + 500_000], d[a:a + 500_000], lo[a:a + 500_000], hi[a:a + 500_000])
+    parts = [field.cast_rays(o[a:a + 500_000], d[a:a + 500_000], t_min=lo[a:a + 500_000], t_max=hi[a:a + 500_000])
              for a in range(0, N, 500_000)]
     for name in ("t", "mesh_id", "prim_id", "uv", "normal"):
         joined = np.concatenate([getattr(p, name) for p in parts])
         assert np.array_equal(getattr(whole, name), joined), f"{name}: one 2M call != 4 calls of 500k"
-    occ_parts = np.concatenate([field.occluded(o[a:a + 500_000], d[a:a + 500_000], hi[a:a + 500_000],
-                                               lo[a:a + 500_000]) for a in range(0, N, 500_000)])
+    occ_parts = np.concatenate([field.occluded(o[a:a + 500_000], d[a:a + 500_000], t_max=hi[a:a + 500_000],
+                                               t_min=lo[a:a + 500_000]) for a in range(0, N, 500_000)])
     assert np.array_equal(occ, occ_parts)
     assert np.array_equal(occ, np.isfinite(whole.t))
     # brute force on a sample, including the rays around the chunk boundary

@@ -163,7 +163,7 @@ def test_windows(backend):
     after = np.nextafter(th, np.inf)
     assert_exact(field, snap, oh, dh, t_min=0.0, t_max=before, label="t_max just before the hit")
     assert_exact(field, snap, oh, dh, t_min=0.0, t_max=after, label="t_max just after the hit")
-    assert np.array_equal(field.cast_rays(oh, dh, 0.0, after).t, th)
+    assert np.array_equal(field.cast_rays(oh, dh, t_max=after).t, th)
     assert_exact(field, snap, oh, dh, t_min=after, t_max=np.inf, label="t_min just past the hit")
     assert_exact(field, snap, oh, dh, t_min=before, t_max=np.inf, label="t_min just before the hit")
     # random per-ray windows, negative t_min included
@@ -336,9 +336,9 @@ def test_occluded_argument_order(backend):
     assert np.isfinite(t).sum() > 300
     for lo, hi in [(0.0, 0.5), (0.5, 2.0), (1.0, np.inf)]:
         want = np.isfinite(brute(snap, o, d, lo, hi)[0])
-        assert np.array_equal(field.occluded(o, d, hi, lo), want)
+        assert np.array_equal(field.occluded(o, d, t_min=lo, t_max=hi), want)
         assert np.array_equal(field.occluded(o, d, t_max=hi, t_min=lo), want)
-        assert np.array_equal(np.isfinite(field.cast_rays(o, d, lo, hi).t), want)
+        assert np.array_equal(np.isfinite(field.cast_rays(o, d, t_min=lo, t_max=hi).t), want)
 
 
 def test_directions_argument_equals_level(backend):
@@ -419,8 +419,8 @@ def test_incoherent_batches_are_traced_by_direction_with_the_same_answers(backen
     b = field.cast_rays(o[grouped], d[grouped], t_max=t_max[grouped])
     for key in ("t", "mesh_id", "prim_id", "uv", "normal"):
         assert np.array_equal(getattr(a, key)[grouped], getattr(b, key)), key
-    assert np.array_equal(field.occluded(o, d, t_max)[grouped], field.occluded(o[grouped], d[grouped], t_max[grouped]))
-    assert np.array_equal(field.occluded(o, d, t_max), np.isfinite(a.t))
+    assert np.array_equal(field.occluded(o, d, t_max=t_max)[grouped], field.occluded(o[grouped], d[grouped], t_max=t_max[grouped]))
+    assert np.array_equal(field.occluded(o, d, t_max=t_max), np.isfinite(a.t))
     assert_exact(field, snap, o, d, t_max=t_max, label="incoherent batch")
 
 

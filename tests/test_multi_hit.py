@@ -75,7 +75,7 @@ def test_windows_and_the_first_hit(backend):
         field.update()
         got = field.list_intersections(o, d, t_min=lo, t_max=hi)
         _assert_lists_equal(got, list_intersections_bruteforce(sc, o, d, lo, hi), "windows")
-        hits = field.cast_rays(o, d, lo, hi)
+        hits = field.cast_rays(o, d, t_min=lo, t_max=hi)
         counts = got.counts
         first = got.ray_splits[:-1][counts > 0]
         assert np.array_equal(got.t[first], hits.t[counts > 0])

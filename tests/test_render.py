@@ -346,13 +346,13 @@ class _BruteForceField:
     def __init__(self, scene):
         self.scene = scene
 
-    def cast_rays(self, origins, directions, t_min=0.0, t_max=np.inf):
+    def cast_rays(self, origins, directions, *, t_min=0.0, t_max=np.inf):
         from vlfgl.bruteforce import cast_rays_bruteforce
 
         return cast_rays_bruteforce(self.scene, origins, directions, t_min, t_max)
 
-    def occluded(self, origins, directions, t_max=np.inf, t_min=0.0):
-        return np.isfinite(self.cast_rays(origins, directions, t_min, t_max).t)
+    def occluded(self, origins, directions, *, t_min=0.0, t_max=np.inf):
+        return np.isfinite(self.cast_rays(origins, directions, t_min=t_min, t_max=t_max).t)
 
 
 def test_images_equal_brute_force_on_both_backends(backend):

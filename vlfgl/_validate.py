@@ -5,6 +5,8 @@ offending row, as the contract requires. Nothing here is silent: bad rows are ne
 """
 from __future__ import annotations
 
+import warnings
+
 import numba as nb
 import numpy as np
 
@@ -205,3 +207,17 @@ def as_int_in_range(name: str, value, lo: int, hi: int) -> int:
     if not lo <= int(value) <= hi:
         raise ValueError(f"{name}: expected an integer in [{lo}, {hi}], got {value}")
     return int(value)
+
+
+def positional_window(query: str, window: tuple, order: tuple, t_min, t_max):
+    """(t_min, t_max) of a query that takes them by keyword, from ``window``: the values its
+    older signature took by position, in ``order``, honoured with a DeprecationWarning."""
+    if not window:
+        return t_min, t_max
+    if len(window) > len(order):
+        raise TypeError(f"{query}() takes origins, directions and at most {len(order)} more by position "
+                        f"({len(window)} given); pass t_min=, t_max= by keyword")
+    warnings.warn(f"pass t_min= / t_max= to {query}() by keyword: by position ({', '.join(order[:len(window)])}) "
+                  f"they are deprecated", DeprecationWarning, stacklevel=3)
+    given = dict(zip(order, window))
+    return given.get("t_min", t_min), given.get("t_max", t_max)

@@ -30,7 +30,7 @@ import time
 import numpy as np
 
 from ._linalg import MAX_POSE_CONDITION, world_to_local
-from ._validate import RayBatch, as_int_in_range
+from ._validate import RayBatch, as_int_in_range, positional_window
 from .directions import DirectionSet, check_extra, nearest_many
 from .frames import GridFrames, direction_bases
 from .hits import Intersections, RayHits
@@ -434,10 +434,12 @@ class VisibilityField:
               self._static_grid(), dynamic, self._instance_grid.trace_arrays(self._prototypes, with_movers),
               Answers(*res))
 
-    def cast_rays(self, origins, directions, t_min=0.0, t_max=np.inf) -> RayHits:
+    def cast_rays(self, origins, directions, *window, t_min=0.0, t_max=np.inf) -> RayHits:
         """The nearest hit in [t_min, t_max] of every ray. origins, directions: (N, 3), or
         (..., 3) arrays of one shape (an image of rays: the answers come shaped (...));
-        t_min, t_max: scalars or arrays of the rays' shape."""
+        t_min, t_max: scalars or arrays of the rays' shape, by keyword (as every query takes
+        them; given by position, as (t_min, t_max), they still work, with a DeprecationWarning)."""
+        t_min, t_max = positional_window("cast_rays", window, ("t_min", "t_max"), t_min, t_max)
         origins, directions, t_min, t_max, shape = flat_batch(origins, directions, t_min, t_max)
         return self._hits(*self._run(origins, directions, t_min, t_max, False)[:5], shape)
 
@@ -455,9 +457,11 @@ class VisibilityField:
         return RayHits(t=t, mesh_id=mesh_id, prim_id=prim_id,
                        uv=uv, normal=normal)
 
-    def occluded(self, origins, directions, t_max=np.inf, t_min=0.0) -> np.ndarray:
+    def occluded(self, origins, directions, *window, t_min=0.0, t_max=np.inf) -> np.ndarray:
         """Is anything hit in [t_min, t_max] along each ray: bool of the rays' shape (see
-        cast_rays)."""
+        cast_rays; by position, this query's window was (t_max, t_min), which still works, with a
+        DeprecationWarning)."""
+        t_min, t_max = positional_window("occluded", window, ("t_max", "t_min"), t_min, t_max)
         origins, directions, t_min, t_max, shape = flat_batch(origins, directions, t_min, t_max)
         out = self._run(origins, directions, t_min, t_max, True)[5]
         return out if shape is None else out.reshape(shape)

@@ -6,8 +6,9 @@ triangles. A triangle whose sheared 2D area is below float64 noise (the ray lies
 it has no area) is never hit, so no ray picks up a phantom hit at a meaningless t. Both the field's traversal and the brute-force reference call this same function, so
 "exact" means: the field finds the same closest hit as testing every triangle.
 
-A t whose computed value lies within the test's rounding bound of 0 is 0 (an origin on a face
-meets that face at t = 0, inside any window that starts at or below 0).
+An origin on a face meets it at t = 0 (inside any window that starts at or below 0): a t whose
+numerator is within its rounding bound of 0, and whose hit lies within rounding of the origin,
+is 0.
 """
 from __future__ import annotations
 
@@ -110,15 +111,18 @@ def _sheared_test(ax, ay, az, bx, by, bz, cx, cy, cz, sx, sy, sz, t_lo, t_hi):
     rc = abs(cx) + abs(cy)
     if abs(det) <= DET_NOISE * (rb * rc + rc * ra + ra * rb):
         return NO_HIT, 0.0, 0.0
-    # An origin on the triangle's plane has t = 0 exactly, but the numerator's rounding leaves a
-    # residue of either sign, so such a face would be found at t = 0 by a window from 0 half of
-    # the time. The residue is bounded by a few ulps of the products that form it (each edge
-    # function is bounded by the corners' sheared sizes): a numerator within that bound of 0 is 0.
+    # An origin on the triangle has t = 0 exactly, but the numerator's rounding leaves a residue
+    # of either sign, so such a face would be found at t = 0 by a window from 0 half of the time.
+    # The residue is bounded by a few ulps of the products that form it (each edge function is
+    # bounded by the corners' sheared sizes). A numerator within that bound says the origin lies
+    # on the plane as far as float64 can tell; the hit is then the origin itself (t = 0) when
+    # the t computed also puts it within rounding of the origin. (A ray grazing the plane from
+    # an origin beside the triangle has a numerator near 0 too, but its hit lies far along it.)
     num = eu * az + ev * bz + ew * cz
-    if abs(num) <= T_NOISE * (rb * rc * abs(az) + rc * ra * abs(bz) + ra * rb * abs(cz)):
+    t = num * sz / det
+    if (abs(num) <= T_NOISE * (rb * rc * abs(az) + rc * ra * abs(bz) + ra * rb * abs(cz))
+            and abs(t) <= T_NOISE * (ra + rb + rc + abs(az) + abs(bz) + abs(cz)) * abs(sz)):
         t = 0.0
-    else:
-        t = num * sz / det
     if not ((t >= t_lo) & (t <= t_hi)):
         return NO_HIT, 0.0, 0.0
     return t, ev / det, ew / det

@@ -84,7 +84,7 @@ class RayMeshIntersector:
         if multiple_hits:
             index_ray, index_tri, t = self._crossings(o, d, max_hits)
         else:
-            hits = self.field.cast_rays(o, d, T_FRONT)
+            hits = self.field.cast_rays(o, d, t_min=T_FRONT)
             index_ray = np.flatnonzero(np.isfinite(hits.t))
             index_tri, t = hits.prim_id[index_ray], hits.t[index_ray]
         if return_locations:
@@ -101,7 +101,7 @@ class RayMeshIntersector:
     def intersects_first(self, ray_origins, ray_directions, **kwargs):
         """The face each ray hits first, -1 where it hits none."""
         o, d = self._rays(ray_origins, ray_directions)
-        return self.field.cast_rays(o, d, T_FRONT).prim_id
+        return self.field.cast_rays(o, d, t_min=T_FRONT).prim_id
 
     def intersects_any(self, ray_origins, ray_directions, **kwargs):
         """Does each ray hit the mesh at all."""
