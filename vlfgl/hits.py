@@ -67,17 +67,21 @@ class Intersections:
                 "prim_id": self.prim_id, "uv": self.uv}[key]
 
     def merge_coincident(self, t_tolerance) -> "Intersections":
-        """The same hits with those of a ray that lie within ``t_tolerance`` (in t: a scalar or
-        one per ray) of the ray's previous hit dropped: where a ray passes through an edge or a
-        vertex, the faces that share it are one crossing of the surface (as trimesh's and
-        Open3D's multi-hit queries count them). Of each run the first stays (the lowest t, then
-        mesh and face)."""
+        """The same hits less those of a ray that lie within ``t_tolerance`` (in t: a scalar or
+        one per ray) of its previous hit on the same mesh: where a ray passes through an edge or
+        a vertex, the faces of a mesh that share it are one crossing of its surface (as
+        trimesh's and Open3D's multi-hit queries count them). Hits of different meshes are never
+        merged (a box resting on a floor has two surfaces there). Of each run the first stays
+        (the lowest t, then face)."""
         n_rays = len(self.ray_splits) - 1
         tol = np.broadcast_to(np.asarray(t_tolerance, np.float64).reshape(-1), (n_rays,))
         keep = np.ones(len(self.t), bool)
         if len(self.t) > 1:
-            same_ray = self.ray_ids[1:] == self.ray_ids[:-1]
-            keep[1:] = ~(same_ray & (self.t[1:] - self.t[:-1] <= tol[self.ray_ids[1:]]))
+            # each ray's hits mesh by mesh, in t order (a stable sort keeps (t, face) within one)
+            by_mesh = np.lexsort((self.t, self.mesh_id, self.ray_ids))
+            r, m, t = self.ray_ids[by_mesh], self.mesh_id[by_mesh], self.t[by_mesh]
+            run = (r[1:] == r[:-1]) & (m[1:] == m[:-1]) & (t[1:] - t[:-1] <= tol[r[1:]])
+            keep[by_mesh[1:][run]] = False
         ray_ids = self.ray_ids[keep]
         splits = np.zeros(n_rays + 1, np.int64)
         np.cumsum(np.bincount(ray_ids, minlength=n_rays), out=splits[1:])

@@ -22,16 +22,17 @@ import numpy as np
 from .directions import nearest_direction
 from .frames import project_point_in
 from .geometry import intersect_sheared_at, map_point, map_vector, ray_shear
-from .lists import ENTRY_FAR_SHIFT, ENTRY_Q_MAX, Q_MAX, TILE_FAR_SHIFT, TILE_NEAR_SHIFT, TILE_START_MASK, occupancy_bins
+from .lists import (COVER_SHIFT, ENTRY_FAR_SHIFT, ENTRY_Q_MAX, Q_MAX, TILE_FAR_SHIFT, TILE_NEAR_SHIFT,
+                    TILE_START_MASK, occupancy_bins)
 from .pencil_cells import world_surface
-from .traversal import (RAY_BLOCK, WALK_EPS, _border_t, _box_window, _dda_start, _instance_candidates,
-                        _mover_surface, _slab, _step_tile)
+from .traversal import (COVER_MIN_ENTRIES, RAY_BLOCK, WALK_EPS, _border_t, _box_window, _dda_start,
+                        _instance_candidates, _mover_surface, _path_cover, _slab, _step_tile, _t_at_entry_depth)
 
 # hits a ray's scratch list holds before it is walked again with a larger one
 FIRST_CAPACITY = 64
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _add_hit(h_t, h_mesh, h_prim, h_tri, h_inst, n_hits, t, mesh, prim, tri, inst):
     """The hit (t, mesh, prim) of stored triangle ``tri`` (instance ``inst``, or -1) into the
     n_hits sorted by (t, mesh, prim), unless that face is there already (a triangle met in
@@ -61,18 +62,24 @@ def _add_hit(h_t, h_mesh, h_prim, h_tri, h_inst, n_hits, t, mesh, prim, tri, ins
     return n_hits + 1
 
 
-@nb.njit(cache=True)
-def _walk_all(o, d, l, basis, frame, ordered, tiles, words, ids, tris, offsets, counts, stamps, generation,
-              mesh_of, prim_of, inst_mesh, inst, tri_base, t_lo, t_hi, h_t, h_mesh, h_prim, h_tri, h_inst, n_hits):
+@nb.njit(cache=True, inline="always")
+def _walk_all(o, d, l, basis, frame, ordered, tiles, words, s_ids, s_tris, offsets, counts, stamps, d_ids, d_tris,
+              generation, names, inst, t_lo, t_hi, h_t, h_mesh, h_prim, h_tri, h_inst, n_hits):
     """Every hit in [t_lo, t_hi] of one grid into the ray's sorted hits: an ordered grid (the
-    static one, or instance ``inst``'s own field with the ray in its frame) or the dynamic one
-    (stamped lists; a tile of an older generation is stale). ``frame`` is _walk's (traversal.py);
-    the tiles' windows and the depth search are _walk's, with the window's far end fixed.
-    A hit names stored triangle tri_base + id, mesh ``inst_mesh[inst]`` for an instance (else
-    mesh_of[id]), face prim_of[id]. Returns the new count, or -1 once the hits are full."""
+    static one, or instance ``inst``'s own field with the ray in its frame: the store's arrays
+    s_*) or the dynamic one (stamped lists d_*; a tile of an older generation is stale).
+    ``frame`` is _walk's (traversal.py); the tiles' windows, the depth search and the sub-cell
+    filter of crowded tiles are _walk's, with the window's far end fixed. Both grids' arrays
+    come in and each branch reads its own (as in _walk: handing one grid's arrays to shared
+    variables would update their reference counts, shared by the threads, once a ray).
+    A hit names stored triangle id (ordered) or n_store + id (dynamic), the mesh of instance
+    ``inst`` (else of the triangle) and the triangle's face. Returns the new count, or -1 once
+    the hits are full."""
+    store_mesh, store_prim, d_mesh, d_prim, inst_mesh = names
     kx, ky, kz, sx, sy, sz = ray_shear(d[0], d[1], d[2])
     okx, oky, okz = o[kx], o[ky], o[kz]
     u0, w0, inv_du, inv_dw, s_lo, s_hi, n, _, tile_base, cx, cy, cz = frame
+    n_store = s_tris.shape[0]
     x0, y0, s0 = project_point_in(basis, cx, cy, cz, u0, w0, inv_du, inv_dw, l, o)
     dx = (basis[l, 0, 0] * d[0] + basis[l, 0, 1] * d[1] + basis[l, 0, 2] * d[2]) * inv_du
     dy = (basis[l, 1, 0] * d[0] + basis[l, 1, 1] * d[1] + basis[l, 1, 2] * d[2]) * inv_dw
@@ -122,7 +129,11 @@ def _walk_all(o, d, l, basis, frame, ordered, tiles, words, ids, tris, offsets, 
             e_enter = (q_enter - tile_near) * e_scale
             e_exit = (q_exit - tile_near) * e_scale
             # the entries whose depth range can meet the window, as _walk finds them: sorted by
-            # near depth, each word holding the running maximum of the far ones
+            # near depth, each word holding the running maximum of the far ones; in a crowded
+            # tile, only those covering a sub-cell of the ray's path from the first candidate's
+            # depth on
+            ray_cover = 0xFFFF
+            crowded = b - a > COVER_MIN_ENTRIES
             if dsd > 0.0:
                 lo = a
                 hi = b
@@ -137,6 +148,10 @@ def _walk_all(o, d, l, basis, frame, ordered, tiles, words, ids, tris, offsets, 
                     if words[k] & ENTRY_Q_MAX > e_exit:
                         k1 = k
                         break
+                if crowded and lo < b:
+                    ca = _t_at_entry_depth(np.float64(words[lo] & ENTRY_Q_MAX) - 1.0, tile_near, e_scale,
+                                           q_origin, q_slope, c0, c1)
+                    ray_cover = _path_cover(x0, y0, dx, dy, ca, c1, i, j)
             else:
                 lo = a
                 hi = b
@@ -151,77 +166,84 @@ def _walk_all(o, d, l, basis, frame, ordered, tiles, words, ids, tris, offsets, 
                     if (words[k] >> ENTRY_FAR_SHIFT) & ENTRY_Q_MAX < e_exit:
                         k0 = k + 1
                         break
+                if crowded and lo > a:
+                    ca = _t_at_entry_depth(np.float64((words[lo - 1] >> ENTRY_FAR_SHIFT) & ENTRY_Q_MAX) + 1.0,
+                                           tile_near, e_scale, q_origin, q_slope, c0, c1)
+                    ray_cover = _path_cover(x0, y0, dx, dy, ca, c1, i, j)
+            for k in range(k0, k1):
+                if (words[k] >> COVER_SHIFT) & ray_cover == 0:
+                    continue
+                e = s_ids[k]
+                t, u, v = intersect_sheared_at(okx, oky, okz, kx, ky, kz, sx, sy, sz, s_tris, e, t_lo, t_hi)
+                if t < np.inf:
+                    mesh = inst_mesh[inst] if inst >= 0 else store_mesh[e]
+                    n_hits = _add_hit(h_t, h_mesh, h_prim, h_tri, h_inst, n_hits, t, mesh, store_prim[e], e, inst)
+                    if n_hits < 0:
+                        return -1
         else:
             if stamps[tile] != generation:
                 continue
-            k0 = offsets[tile]
-            k1 = k0 + counts[tile]
-        for k in range(k0, k1):
-            e = ids[k]
-            t, u, v = intersect_sheared_at(okx, oky, okz, kx, ky, kz, sx, sy, sz, tris, e, t_lo, t_hi)
-            if t < np.inf:
-                mesh = inst_mesh[inst] if inst >= 0 else mesh_of[e]
-                n_hits = _add_hit(h_t, h_mesh, h_prim, h_tri, h_inst, n_hits, t, mesh, prim_of[e], tri_base + e,
-                                  inst)
-                if n_hits < 0:
-                    return -1
+            for k in range(offsets[tile], offsets[tile] + counts[tile]):
+                e = d_ids[k]
+                t, u, v = intersect_sheared_at(okx, oky, okz, kx, ky, kz, sx, sy, sz, d_tris, e, t_lo, t_hi)
+                if t < np.inf:
+                    n_hits = _add_hit(h_t, h_mesh, h_prim, h_tri, h_inst, n_hits, t, d_mesh[e], d_prim[e],
+                                      n_store + e, -1)
+                    if n_hits < 0:
+                        return -1
     return n_hits
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _ray_hits(o, d, l, t_lo, t_hi, basis, centre, n, lookup, static, dynamic, instances, names, mark, seen,
               cand_t, cand_m, h_t, h_mesh, h_prim, h_tri, h_inst):
     """Every hit of the ray (o, d: tuples; stored direction l) into the scratch h_*, sorted:
-    the static grid, the dynamic one, then every mover whose box the ray meets. Returns the
-    count, or -1 when the scratch is too small. ``mark`` tells this walk's movers from earlier
-    ones in ``seen`` (_instance_candidates)."""
+    the static grid, the dynamic one, then every mover whose box the ray meets, each through
+    one call site of the (inlined) walk. Returns the count, or -1 when the scratch is too small.
+    ``mark`` tells this walk's movers from earlier ones in ``seen`` (_instance_candidates)."""
     s_box, s_origin, s_inv, s_depth, s_tiles, s_ids, s_words, s_tris = static
     d_box, d_n, d_origin, d_inv, d_depth, d_offsets, d_counts, d_ids, d_stamps, generation, d_tris = dynamic
     (i_box, i_n, i_origin, i_inv, i_depth, i_offsets, i_counts, i_ids, i_stamps, inst_depth,
      inst_inv, inst_sign, inst_proto, p_frame, p_n, p_tile_base, p_centre, p_box) = instances
-    store_mesh, store_prim, d_mesh, d_prim, inst_mesh = names
     grid, cell_offsets, cell_items, vectors = lookup
     cx, cy, cz = centre[0], centre[1], centre[2]
-    n_static = s_tris.shape[0]
+    L = basis.shape[0]
     inv_d = (1.0 / d[0] if d[0] != 0.0 else 0.0, 1.0 / d[1] if d[1] != 0.0 else 0.0,
              1.0 / d[2] if d[2] != 0.0 else 0.0)
-    n_hits = 0
-    if n_static > 0 and _box_window(o, d, inv_d, s_box, t_lo, t_hi):
-        frame = (s_origin[l, 0], s_origin[l, 1], s_inv[l, 0], s_inv[l, 1], s_depth[l, 0], s_depth[l, 1],
-                 n, 0, 0, cx, cy, cz)
-        n_hits = _walk_all(o, d, l, basis, frame, True, s_tiles, s_words, s_ids, s_tris, d_offsets, d_counts,
-                           d_stamps, 0, store_mesh, store_prim, inst_mesh, -1, 0, t_lo, t_hi,
-                           h_t, h_mesh, h_prim, h_tri, h_inst, n_hits)
-        if n_hits < 0:
-            return -1
-    if d_tris.shape[0] > 0 and _box_window(o, d, inv_d, d_box, t_lo, t_hi):
-        frame = (d_origin[l, 0], d_origin[l, 1], d_inv[l, 0], d_inv[l, 1], d_depth[l, 0], d_depth[l, 1],
-                 d_n, 0, 0, cx, cy, cz)
-        n_hits = _walk_all(o, d, l, basis, frame, False, s_tiles, s_words, d_ids, d_tris, d_offsets, d_counts,
-                           d_stamps, generation, d_mesh, d_prim, inst_mesh, -1, n_static, t_lo, t_hi,
-                           h_t, h_mesh, h_prim, h_tri, h_inst, n_hits)
-        if n_hits < 0:
-            return -1
+    n_cand = 0
     if inst_sign.shape[0] > 0 and _box_window(o, d, inv_d, i_box, t_lo, t_hi):
         i_frame = (i_origin[l, 0], i_origin[l, 1], i_inv[l, 0], i_inv[l, 1], i_depth[l, 0], i_depth[l, 1],
                    i_n, 0, 0, cx, cy, cz)
         n_cand = _instance_candidates(o, d, l, basis, i_frame, i_offsets, i_counts, i_ids, i_stamps, generation,
                                       inst_depth, inst_inv, inst_proto, p_box, t_lo, t_hi, mark, seen, cand_t, cand_m)
-        L = basis.shape[0]
-        for k in range(n_cand):
-            m = cand_m[k]
-            lo_o = map_point(inst_inv, m, o[0], o[1], o[2])
-            lo_d = map_vector(inst_inv, m, d[0], d[1], d[2])
-            p = inst_proto[m]
-            lw = nearest_direction(lo_d[0], lo_d[1], lo_d[2], grid, cell_offsets, cell_items, vectors)
+    n_hits = 0
+    # the grids in turn: 0 the static one, 1 the dynamic one, 2 + k the k-th mover's own field
+    for job in range(2 + n_cand):
+        wo, wd, lw, inst = o, d, l, -1
+        if job == 0:
+            if s_tris.shape[0] == 0 or not _box_window(o, d, inv_d, s_box, t_lo, t_hi):
+                continue
+            frame = (s_origin[l, 0], s_origin[l, 1], s_inv[l, 0], s_inv[l, 1], s_depth[l, 0], s_depth[l, 1],
+                     n, 0, 0, cx, cy, cz)
+        elif job == 1:
+            if d_tris.shape[0] == 0 or not _box_window(o, d, inv_d, d_box, t_lo, t_hi):
+                continue
+            frame = (d_origin[l, 0], d_origin[l, 1], d_inv[l, 0], d_inv[l, 1], d_depth[l, 0], d_depth[l, 1],
+                     d_n, 0, 0, cx, cy, cz)
+        else:
+            inst = cand_m[job - 2]
+            wo = map_point(inst_inv, inst, o[0], o[1], o[2])
+            wd = map_vector(inst_inv, inst, d[0], d[1], d[2])
+            p = inst_proto[inst]
+            lw = nearest_direction(wd[0], wd[1], wd[2], grid, cell_offsets, cell_items, vectors)
             row = p * L + lw
             frame = (p_frame[row, 0], p_frame[row, 1], p_frame[row, 2], p_frame[row, 3], p_frame[row, 4],
                      p_frame[row, 5], p_n[p], 0, p_tile_base[p], p_centre[p, 0], p_centre[p, 1], p_centre[p, 2])
-            n_hits = _walk_all(lo_o, lo_d, lw, basis, frame, True, s_tiles, s_words, s_ids, s_tris, d_offsets,
-                               d_counts, d_stamps, 0, store_mesh, store_prim, inst_mesh, m, 0, t_lo, t_hi,
-                               h_t, h_mesh, h_prim, h_tri, h_inst, n_hits)
-            if n_hits < 0:
-                return -1
+        n_hits = _walk_all(wo, wd, lw, basis, frame, job != 1, s_tiles, s_words, s_ids, s_tris, d_offsets, d_counts,
+                           d_stamps, d_ids, d_tris, generation, names, inst, t_lo, t_hi,
+                           h_t, h_mesh, h_prim, h_tri, h_inst, n_hits)
+        if n_hits < 0:
+            return -1
     return n_hits
 
 
@@ -231,54 +253,66 @@ def trace_all(origins, dirs, t_min, t_max, ray_dir, basis, centre, n, lookup, st
     """Every hit in [t_min[r], t_max[r]] of every ray r. write=False: their number into
     counts[r]. write=True: ray r's hits, sorted by (t, mesh, face), into rows starts[r] ..
     starts[r] + counts[r] - 1 of out_t, out_mesh, out_prim, out_uv (uv as cast_rays gives it).
-    ``names``: (stored triangles' mesh and face, dynamic ones', instances' mesh)."""
+    ``names``: (stored triangles' mesh and face, dynamic ones', instances' mesh).
+
+    The parallel loop runs over blocks of RAY_BLOCK rays, each a plain call: its arguments'
+    reference counts, which the threads share, change once a block, not once a ray (and numba's
+    parallel array analysis need not see the inlined walk)."""
+    n_rays = origins.shape[0]
+    for blk in nb.prange((n_rays + RAY_BLOCK - 1) // RAY_BLOCK):
+        _trace_block(blk * RAY_BLOCK, min(n_rays, (blk + 1) * RAY_BLOCK), origins, dirs, t_min, t_max, ray_dir,
+                     basis, centre, n, lookup, static, dynamic, instances, names, write, counts, starts, out_t,
+                     out_mesh, out_prim, out_uv)
+
+
+@nb.njit(cache=True)
+def _trace_block(r0, r1, origins, dirs, t_min, t_max, ray_dir, basis, centre, n, lookup, static, dynamic, instances,
+                 names, write, counts, starts, out_t, out_mesh, out_prim, out_uv):
+    """trace_all for rays r0 .. r1 - 1, with a scratch of their own."""
     s_tris = static[7]
     d_tris = dynamic[10]
     inst_inv = instances[10]
     inst_sign = instances[11]
     n_store = s_tris.shape[0]
     n_inst = inst_sign.shape[0]
-    n_rays = origins.shape[0]
-    for blk in nb.prange((n_rays + RAY_BLOCK - 1) // RAY_BLOCK):
-        seen = np.full(max(n_inst, 1), -1, np.int64)
-        cand_t = np.empty(max(n_inst, 1))
-        cand_m = np.empty(max(n_inst, 1), np.int64)
-        cap = FIRST_CAPACITY
-        h_t = np.empty(cap)
-        h_mesh = np.empty(cap, np.int64)
-        h_prim = np.empty(cap, np.int64)
-        h_tri = np.empty(cap, np.int64)
-        h_inst = np.empty(cap, np.int64)
-        mark = 0
-        for r in range(blk * RAY_BLOCK, min(n_rays, (blk + 1) * RAY_BLOCK)):
-            o = (origins[r, 0], origins[r, 1], origins[r, 2])
-            d = (dirs[r, 0], dirs[r, 1], dirs[r, 2])
-            while True:
-                mark += 1
-                n_hits = _ray_hits(o, d, ray_dir[r], t_min[r], t_max[r], basis, centre, n, lookup, static, dynamic,
-                                   instances, names, mark, seen, cand_t, cand_m,
-                                   h_t, h_mesh, h_prim, h_tri, h_inst)
-                if n_hits >= 0:
-                    break
-                cap *= 2
-                h_t = np.empty(cap)
-                h_mesh = np.empty(cap, np.int64)
-                h_prim = np.empty(cap, np.int64)
-                h_tri = np.empty(cap, np.int64)
-                h_inst = np.empty(cap, np.int64)
-            if not write:
-                counts[r] = n_hits
-                continue
-            at = starts[r]
-            for k in range(n_hits):
-                i = h_tri[k]
-                m = h_inst[k]
-                if m >= 0:
-                    u, v, _, _, _ = _mover_surface(s_tris, inst_inv, inst_sign, m, i, o, d, h_t[k])
-                else:
-                    u, v, _, _, _ = world_surface(s_tris, d_tris, n_store, i, o, d, h_t[k])
-                out_t[at + k] = h_t[k]
-                out_mesh[at + k] = h_mesh[k]
-                out_prim[at + k] = h_prim[k]
-                out_uv[at + k, 0] = u
-                out_uv[at + k, 1] = v
+    seen = np.full(max(n_inst, 1), -1, np.int64)
+    cand_t = np.empty(max(n_inst, 1))
+    cand_m = np.empty(max(n_inst, 1), np.int64)
+    cap = FIRST_CAPACITY
+    h_t = np.empty(cap)
+    h_mesh = np.empty(cap, np.int64)
+    h_prim = np.empty(cap, np.int64)
+    h_tri = np.empty(cap, np.int64)
+    h_inst = np.empty(cap, np.int64)
+    mark = 0
+    for r in range(r0, r1):
+        o = (origins[r, 0], origins[r, 1], origins[r, 2])
+        d = (dirs[r, 0], dirs[r, 1], dirs[r, 2])
+        while True:
+            mark += 1
+            n_hits = _ray_hits(o, d, ray_dir[r], t_min[r], t_max[r], basis, centre, n, lookup, static, dynamic,
+                               instances, names, mark, seen, cand_t, cand_m, h_t, h_mesh, h_prim, h_tri, h_inst)
+            if n_hits >= 0:
+                break
+            cap *= 2
+            h_t = np.empty(cap)
+            h_mesh = np.empty(cap, np.int64)
+            h_prim = np.empty(cap, np.int64)
+            h_tri = np.empty(cap, np.int64)
+            h_inst = np.empty(cap, np.int64)
+        if not write:
+            counts[r] = n_hits
+            continue
+        at = starts[r]
+        for k in range(n_hits):
+            i = h_tri[k]
+            m = h_inst[k]
+            if m >= 0:
+                u, v, _, _, _ = _mover_surface(s_tris, inst_inv, inst_sign, m, i, o, d, h_t[k])
+            else:
+                u, v, _, _, _ = world_surface(s_tris, d_tris, n_store, i, o, d, h_t[k])
+            out_t[at + k] = h_t[k]
+            out_mesh[at + k] = h_mesh[k]
+            out_prim[at + k] = h_prim[k]
+            out_uv[at + k, 0] = u
+            out_uv[at + k, 1] = v
