@@ -37,7 +37,7 @@ from .hits import Intersections, RayHits
 from .instances import InstanceGrid, Prototypes
 from .lists import TILE_START_MASK, morton_order, order_static_lists, stamp_lists
 from .mover_pencils import MoverPencils, PencilScratch
-from .multi_hit import trace_all
+from .multi_hit import KEPT_HITS, trace_all
 from .origin_map import OriginMap, shared_origin, static_near
 from .pencil import Pencil
 from .ray_order import counting_order, gather_rays, incoherent, origin_cells
@@ -535,13 +535,16 @@ class VisibilityField:
             args = (o, d, lo, hi, ray_dir, self._basis, self._centre, self.resolution, self.directions.lookup,
                     self._static_grid(), dynamic, instances, names)
             c = counts[a:b]
-            trace_all(*args, False, c, c, *empty)
+            k = KEPT_HITS if write else 0
+            kept = (np.empty((b - a, k)), np.empty((b - a, k), np.int64), np.empty((b - a, k), np.int64),
+                    np.empty((b - a, k, 2)))
+            trace_all(*args, False, c, c, *empty, kept)
             if write:
                 starts = np.zeros(b - a, np.int64)
                 np.cumsum(c[:-1], out=starts[1:])
                 h = int(c.sum())
                 out = (np.empty(h), np.empty(h, np.int64), np.empty(h, np.int64), np.empty((h, 2)))
-                trace_all(*args, True, c, starts, *out)
+                trace_all(*args, True, c, starts, *out, kept)
                 parts.append(out)
         if not write:
             return (counts,)

@@ -10,7 +10,8 @@ it, each once. Brute force (bruteforce.list_intersections_bruteforce) runs the s
 every triangle and lists the same hits, bit for bit.
 
 One kernel serves both queries: a counting pass, and (for lists) a second pass that writes each
-ray's hits at its offset of the CSR arrays. Per ray the hits go to a scratch list of its block;
+ray's hits at its offset of the CSR arrays, copied from where the counting pass kept them (up to
+KEPT_HITS a ray) or found again. Per ray the hits go to a scratch list of its block;
 a ray with more hits than the scratch holds is walked again with a scratch twice the size.
 This module knows nothing of OpenGL.
 """
@@ -30,6 +31,9 @@ from .traversal import (COVER_MIN_ENTRIES, RAY_BLOCK, WALK_EPS, _border_t, _box_
 
 # hits a ray's scratch list holds before it is walked again with a larger one
 FIRST_CAPACITY = 64
+# hits of a ray the counting pass keeps for list_intersections' write pass (a ray with more is
+# walked again there): most rays through a scene hit a few faces
+KEPT_HITS = 4
 
 
 @nb.njit(cache=True, inline="always")
@@ -249,11 +253,16 @@ def _ray_hits(o, d, l, t_lo, t_hi, basis, centre, n, lookup, static, dynamic, in
 
 @nb.njit(parallel=True, cache=True)
 def trace_all(origins, dirs, t_min, t_max, ray_dir, basis, centre, n, lookup, static, dynamic, instances, names,
-              write, counts, starts, out_t, out_mesh, out_prim, out_uv):
-    """Every hit in [t_min[r], t_max[r]] of every ray r. write=False: their number into
-    counts[r]. write=True: ray r's hits, sorted by (t, mesh, face), into rows starts[r] ..
-    starts[r] + counts[r] - 1 of out_t, out_mesh, out_prim, out_uv (uv as cast_rays gives it).
-    ``names``: (stored triangles' mesh and face, dynamic ones', instances' mesh).
+              write, counts, starts, out_t, out_mesh, out_prim, out_uv, kept):
+    """Every hit in [t_min[r], t_max[r]] of every ray r.
+
+    write=False: their number into counts[r]; a ray with at most K hits (K: the second
+    dimension of ``kept``'s arrays, 0 for none) also keeps them there, as the write pass
+    would write them. write=True: ray r's hits, sorted by (t, mesh, face), into rows starts[r]
+    .. starts[r] + counts[r] - 1 of out_t, out_mesh, out_prim, out_uv (uv as cast_rays gives
+    it): copied from ``kept`` where they were kept, else walked again. ``names``: (stored
+    triangles' mesh and face, dynamic ones', instances' mesh); ``kept``: (t, mesh, face, uv)
+    of shapes (N, K), (N, K), (N, K), (N, K, 2).
 
     The parallel loop runs over blocks of RAY_BLOCK rays, each a plain call: its arguments'
     reference counts, which the threads share, change once a block, not once a ray (and numba's
@@ -262,17 +271,19 @@ def trace_all(origins, dirs, t_min, t_max, ray_dir, basis, centre, n, lookup, st
     for blk in nb.prange((n_rays + RAY_BLOCK - 1) // RAY_BLOCK):
         _trace_block(blk * RAY_BLOCK, min(n_rays, (blk + 1) * RAY_BLOCK), origins, dirs, t_min, t_max, ray_dir,
                      basis, centre, n, lookup, static, dynamic, instances, names, write, counts, starts, out_t,
-                     out_mesh, out_prim, out_uv)
+                     out_mesh, out_prim, out_uv, kept)
 
 
 @nb.njit(cache=True)
 def _trace_block(r0, r1, origins, dirs, t_min, t_max, ray_dir, basis, centre, n, lookup, static, dynamic, instances,
-                 names, write, counts, starts, out_t, out_mesh, out_prim, out_uv):
+                 names, write, counts, starts, out_t, out_mesh, out_prim, out_uv, kept):
     """trace_all for rays r0 .. r1 - 1, with a scratch of their own."""
     s_tris = static[7]
     d_tris = dynamic[10]
     inst_inv = instances[10]
     inst_sign = instances[11]
+    k_t, k_mesh, k_prim, k_uv = kept
+    n_kept = k_t.shape[1]
     n_store = s_tris.shape[0]
     n_inst = inst_sign.shape[0]
     seen = np.full(max(n_inst, 1), -1, np.int64)
@@ -286,6 +297,15 @@ def _trace_block(r0, r1, origins, dirs, t_min, t_max, ray_dir, basis, centre, n,
     h_inst = np.empty(cap, np.int64)
     mark = 0
     for r in range(r0, r1):
+        if write and counts[r] <= n_kept:
+            at = starts[r]
+            for k in range(counts[r]):
+                out_t[at + k] = k_t[r, k]
+                out_mesh[at + k] = k_mesh[r, k]
+                out_prim[at + k] = k_prim[r, k]
+                out_uv[at + k, 0] = k_uv[r, k, 0]
+                out_uv[at + k, 1] = k_uv[r, k, 1]
+            continue
         o = (origins[r, 0], origins[r, 1], origins[r, 2])
         d = (dirs[r, 0], dirs[r, 1], dirs[r, 2])
         while True:
@@ -302,8 +322,8 @@ def _trace_block(r0, r1, origins, dirs, t_min, t_max, ray_dir, basis, centre, n,
             h_inst = np.empty(cap, np.int64)
         if not write:
             counts[r] = n_hits
-            continue
-        at = starts[r]
+            if n_hits > n_kept:
+                continue
         for k in range(n_hits):
             i = h_tri[k]
             m = h_inst[k]
@@ -311,8 +331,16 @@ def _trace_block(r0, r1, origins, dirs, t_min, t_max, ray_dir, basis, centre, n,
                 u, v, _, _, _ = _mover_surface(s_tris, inst_inv, inst_sign, m, i, o, d, h_t[k])
             else:
                 u, v, _, _, _ = world_surface(s_tris, d_tris, n_store, i, o, d, h_t[k])
-            out_t[at + k] = h_t[k]
-            out_mesh[at + k] = h_mesh[k]
-            out_prim[at + k] = h_prim[k]
-            out_uv[at + k, 0] = u
-            out_uv[at + k, 1] = v
+            if write:
+                at = starts[r] + k
+                out_t[at] = h_t[k]
+                out_mesh[at] = h_mesh[k]
+                out_prim[at] = h_prim[k]
+                out_uv[at, 0] = u
+                out_uv[at, 1] = v
+            else:
+                k_t[r, k] = h_t[k]
+                k_mesh[r, k] = h_mesh[k]
+                k_prim[r, k] = h_prim[k]
+                k_uv[r, k, 0] = u
+                k_uv[r, k, 1] = v
