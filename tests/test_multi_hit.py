@@ -152,3 +152,24 @@ def test_an_origin_on_a_face_meets_it_at_zero():
     later = field.cast_rays(o, d, t_min=1e-9)
     assert np.array_equal(later.t, cast_rays_bruteforce(sc, o, d, 1e-9).t)
     assert np.array_equal(later.prim_id, cast_rays_bruteforce(sc, o, d, 1e-9).prim_id)
+
+
+def test_rays_with_many_hits(backend):
+    """150 parallel squares one behind the other: rays through the stack hit 150 to 300 faces
+    (past the counting pass's kept hits and its first scratch, which grows), in order."""
+    from support.scenes import plane_grid
+
+    v, f = plane_grid(k=1, size=1.0)
+    sc = vlfgl.Scene()
+    for z in range(150):
+        sc.add((v + [0.0, 0.0, 0.01 * z], f))
+    rng = np.random.default_rng(12)
+    o = np.column_stack([rng.uniform(0.3, 0.7, (300, 2)), np.full(300, -1.0)])
+    d = np.column_stack([rng.uniform(-0.05, 0.05, (300, 2)), np.ones(300)])
+    o[:20, :2] = 0.5        # through the squares' shared diagonal: both faces of every square
+    d[:20, :2] = 0.0
+    with vlfgl.VisibilityField(sc, level=LEVEL, resolution=RES, backend=backend) as field:
+        got = field.list_intersections(o, d)
+        _assert_lists_equal(got, list_intersections_bruteforce(sc, o, d), "stack")
+        assert got.counts.max() == 300 and got.counts.min() >= 1
+        assert np.all(np.diff(got.t)[np.diff(got.ray_ids) == 0] >= 0)
