@@ -9,10 +9,14 @@ def test_the_public_names_are_reachable_and_described():
     import sys
 
     code = ("import vlfgl; print(vlfgl.bruteforce.cast_rays_bruteforce.__name__, vlfgl.OrthographicCamera.__name__, "
-            "vlfgl.video.write_mp4.__name__)")
+            "vlfgl.video.write_mp4.__name__, vlfgl.bruteforce.list_intersections_bruteforce.__name__, "
+            "vlfgl.interop.trimesh.RayMeshIntersector.__name__, vlfgl.interop.open3d.RaycastingScene.__name__, "
+            "vlfgl.Intersections.__name__)")
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr[-2000:]
-    assert res.stdout.split() == ["cast_rays_bruteforce", "OrthographicCamera", "write_mp4"]
+    assert res.stdout.split() == ["cast_rays_bruteforce", "OrthographicCamera", "write_mp4",
+                                  "list_intersections_bruteforce", "RayMeshIntersector", "RaycastingScene",
+                                  "Intersections"]
     import numpy as np
     import trimesh
 

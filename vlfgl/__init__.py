@@ -8,7 +8,7 @@ The pipeline, one module a stage:
 """
 from .directions import DirectionSet
 from .scene import Scene
-from .hits import RayHits
+from .hits import Intersections, RayHits
 
 # name -> module, imported on first use
 _LAZY = {
@@ -18,7 +18,7 @@ _LAZY = {
     "Material": ".materials", "set_material": ".materials",
     "GLUnavailable": ".tiling.context",
 }
-__all__ = ["DirectionSet", "Scene", "RayHits", "VisibilityField", *_LAZY]
+__all__ = ["DirectionSet", "Scene", "RayHits", "Intersections", "VisibilityField", *_LAZY]
 __version__ = "0.1.0"
 
 
