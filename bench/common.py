@@ -221,3 +221,18 @@ def dig(d, *path):
             return None
         d = d[p]
     return d
+
+
+def each_scene(makers, run, describe) -> list:
+    """[run(bs) for bs made by each of makers], each scene announced by ``describe(bs)``; a scene
+    that fails is an error row ({"scene", "error"}), the others still run."""
+    rows = []
+    for make in makers:
+        bs = make()
+        log(describe(bs))
+        try:
+            rows.append(run(bs))
+        except Exception as e:  # noqa: BLE001
+            rows.append({"scene": bs.name, "error": f"{type(e).__name__}: {e}"})
+            log(f"  FAILED {rows[-1]['error']}")
+    return rows

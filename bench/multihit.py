@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .common import log, seconds_summary
+from .common import each_scene, log, seconds_summary
 from .peers import Open3DEngine
 from .scenes import bunny, room
 from .secondary import _timed
@@ -100,13 +100,7 @@ def bench_scene(bs, cfg, backend: str) -> dict:
 
 
 def multihit(cfg) -> dict:
-    out = {"rays": MULTIHIT_RAYS, "scenes": []}
-    for make in (room, bunny):
-        bs = make()
-        log(f"multi-hit: {bs.name} ({bs.n_triangles} triangles), backend {cfg.backends[0]}")
-        try:
-            out["scenes"].append(bench_scene(bs, cfg, cfg.backends[0]))
-        except Exception as e:  # noqa: BLE001
-            out["scenes"].append({"scene": bs.name, "error": f"{type(e).__name__}: {e}"})
-            log(f"  FAILED {out['scenes'][-1]['error']}")
-    return out
+    backend = cfg.backends[0]
+    scenes = each_scene((room, bunny), lambda bs: bench_scene(bs, cfg, backend),
+                        lambda bs: f"multi-hit: {bs.name} ({bs.n_triangles} triangles), backend {backend}")
+    return {"rays": MULTIHIT_RAYS, "scenes": scenes}

@@ -20,7 +20,7 @@ import time
 
 import numpy as np
 
-from .common import log, seconds_summary
+from .common import each_scene, log, seconds_summary
 from .peers import Open3DEngine
 from .scenes import bunny_subdivided, mix
 
@@ -147,14 +147,8 @@ def secondary(cfg) -> dict:
     scenes = [lambda: mix(subdivisions=1), lambda: bunny_subdivided(2)]
     if cfg.quick:
         scenes = [lambda: mix(subdivisions=0)]
-    out = {"points": SECONDARY_POINTS, "scenes": []}
-    for make in scenes:
-        bs = make()
-        log(f"secondary rays: {bs.name} ({bs.n_triangles} triangles), {SECONDARY_POINTS} surface points, "
-            f"backend {cfg.backends[0]}")
-        try:
-            out["scenes"].append(bench_scene(bs, cfg, cfg.backends[0]))
-        except Exception as e:  # noqa: BLE001
-            out["scenes"].append({"scene": bs.name, "error": f"{type(e).__name__}: {e}"})
-            log(f"  FAILED {out['scenes'][-1]['error']}")
-    return out
+    backend = cfg.backends[0]
+    rows = each_scene(scenes, lambda bs: bench_scene(bs, cfg, backend),
+                      lambda bs: f"secondary rays: {bs.name} ({bs.n_triangles} triangles), {SECONDARY_POINTS} "
+                                 f"surface points, backend {backend}")
+    return {"points": SECONDARY_POINTS, "scenes": rows}

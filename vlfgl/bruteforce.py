@@ -155,29 +155,27 @@ def _every_hit(tris, mesh_of, prim_of, inst_tris, inst_prim, inst_start, inst_in
         d = dirs[r].copy()
         lo_o = np.empty(3)
         lo_d = np.empty(3)
-        kx, ky, kz, sx, sy, sz = ray_shear(d[0], d[1], d[2])
         k = starts[r]
         c = 0
-        for i in range(tris.shape[0]):
-            t, u, v = intersect_sheared(o, kx, ky, kz, sx, sy, sz, tris, i, t_lo[r], t_hi[r])
-            if t < np.inf:
-                if write:
-                    out_t[k + c] = t
-                    out_mesh[k + c] = mesh_of[i]
-                    out_prim[k + c] = prim_of[i]
-                    out_uv[k + c, 0], out_uv[k + c, 1] = barycentric(tris, i, o, d, t)
-                c += 1
-        for m in range(inst_start.shape[0] - 1):
-            map_ray_into(inst_inv, m, o[0], o[1], o[2], d[0], d[1], d[2], lo_o, lo_d)
+        # the world triangles (m = -1, the ray as it is), then each instance's own (the ray
+        # mapped into its frame)
+        for m in range(-1, inst_start.shape[0] - 1):
+            if m < 0:
+                src, a, b = tris, 0, tris.shape[0]
+                lo_o[:] = o
+                lo_d[:] = d
+            else:
+                src, a, b = inst_tris, inst_start[m], inst_start[m + 1]
+                map_ray_into(inst_inv, m, o[0], o[1], o[2], d[0], d[1], d[2], lo_o, lo_d)
             kx, ky, kz, sx, sy, sz = ray_shear(lo_d[0], lo_d[1], lo_d[2])
-            for i in range(inst_start[m], inst_start[m + 1]):
-                t, u, v = intersect_sheared(lo_o, kx, ky, kz, sx, sy, sz, inst_tris, i, t_lo[r], t_hi[r])
+            for i in range(a, b):
+                t, u, v = intersect_sheared(lo_o, kx, ky, kz, sx, sy, sz, src, i, t_lo[r], t_hi[r])
                 if t < np.inf:
                     if write:
                         out_t[k + c] = t
-                        out_mesh[k + c] = inst_mesh[m]
-                        out_prim[k + c] = inst_prim[i]
-                        out_uv[k + c, 0], out_uv[k + c, 1] = barycentric(inst_tris, i, lo_o, lo_d, t)
+                        out_mesh[k + c] = mesh_of[i] if m < 0 else inst_mesh[m]
+                        out_prim[k + c] = prim_of[i] if m < 0 else inst_prim[i]
+                        out_uv[k + c, 0], out_uv[k + c, 1] = barycentric(src, i, lo_o, lo_d, t)
                     c += 1
         if not write:
             counts[r] = c

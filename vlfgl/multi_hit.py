@@ -13,6 +13,9 @@ One kernel serves both queries: a counting pass, and (for lists) a second pass t
 ray's hits at its offset of the CSR arrays, copied from where the counting pass kept them (up to
 KEPT_HITS a ray) or found again. Per ray the hits go to a scratch list of its block;
 a ray with more hits than the scratch holds is walked again with a scratch twice the size.
+_walk_all repeats the tile loop of traversal._walk instead of sharing it: _walk is the closest
+hit's innermost loop, inlined into trace, with a window that shrinks at every hit and an early
+exit; folding the collecting walk into it would put this module's branches there too.
 This module knows nothing of OpenGL.
 """
 from __future__ import annotations
