@@ -173,3 +173,35 @@ def test_rays_with_many_hits(backend):
         _assert_lists_equal(got, list_intersections_bruteforce(sc, o, d), "stack")
         assert got.counts.max() == 300 and got.counts.min() >= 1
         assert np.all(np.diff(got.t)[np.diff(got.ray_ids) == 0] >= 0)
+
+
+def test_merging_and_containment():
+    """merge_coincident: the faces of one mesh around an edge are one crossing, two meshes at
+    the same t stay two; contains_points on nested closed meshes and a torus."""
+    box = tc.box()
+    sc = vlfgl.Scene()
+    sc.add(box)
+    sc.add(tc.box(extents=(0.5, 0.5, 0.5), transform=np.eye(4)))
+    sc.add((box.vertices + [2.0, 0.0, 0.0], box.faces))
+    sc.add((box.vertices + [2.0, 0.0, 0.0], box.faces))          # the same box twice: two meshes
+    field = vlfgl.VisibilityField(sc, level=1, resolution=8, backend="cpu")
+    lists = field.list_intersections([[0.0, 0.0, -2.0], [2.0, 0.0, -2.0]], [[0.0, 0.0, 1.0], [0.0, 0.0, 1.0]])
+    assert lists.counts.tolist() == [8, 8]                       # every diagonal hit twice
+    merged = lists.merge_coincident(1e-9)
+    assert merged.counts.tolist() == [4, 4]
+    assert merged.mesh_id[:4].tolist() == [0, 1, 1, 0] and sorted(merged.mesh_id[4:].tolist()) == [2, 2, 3, 3]
+    with pytest.raises(ValueError, match="t_tolerance"):
+        lists.merge_coincident([1e-9, 1e-9, 1e-9])
+    pts = np.array([[0.1, 0.1, 0.1], [0.4, 0.0, 0.0], [0.6, 0.0, 0.0], [2.0, 0.1, 0.2], [9.0, 0.0, 0.0]])
+    # inside the inner box: inside both surfaces (even); between them: inside one (odd)
+    assert field.contains_points(pts).tolist() == [False, True, False, False, False]
+    torus = tc.torus(major_radius=1.0, minor_radius=0.3)
+    tf = vlfgl.VisibilityField(vlfgl.Scene.from_trimesh(torus), level=2, resolution=16, backend="cpu")
+    rng = np.random.default_rng(4)
+    p = rng.uniform(-1.4, 1.4, (3000, 3)) * [1.0, 1.0, 0.3]
+    ring = np.hypot(np.hypot(p[:, 0], p[:, 1]) - 1.0, p[:, 2])
+    clear = np.abs(ring - 0.3) > 0.02                             # away from the faceted surface
+    assert np.array_equal(tf.contains_points(p)[clear], (ring < 0.3)[clear])
+    assert tf.contains_points(p.reshape(30, 100, 3)).shape == (30, 100)
+    with pytest.raises(ValueError, match="points"):
+        tf.contains_points([[np.nan, 0.0, 0.0]])

@@ -488,7 +488,8 @@ class VisibilityField:
 
     def contains_points(self, points) -> np.ndarray:
         """Is each point inside the scene's closed surfaces: bool of the points' shape ((..., 3)
-        in). A point is inside when rays from it cross the surfaces an odd number of times: the
+        in). A point is inside when rays from it cross the surfaces an odd number of times (so
+        inside two nested or overlapping meshes counts as outside, as Open3D's occupancy): the
         vote of CONTAINS_DIRECTIONS rays in fixed directions, each ray's hits through a shared
         edge or vertex counted once (Intersections.merge_coincident). Meant for closed meshes
         (an open one answers as a closed one would that has a hole's rays leak); a point on a
@@ -503,7 +504,7 @@ class VisibilityField:
         inside = np.zeros(len(flat), bool)
         lo, hi = self.scene.bounds()
         near = np.flatnonzero(np.all((flat >= lo) & (flat <= hi), axis=1))
-        if len(near) and len(self.scene.all_triangles()[0]):
+        if len(near) and any(len(m.faces) for m in self.scene.meshes):
             k = len(CONTAINS_DIRECTIONS)
             o = np.repeat(flat[near], k, axis=0)
             d = np.tile(CONTAINS_DIRECTIONS, (len(near), 1))

@@ -74,7 +74,11 @@ class Intersections:
         merged (a box resting on a floor has two surfaces there). Of each run the first stays
         (the lowest t, then face)."""
         n_rays = len(self.ray_splits) - 1
-        tol = np.broadcast_to(np.asarray(t_tolerance, np.float64).reshape(-1), (n_rays,))
+        tol = np.asarray(t_tolerance, np.float64).reshape(-1)
+        if len(tol) not in (1, n_rays) or not np.all(tol >= 0):
+            raise ValueError(f"t_tolerance: expected a scalar or one per ray ({n_rays}), >= 0, "
+                             f"got shape {np.shape(t_tolerance)}")
+        tol = np.broadcast_to(tol, (n_rays,))
         keep = np.ones(len(self.t), bool)
         if len(self.t) > 1:
             # each ray's hits mesh by mesh, in t order (a stable sort keeps (t, face) within one)
