@@ -151,11 +151,16 @@ def test_crossings_are_brute_force_hits_with_edges_merged():
                           want)
 
 
-def test_against_trimesh_ray_triangle():
-    """Where trimesh's own intersector runs (it needs rtree), the same faces first and the same
-    number of crossings, on rays that stay clear of edges (where trimesh's tolerance decides)."""
-    pytest.importorskip("rtree")
-    from trimesh.ray.ray_triangle import RayMeshIntersector as TrimeshIntersector
+@pytest.mark.parametrize("theirs_module", ["rtree", "embreex"])
+def test_against_trimesh_intersectors(theirs_module):
+    """Where trimesh's own intersectors run (ray_triangle needs rtree, ray_pyembree embreex), the
+    same faces first and the same number of crossings, on rays that stay clear of edges (where
+    their tolerances and float32 decide)."""
+    pytest.importorskip(theirs_module)
+    if theirs_module == "rtree":
+        from trimesh.ray.ray_triangle import RayMeshIntersector as TrimeshIntersector
+    else:
+        from trimesh.ray.ray_pyembree import RayMeshIntersector as TrimeshIntersector
 
     mesh = tc.icosphere(subdivisions=3)
     ours = RayMeshIntersector(mesh, **OPTIONS)
