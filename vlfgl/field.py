@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import logging
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -81,7 +82,7 @@ class VisibilityField:
 
     def __init__(self, scene: Scene, level: int = 3, resolution: int | str = "auto", backend: str = "gl",
                  directions: DirectionSet | None = None, progress: bool | None = None, gl_options=None,
-                 movers: str = "instanced", extra_directions=None):
+                 movers: str = "instanced", extra_directions=None, _saved=None):
         if not isinstance(scene, Scene):
             raise ValueError(f"scene: expected a vlfgl.Scene, got {type(scene).__name__}")
         if backend not in BACKENDS + ("auto",):
@@ -128,7 +129,10 @@ class VisibilityField:
         self._check_memory()
         self._prototypes = Prototypes(self._basis, self._tiler)
         self._instance_grid = InstanceGrid()
-        self._build_static()
+        if _saved is None:
+            self._build_static()
+        else:
+            self._restore_static(*_saved)
         # per-tile dynamic arrays, allocated when the scene first has a dynamic mesh
         self._dyn_stamps = np.zeros(0, np.int32)
         self._dyn_offsets = np.zeros(0, np.int64)
@@ -185,6 +189,58 @@ class VisibilityField:
                                        self._s_mesh, self._s_prim)
         self._s_ids, self._s_words, self._s_tris = self._prototypes.static_views
         self._timing["build_seconds"] = time.perf_counter() - t0
+
+    def _restore_static(self, header: dict, arrays: dict) -> None:
+        """The static part as persist.load_static read it (in place of _build_static)."""
+        t0 = time.perf_counter()
+        self._centre = np.asarray(header["centre"], np.float64)
+        self._scale = float(header["scale"])
+        self._s_tris, self._s_mesh, self._s_prim = arrays["tris"], arrays["mesh"], arrays["prim"]
+        self._s_box = arrays["box"]
+        self._static_frames = GridFrames(self._basis, self._centre, arrays["frame_origin"], arrays["frame_inv_size"],
+                                         arrays["frame_depth"], self.resolution)
+        self._s_tiles, self._s_ids, self._s_words = arrays["tiles"], arrays["ids"], arrays["words"]
+        self._static_version = self.scene.static_version
+        self._timing["static_raw_entries"] = int(len(arrays["ids"]))
+        self._prototypes.attach_static(self._s_tiles, self._s_ids, self._s_words, self._s_tris,
+                                       self._s_mesh, self._s_prim)
+        self._s_ids, self._s_words, self._s_tris = self._prototypes.static_views
+        self._timing["build_seconds"] = 0.0
+        self._timing["load_seconds"] = time.perf_counter() - t0
+
+    def save(self, path) -> Path:
+        """Write the field's static part to the directory ``path`` (docs/api.md, persist.py):
+        VisibilityField.load(path, scene) gives it back, answering bit for bit as this one does."""
+        from .persist import save
+
+        return save(self, path)
+
+    @classmethod
+    def load(cls, path, scene: Scene, *, backend: str | None = None, mmap: bool = True, progress=None,
+             gl_options=None) -> "VisibilityField":
+        """The field saved at ``path`` for ``scene`` (whose static triangles must be those it was
+        saved with): the static lists read (memory-mapped with ``mmap``), the dynamic meshes
+        built from the scene as a new field builds them (``backend``: the saved one unless
+        given). A file that is not a field, was saved for other static triangles, is of a newer
+        format, or is truncated or corrupt is a ValueError that says which."""
+        from .persist import load_static
+
+        if not isinstance(scene, Scene):
+            raise ValueError(f"scene: expected a vlfgl.Scene, got {type(scene).__name__}")
+        t0 = time.perf_counter()
+        header, arrays = load_static(path, scene, mmap=mmap)
+        try:
+            directions = DirectionSet(header["level"], extra=header["extra"] or None)
+        except ValueError as e:
+            raise ValueError(f"path: {path} is not a usable vlfgl field: its direction set does not build ({e})")
+        if not np.array_equal(directions.vectors, arrays["directions"]):
+            raise ValueError(f"path: {path} is not a usable vlfgl field: its directions are not the ones this "
+                             "vlfgl makes for its level and extra directions")
+        field = cls(scene, resolution=header["resolution"], backend=backend or header["backend"],
+                    directions=directions, progress=progress, gl_options=gl_options, movers=header["movers"],
+                    _saved=(header, arrays))
+        field._timing["load_seconds"] = time.perf_counter() - t0
+        return field
 
     def _refresh_dynamic(self, instanced=None) -> None:
         """Place the movers at their current poses: rigid ones as instances (their posed boxes

@@ -1,0 +1,193 @@
+"""Saved fields: a field's static part written once, loaded by any number of processes.
+
+Format (a directory; ``FORMAT_VERSION`` 1)::
+
+    field.json       the header: format, version, the direction set (level, extra directions),
+                     resolution, backend, movers mode, the static cuboid's centre and scale, a
+                     SHA-256 of the scene's static triangles, and every array's dtype and shape
+    <name>.npy       one array each (ARRAYS): the static lists (tile words, entry ids, entry
+                     words), the static triangles as stored (with their mesh and face), their
+                     box, the grids' frames and the direction vectors
+
+A field file is data, never code: the arrays load with ``allow_pickle=False``, and every dtype,
+shape, offset and index is checked against the header, the scene and one another before use, so
+that a crafted or truncated file is a ValueError that says what is wrong, never code run or a
+read out of bounds. The static lists load memory-mapped copy-on-write (``mmap_mode="c"``): the
+kernels see ordinary writable arrays (numba compiles a read-only array as a type of its own), and
+processes that load one file share its pages in the page cache, which nothing ever writes.
+Dynamic meshes (movers' own fields, re-tiled meshes) are not saved: a loaded field builds them
+from the scene, as a new field does.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
+
+from .lists import TILE_START_MASK
+
+FORMAT = "vlfgl-field"
+FORMAT_VERSION = 1
+HEADER = "field.json"
+# name -> (dtype, number of dimensions); shapes are checked against the header and one another
+ARRAYS = {
+    "tiles": ("uint64", 2), "ids": ("int32", 1), "words": ("uint32", 1),
+    "tris": ("float64", 3), "mesh": ("int64", 1), "prim": ("int64", 1), "box": ("float64", 2),
+    "frame_origin": ("float64", 2), "frame_inv_size": ("float64", 2), "frame_depth": ("float64", 2),
+    "directions": ("float64", 2),
+}
+# the large arrays, memory-mapped; the others are read whole
+MAPPED = ("tiles", "ids", "words", "tris")
+
+
+def static_hash(scene) -> str:
+    """SHA-256 of the scene's static triangles (corners, mesh ids, face indices, in scene order)."""
+    tris, mesh_of, prim_of = scene.static_triangles()
+    h = hashlib.sha256()
+    for a in (np.ascontiguousarray(tris, np.float64), np.ascontiguousarray(mesh_of, np.int64),
+              np.ascontiguousarray(prim_of, np.int64)):
+        h.update(np.asarray(a.shape, np.int64).tobytes())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+def save(field, path) -> Path:
+    """Write ``field``'s static part to the directory ``path`` (made if missing; a field saved
+    there before is replaced). Returns the path."""
+    from . import __version__
+
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise ValueError(f"path: {path} exists and is not a directory")
+    path.mkdir(parents=True, exist_ok=True)
+    sf = field._static_frames
+    arrays = {"tiles": field._s_tiles, "ids": field._s_ids, "words": field._s_words, "tris": field._s_tris,
+              "mesh": field._s_mesh, "prim": field._s_prim, "box": field._s_box, "frame_origin": sf.origin,
+              "frame_inv_size": sf.inv_size, "frame_depth": sf.depth, "directions": field.directions.vectors}
+    header = {
+        "format": FORMAT, "version": FORMAT_VERSION, "vlfgl": __version__,
+        "level": int(field.directions.level), "extra": np.asarray(field.directions.extra, np.float64).tolist(),
+        "resolution": int(field.resolution), "backend": field.backend, "movers": field.movers,
+        "centre": [float(x) for x in field._centre], "scale": float(field._scale),
+        "static_sha256": static_hash(field.scene),
+        "arrays": {},
+    }
+    for name, arr in arrays.items():
+        want = ARRAYS[name][0]
+        a = np.ascontiguousarray(arr, dtype=want)
+        np.save(path / f"{name}.npy", a, allow_pickle=False)
+        header["arrays"][name] = {"dtype": want, "shape": list(a.shape)}
+    # the header last: a directory whose header is missing holds no (complete) field
+    (path / HEADER).write_text(json.dumps(header, indent=1))
+    return path
+
+
+def _fail(path, what: str):
+    raise ValueError(f"path: {path} is not a usable vlfgl field: {what}")
+
+
+def read_header(path) -> dict:
+    """The header of the field saved at ``path``, checked for format and version."""
+    path = Path(path)
+    try:
+        header = json.loads((path / HEADER).read_text())
+    except FileNotFoundError:
+        _fail(path, f"no {HEADER} (not a saved field, or its save did not finish)")
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        _fail(path, f"{HEADER} does not read as JSON ({e})")
+    if not isinstance(header, dict) or header.get("format") != FORMAT:
+        _fail(path, f"{HEADER} is not a {FORMAT} header")
+    version = header.get("version")
+    if not isinstance(version, int) or version < 1:
+        _fail(path, f"format version {version!r} is not a version")
+    if version > FORMAT_VERSION:
+        _fail(path, f"format version {version} is newer than this vlfgl reads ({FORMAT_VERSION}); "
+                    "upgrade vlfgl or save the field again")
+    for key, kind in (("level", int), ("resolution", int), ("backend", str), ("movers", str), ("scale", float),
+                      ("static_sha256", str), ("arrays", dict), ("extra", list), ("centre", list)):
+        value = header.get(key)
+        if kind is float and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
+        if not isinstance(value, kind) or isinstance(value, bool):
+            _fail(path, f"header field {key!r} is missing or not a {kind.__name__}")
+        header[key] = value
+    return header
+
+
+def _array(path, header, name, mmap: bool) -> np.ndarray:
+    dtype, ndim = ARRAYS[name]
+    spec = header["arrays"].get(name)
+    if not isinstance(spec, dict) or spec.get("dtype") != dtype or not isinstance(spec.get("shape"), list):
+        _fail(path, f"the header does not describe array {name!r} as {dtype}")
+    try:
+        arr = np.load(path / f"{name}.npy", allow_pickle=False,
+                      mmap_mode="c" if mmap and name in MAPPED else None)
+    except FileNotFoundError:
+        _fail(path, f"{name}.npy is missing")
+    except (OSError, ValueError, EOFError) as e:        # truncated, not an .npy, an object array
+        _fail(path, f"{name}.npy does not load ({e})")
+    if arr.dtype != np.dtype(dtype) or arr.ndim != ndim or list(arr.shape) != spec["shape"]:
+        _fail(path, f"{name}.npy holds {arr.dtype} {arr.shape}, the header says {dtype} {tuple(spec['shape'])}")
+    if not arr.flags.c_contiguous:
+        arr = np.ascontiguousarray(arr)
+    return arr
+
+
+def load_static(path, scene, mmap: bool = True) -> tuple[dict, dict]:
+    """(header, arrays) of the field saved at ``path``, every array checked against the header,
+    ``scene`` and the others (see the module's docstring). The direction set is the caller's to
+    rebuild from the header and compare with ``arrays["directions"]``."""
+    path = Path(path)
+    header = read_header(path)
+    if static_hash(scene) != header["static_sha256"]:
+        _fail(path, "its static triangles differ from the scene's (it was saved for another scene, or the "
+                    "scene's static meshes changed since)")
+    a = {name: _array(path, header, name, mmap) for name in ARRAYS}
+    n, L = header["resolution"], len(a["directions"])
+    if not 1 <= n <= 4096:
+        _fail(path, f"resolution {n} out of range")
+    if a["directions"].shape[1] != 3 or not np.all(np.isfinite(a["directions"])):
+        _fail(path, "the direction vectors are not (L, 3) finite numbers")
+    for name in ("frame_origin", "frame_inv_size", "frame_depth"):
+        if a[name].shape != (L, 2) or not np.all(np.isfinite(a[name])):
+            _fail(path, f"{name} is not ({L}, 2) finite numbers")
+    if not np.all(a["frame_inv_size"] > 0):
+        _fail(path, "a tile size is not positive")
+    if len(header["centre"]) != 3 or not all(isinstance(c, (int, float)) for c in header["centre"]):
+        _fail(path, "the centre is not three numbers")
+    tris, mesh, prim = a["tris"], a["mesh"], a["prim"]
+    T, E = len(tris), len(a["ids"])
+    if tris.shape[1:] != (3, 3) or len(mesh) != T or len(prim) != T or a["box"].shape != (2, 3):
+        _fail(path, "the triangles, their mesh and face ids and their box do not match in size")
+    # the stored triangles are the scene's static ones, each once, in some order
+    s_tris, s_mesh, s_prim = scene.static_triangles()
+    if T != len(s_tris):
+        _fail(path, f"{T} static triangles, the scene has {len(s_tris)}")
+    if T:
+        n_meshes = len(scene.meshes)
+        if mesh.min() < 0 or mesh.max() >= n_meshes:
+            _fail(path, "a triangle names a mesh the scene does not have")
+        # scene order: static meshes in id order, each mesh's faces in order
+        first = np.full(n_meshes, -1, np.int64)
+        faces = np.zeros(n_meshes, np.int64)
+        ids, starts = np.unique(s_mesh, return_index=True)
+        first[ids] = starts
+        faces[ids] = np.bincount(s_mesh, minlength=n_meshes)[ids]
+        if np.any(first[mesh] < 0) or np.any(prim < 0) or np.any(prim >= faces[mesh]):
+            _fail(path, "a triangle names a face the scene's static meshes do not have")
+        row = first[mesh] + prim
+        if len(np.unique(row)) != T or not np.array_equal(s_tris[row], tris):
+            _fail(path, "the stored triangles are not the scene's static triangles")
+    tiles = a["tiles"]
+    if tiles.shape != (L * n * n + 1, 2):
+        _fail(path, f"tiles is {tiles.shape}, expected ({L * n * n + 1}, 2) for {L} directions at resolution {n}")
+    starts = (tiles[:, 0] & np.uint64(TILE_START_MASK)).astype(np.int64)
+    if starts[0] != 0 or starts[-1] != E or np.any(np.diff(starts) < 0):
+        _fail(path, "the tile offsets do not run from 0 to the entry count in order")
+    if len(a["words"]) != E:
+        _fail(path, "entry ids and entry words differ in number")
+    if E and (a["ids"].min() < 0 or a["ids"].max() >= T):
+        _fail(path, "an entry names a triangle out of range")
+    return header, a
