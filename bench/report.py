@@ -236,6 +236,7 @@ def markdown(res: dict) -> str:
     L.extend(_dynamic_markdown(res))
     L.extend(_secondary_markdown(res))
     L.extend(_multihit_markdown(res))
+    L.extend(_persist_markdown(res))
     L.extend(_pencils_markdown(res))
     if res.get("errors"):
         L.append("## Errors\n")
@@ -857,5 +858,27 @@ def _multihit_markdown(res: dict) -> list[str]:
             L.append(f"| {sc['scene']} ({sc['backend']}) | {sc['triangles']:,} | {r['workload']} ({r['rays']:,}) "
                      f"| {r['query']} | {_rate(r['vlfgl_rays_per_s'])} | {_rate(r['open3d_rays_per_s'])} "
                      f"| {r['ratio_vs_open3d']:.2f} | {checks} |")
+    L.append("")
+    return L
+
+
+# -- the saved-fields section ---------------------------------------------------------------------
+def _persist_markdown(res: dict) -> list[str]:
+    sec = res.get("persist")
+    if not sec or not sec.get("scenes"):
+        return []
+    L = ["## Saved fields (build against load)\n",
+         "| scene | tris | build s | save s | load ms (mmap) | load ms (read whole) | MiB | build / load "
+         "| first camera batch ms: loaded / built | same answers |",
+         "|---|---:|---:|---:|---:|---:|---:|---:|---|---|"]
+    for sc in sec["scenes"]:
+        if "error" in sc:
+            L.append(f"| {sc['scene']} | | error: {sc['error']} | | | | | | | |")
+            continue
+        L.append(f"| {sc['scene']} ({sc['backend']}) | {sc['triangles']:,} | {sc['build']['median']:.2f} "
+                 f"| {sc['save']['median']:.2f} | {1e3 * sc['load_mapped']['median']:.1f} "
+                 f"| {1e3 * sc['load_whole']['median']:.1f} | {sc['bytes'] / 2**20:.0f} | {sc['build_over_load']:.0f}x "
+                 f"| {1e3 * sc['first_query_loaded_s']:.0f} / {1e3 * sc['first_query_built_s']:.0f} "
+                 f"| {'yes' if sc['same_answers'] else '**no**'} |")
     L.append("")
     return L

@@ -8,10 +8,10 @@ import time
 import traceback
 from pathlib import Path
 
-from . import curves, dynamic, multihit, pencils, report, secondary, static
+from . import curves, dynamic, multihit, pencils, persist, report, secondary, static
 from .common import Config, jsonable, log, machine_facts, vlfgl_defaults, write_json
 
-SECTIONS = ("scenes", "curves", "size", "dynamic", "secondary", "pencils", "multihit")
+SECTIONS = ("scenes", "curves", "size", "dynamic", "secondary", "pencils", "multihit", "persist")
 SCENE_NAMES = ("room", "bunny", "bunny261k", "mix")
 
 
@@ -148,6 +148,8 @@ def _main(quick: bool, only: list[str], out: Path, argv: list[str]) -> int:
         t_mh = time.perf_counter()
         section("multihit", lambda: res.__setitem__("multihit", multihit.multihit(cfg)))
         res["multihit_seconds"] = time.perf_counter() - t_mh
+    if "persist" in wanted:
+        section("persist", lambda: res.__setitem__("persist", persist.persist(cfg)))
     save(plots=True)
     log(f"done in {time.perf_counter() - t0:.0f} s: {out / 'results.json'}, {out / 'results.md'}, "
         + ", ".join(res.get("plots", [])))
