@@ -168,3 +168,26 @@ def test_save_arguments(saved, tmp_path):
         vlfgl.VisibilityField.load(path, "not a scene")
     field.save(path)                      # saving over a saved field replaces it
     vlfgl.VisibilityField.load(path, sc)
+
+
+def test_a_field_loads_with_the_scene_saved_in_it(saved):
+    sc, field, path = saved
+    loaded = vlfgl.VisibilityField.load(path)
+    assert [m.name for m in loaded.scene.meshes] == [m.name for m in sc.meshes]
+    assert [(m.dynamic, m.deforming) for m in loaded.scene.meshes] == [(m.dynamic, m.deforming) for m in sc.meshes]
+    loaded.update()
+    o, d = random_rays(sc.all_triangles()[0], 3000, np.random.default_rng(3))
+    _same_answers(field, loaded, o, d)
+    # instances share their geometry in the file as in the scene
+    shared = vlfgl.Scene()
+    shared.add(tc.box(extents=(4.0, 4.0, 0.2)))
+    ball = shared.add(tc.icosphere(1), dynamic=True)
+    shared.add_instance(ball, pose=pose(offset=(1.0, 0.0, 1.0)))
+    f = vlfgl.VisibilityField(shared, level=LEVEL, resolution=RES, backend="cpu")
+    f.save(path.parent / "shared")
+    back = vlfgl.VisibilityField.load(path.parent / "shared")
+    assert back.scene.mesh(2).vertices is back.scene.mesh(1).vertices
+    assert back.stats()["prototypes"] == 1
+    np.save(path / "mesh_geometry.npy", np.array([0, 1, 7, 3], np.int64))
+    with pytest.raises(ValueError, match="geometry out of range"):
+        vlfgl.VisibilityField.load(path)

@@ -216,15 +216,18 @@ class VisibilityField:
         return save(self, path)
 
     @classmethod
-    def load(cls, path, scene: Scene, *, backend: str | None = None, mmap: bool = True, progress=None,
-             gl_options=None) -> "VisibilityField":
+    def load(cls, path, scene: Scene | None = None, *, backend: str | None = None, mmap: bool = True,
+             progress=None, gl_options=None) -> "VisibilityField":
         """The field saved at ``path`` for ``scene`` (whose static triangles must be those it was
-        saved with): the static lists read (memory-mapped with ``mmap``), the dynamic meshes
-        built from the scene as a new field builds them (``backend``: the saved one unless
-        given). A file that is not a field, was saved for other static triangles, is of a newer
-        format, or is truncated or corrupt is a ValueError that says which."""
-        from .persist import load_static
+        saved with; None: the scene saved with it, geometry and poses without materials): the
+        static lists read (memory-mapped with ``mmap``), the dynamic meshes built from the scene
+        as a new field builds them (``backend``: the saved one unless given). A file that is not
+        a field, was saved for other static triangles, is of a newer format, or is truncated or
+        corrupt is a ValueError that says which."""
+        from .persist import load_scene, load_static
 
+        if scene is None:
+            scene = load_scene(path)
         if not isinstance(scene, Scene):
             raise ValueError(f"scene: expected a vlfgl.Scene, got {type(scene).__name__}")
         t0 = time.perf_counter()

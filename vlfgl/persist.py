@@ -7,7 +7,7 @@ Format (a directory; ``FORMAT_VERSION`` 1)::
                      SHA-256 of the scene's static triangles, and every array's dtype and shape
     <name>.npy       one array each (ARRAYS): the static lists (tile words, entry ids, entry
                      words), the static triangles as stored (with their mesh and face), their
-                     box, the grids' frames and the direction vectors
+                     box, the grids' frames, the direction vectors, and the scene's geometry
 
 A field file is data, never code: the arrays load with ``allow_pickle=False``, and every dtype,
 shape, offset and index is checked against the header, the scene and one another before use, so
@@ -15,8 +15,10 @@ that a crafted or truncated file is a ValueError that says what is wrong, never 
 read out of bounds. The static lists load memory-mapped copy-on-write (``mmap_mode="c"``): the
 kernels see ordinary writable arrays (numba compiles a read-only array as a type of its own), and
 processes that load one file share its pages in the page cache, which nothing ever writes.
-Dynamic meshes (movers' own fields, re-tiled meshes) are not saved: a loaded field builds them
-from the scene, as a new field does.
+Dynamic meshes' tile lists (movers' own fields, re-tiled meshes) are not saved: a loaded field
+builds them from the scene, as a new field does. The scene's geometry is saved too (each distinct
+geometry once, every mesh's pose and flags; no materials), so that a field loads without the
+caller's scene (``load_scene``), as vlfgl.distributed's workers load it.
 """
 from __future__ import annotations
 
@@ -37,7 +39,13 @@ ARRAYS = {
     "tris": ("float64", 3), "mesh": ("int64", 1), "prim": ("int64", 1), "box": ("float64", 2),
     "frame_origin": ("float64", 2), "frame_inv_size": ("float64", 2), "frame_depth": ("float64", 2),
     "directions": ("float64", 2),
+    # the scene's geometry (so that a field loads without one: vlfgl.distributed's workers):
+    # each distinct geometry once, then every mesh's geometry, pose and flags
+    "geometry_vertices": ("float64", 2), "geometry_faces": ("int64", 2),
+    "geometry_vertex_starts": ("int64", 1), "geometry_face_starts": ("int64", 1),
+    "mesh_geometry": ("int64", 1), "mesh_pose": ("float64", 3), "mesh_flags": ("int64", 1),
 }
+DYNAMIC, DEFORMING = 1, 2     # mesh_flags bits
 # the large arrays, memory-mapped; the others are read whole
 MAPPED = ("tiles", "ids", "words", "tris")
 
@@ -66,12 +74,14 @@ def save(field, path) -> Path:
     arrays = {"tiles": field._s_tiles, "ids": field._s_ids, "words": field._s_words, "tris": field._s_tris,
               "mesh": field._s_mesh, "prim": field._s_prim, "box": field._s_box, "frame_origin": sf.origin,
               "frame_inv_size": sf.inv_size, "frame_depth": sf.depth, "directions": field.directions.vectors}
+    arrays.update(_scene_arrays(field.scene))
     header = {
         "format": FORMAT, "version": FORMAT_VERSION, "vlfgl": __version__,
         "level": int(field.directions.level), "extra": np.asarray(field.directions.extra, np.float64).tolist(),
         "resolution": int(field.resolution), "backend": field.backend, "movers": field.movers,
         "centre": [float(x) for x in field._centre], "scale": float(field._scale),
         "static_sha256": static_hash(field.scene),
+        "mesh_names": [m.name for m in field.scene.meshes],
         "arrays": {},
     }
     for name, arr in arrays.items():
@@ -82,6 +92,71 @@ def save(field, path) -> Path:
     # the header last: a directory whose header is missing holds no (complete) field
     (path / HEADER).write_text(json.dumps(header, indent=1))
     return path
+
+
+def _scene_arrays(scene) -> dict:
+    """The scene's meshes as ARRAYS' geometry_* and mesh_* arrays (geometries shared by
+    several meshes, as add_instance shares them, stored once)."""
+    index, geoms = {}, []
+    mesh_geometry, poses, flags = [], [], []
+    for m in scene.meshes:
+        if m.geometry_key not in index:
+            index[m.geometry_key] = len(geoms)
+            geoms.append((m.vertices, m.faces))
+        mesh_geometry.append(index[m.geometry_key])
+        poses.append(m.pose)
+        flags.append((DYNAMIC if m.dynamic else 0) | (DEFORMING if m.deforming else 0))
+    v_starts = np.concatenate([[0], np.cumsum([len(v) for v, _ in geoms])]).astype(np.int64)
+    f_starts = np.concatenate([[0], np.cumsum([len(f) for _, f in geoms])]).astype(np.int64)
+    return {"geometry_vertices": np.concatenate([v for v, _ in geoms]) if geoms else np.zeros((0, 3)),
+            "geometry_faces": np.concatenate([f for _, f in geoms]) if geoms else np.zeros((0, 3), np.int64),
+            "geometry_vertex_starts": v_starts, "geometry_face_starts": f_starts,
+            "mesh_geometry": np.asarray(mesh_geometry, np.int64),
+            "mesh_pose": np.stack(poses) if poses else np.zeros((0, 4, 4)),
+            "mesh_flags": np.asarray(flags, np.int64)}
+
+
+def load_scene(path):
+    """The Scene saved with the field at ``path`` (its meshes' geometry, poses and dynamic
+    flags; no materials or textures), checked as the field's arrays are."""
+    from .scene import Scene
+
+    path = Path(path)
+    header = read_header(path)
+    a = {name: _array(path, header, name, mmap=False) for name in ARRAYS if name.startswith(("geometry_", "mesh_"))}
+    names = header.get("mesh_names")
+    M = len(a["mesh_geometry"])
+    if not isinstance(names, list) or len(names) != M or not all(isinstance(x, str) for x in names):
+        _fail(path, "mesh_names is not one name a mesh")
+    vs, fs = a["geometry_vertex_starts"], a["geometry_face_starts"]
+    G = len(vs) - 1
+    if (G < 0 or len(fs) != G + 1 or vs[0] != 0 or fs[0] != 0 or vs[-1] != len(a["geometry_vertices"])
+            or fs[-1] != len(a["geometry_faces"]) or np.any(np.diff(vs) < 0) or np.any(np.diff(fs) < 0)):
+        _fail(path, "the geometries' offsets do not run from 0 to their sizes in order")
+    if a["geometry_vertices"].shape[1:] != (3,) or a["geometry_faces"].shape[1:] != (3,):
+        _fail(path, "the geometries are not (V, 3) vertices and (F, 3) faces")
+    if a["mesh_pose"].shape != (M, 4, 4) or len(a["mesh_flags"]) != M:
+        _fail(path, "the meshes' poses and flags do not match their number")
+    if M and (a["mesh_geometry"].min() < 0 or a["mesh_geometry"].max() >= G):
+        _fail(path, "a mesh names a geometry out of range")
+    if np.any((a["mesh_flags"] & ~(DYNAMIC | DEFORMING)) != 0):
+        _fail(path, "a mesh's flags are not flags")
+    scene = Scene()
+    first = {}
+    try:
+        for m in range(M):
+            g = int(a["mesh_geometry"][m])
+            dynamic = bool(a["mesh_flags"][m] & DYNAMIC)
+            if g in first:
+                k = scene.add_instance(first[g], pose=a["mesh_pose"][m], name=names[m], dynamic=dynamic)
+            else:
+                v = a["geometry_vertices"][vs[g]:vs[g + 1]]
+                f = a["geometry_faces"][fs[g]:fs[g + 1]]
+                k = first[g] = scene.add((v, f), dynamic=dynamic, pose=a["mesh_pose"][m], name=names[m])
+            scene.mesh(k).deforming = bool(a["mesh_flags"][m] & DEFORMING) and dynamic
+    except ValueError as e:          # a face out of range, a pose that is not one
+        _fail(path, f"its scene does not build ({e})")
+    return scene
 
 
 def _fail(path, what: str):
@@ -144,7 +219,7 @@ def load_static(path, scene, mmap: bool = True) -> tuple[dict, dict]:
     if static_hash(scene) != header["static_sha256"]:
         _fail(path, "its static triangles differ from the scene's (it was saved for another scene, or the "
                     "scene's static meshes changed since)")
-    a = {name: _array(path, header, name, mmap) for name in ARRAYS}
+    a = {name: _array(path, header, name, mmap) for name in ARRAYS if not name.startswith(("geometry_", "mesh_"))}
     n, L = header["resolution"], len(a["directions"])
     if not 1 <= n <= 4096:
         _fail(path, f"resolution {n} out of range")
