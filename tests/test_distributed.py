@@ -112,3 +112,17 @@ def test_a_worker_without_the_field_says_which_path(client, saved, tmp_path):
     shutil.rmtree(copy)                                                 # ... and gone on the workers
     with pytest.raises(ValueError, match=f"{copy}.*no field.json.*worker tcp://127.0.0.1"):
         lazy.compute()
+
+
+def test_the_demo_renders_its_frames_on_local_workers(tmp_path, capsys):
+    from vlfgl.cli import main
+
+    out = tmp_path / "demo"
+    code = main(["demo", "--out", str(out), "--workers", "2", "--frames", "3", "--width", "48", "--height", "36",
+                 "--backend", "cpu", "--level", "1", "--resolution", "16", "--ao", "0", "--spp", "1",
+                 "--no-progress"])
+    assert code == 0
+    assert "3 frames on 2 Dask workers" in capsys.readouterr().out
+    assert (out / "animation.mp4").stat().st_size > 0 and (out / "field" / "field.json").exists()
+    assert main(["demo", "--workers", "0"]) == 2
+    assert capsys.readouterr().err.strip().endswith("workers: expected an integer >= 1, got 0")

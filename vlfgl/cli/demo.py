@@ -37,6 +37,13 @@ def add_arguments(parser) -> None:
     parser.add_argument("--detail", type=int, default=1, help="tessellation of the curved objects (default 1)")
     parser.add_argument("--no-progress", dest="progress", action="store_false", default=True,
                         help="no progress bar")
+    spread = parser.add_mutually_exclusive_group()
+    spread.add_argument("--dask", metavar="SCHEDULER_ADDRESS", default=None,
+                        help="render the animation's frames on this Dask cluster (needs vlfgl[dask]); "
+                             "its workers must see the output folder, where the field is saved")
+    spread.add_argument("--workers", type=int, default=None, metavar="N",
+                        help="render the animation's frames on a local Dask cluster of N worker processes "
+                             "(needs vlfgl[dask])")
 
 
 def _check(args):
@@ -45,11 +52,22 @@ def _check(args):
             raise ValueError(f"{name}: expected an integer >= {lo}, got {getattr(args, name)}")
     if not args.fps > 0:
         raise ValueError(f"fps: expected a positive number, got {args.fps}")
+    if args.workers is not None and args.workers < 1:
+        raise ValueError(f"workers: expected an integer >= 1, got {args.workers}")
+    if args.dask is not None or args.workers is not None:
+        try:
+            import distributed  # noqa: F401
+        except ImportError:
+            raise ValueError("--dask / --workers need Dask: pip install \"vlfgl[dask]\"") from None
 
 
 def run_demo(out="vlfgl-demo", width=320, height=240, frames=24, fps=12.0, level=3, resolution="auto",
-             backend="gl", shadows=True, reflections=2, ao=8, detail=1, progress=True, spp=4) -> dict:
-    """Everything `vlfgl demo` does; returns the timings dict it writes to timings.json."""
+             backend="gl", shadows=True, reflections=2, ao=8, detail=1, progress=True, spp=4,
+             dask=None, workers=None) -> dict:
+    """Everything `vlfgl demo` does; returns the timings dict it writes to timings.json.
+    ``dask`` (a scheduler's address) or ``workers`` (a local cluster of that many processes):
+    the animation's frames rendered on a Dask cluster (vlfgl.distributed), from the field saved
+    in ``out``/field."""
     import imageio.v3 as iio
     from tqdm import tqdm
 
@@ -89,15 +107,22 @@ def run_demo(out="vlfgl-demo", width=320, height=240, frames=24, fps=12.0, level
 
     say(f"still in {still.timings['total']:.1f} s -> {out / 'still.png'}; animating {frames} frames")
     per_frame = []
-    images = []
-    for f in tqdm(range(frames), desc="vlfgl demo", unit="frame", disable=not progress):
+    spread = None
+    if dask is not None or workers is not None:
         t0 = time.perf_counter()
-        animate(scene, f, frames)
-        field.update()
-        t_update = time.perf_counter() - t0
-        img = render(field, cam, lights=lights, shadows=shadows, reflections=reflections)
-        images.append(img.color)
-        per_frame.append({"frame": f, "update": t_update, **img.timings, "rays": img.rays})
+        images, spread = _frames_on_dask(field, scene, dyn, animate, frames, cam, lights, shadows, reflections, out,
+                                         dask, workers, progress, say)
+        spread["seconds"] = time.perf_counter() - t0
+    else:
+        images = []
+        for f in tqdm(range(frames), desc="vlfgl demo", unit="frame", disable=not progress):
+            t0 = time.perf_counter()
+            animate(scene, f, frames)
+            field.update()
+            t_update = time.perf_counter() - t0
+            img = render(field, cam, lights=lights, shadows=shadows, reflections=reflections)
+            images.append(img.color)
+            per_frame.append({"frame": f, "update": t_update, **img.timings, "rays": img.rays})
     say(f"writing {out / 'animation.mp4'} and {out / 'animation.gif'}")
     write_mp4(out / "animation.mp4", np.stack(images), fps, progress=progress)
     write_gif(out / "animation.gif", np.stack(images), fps, progress=progress)
@@ -121,10 +146,46 @@ def run_demo(out="vlfgl-demo", width=320, height=240, frames=24, fps=12.0, level
         "frame_mean": {k: mean(k) for k in ("update", "trace", "shadow", "materials", "shade", "total")},
         "frames_detail": per_frame,
         "field": stats,
+        "distributed": spread,
     }
     with open(out / "timings.json", "w") as fh:
         json.dump(summary, fh, indent=2, default=float)
     return summary
+
+
+def _frames_on_dask(field, scene, dyn, animate, frames, cam, lights, shadows, reflections, out, address, workers,
+                    progress, say):
+    """The animation's frames rendered on a Dask cluster (the scheduler at ``address``, or a
+    local one of ``workers`` processes, numba's threads shared out among them) from the field
+    saved in out/field: (images, what ran where)."""
+    import os
+
+    from distributed import Client, LocalCluster
+
+    from ..distributed import render_frames
+
+    path = field.save(out / "field")
+    poses = []
+    for f in range(frames):
+        animate(scene, f, frames)
+        poses.append({i: scene.mesh(i).pose.copy() for i in dyn})
+    if address is not None:
+        cluster, where = None, address
+    else:
+        threads = max(1, (os.cpu_count() or 1) // workers)
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                               dashboard_address=None, env={"NUMBA_NUM_THREADS": str(threads)})
+        where = f"a local cluster of {workers} worker processes"
+    say(f"rendering the frames on {where} (the field saved in {path})")
+    try:
+        with Client(cluster if cluster is not None else address) as client:
+            n_workers = len(client.scheduler_info()["workers"])
+            images = render_frames(path, scene, cam, poses, client=client, progress=progress, lights=lights,
+                                   shadows=shadows, reflections=reflections)
+    finally:
+        if cluster is not None:
+            cluster.close()
+    return images, {"scheduler": where, "workers": n_workers, "field": str(path)}
 
 
 def _compile_kernels(backend, shadows, reflections, ao) -> None:
@@ -151,8 +212,16 @@ def main(args) -> int:
     s = run_demo(out=args.out, width=args.width, height=args.height, frames=args.frames, fps=args.fps,
                  level=args.level, resolution=args.resolution, backend=args.backend,
                  shadows=args.shadows, reflections=args.reflections, ao=args.ao, detail=args.detail,
-                 progress=args.progress, spp=args.spp)
+                 progress=args.progress, spp=args.spp, dask=args.dask, workers=args.workers)
     fm = s["frame_mean"]
+    if s["distributed"] is not None:
+        d = s["distributed"]
+        print(f"vlfgl demo ({s['backend']}, {s['triangles']} triangles, {s['dynamic_triangles']} dynamic): "
+              f"kernels compiled or loaded in {s['compile_seconds']:.2f} s; field built in {s['build_seconds']:.2f} s; "
+              f"still {s['still']['total']:.2f} s; {s['frames']} frames on {d['workers']} Dask workers in "
+              f"{d['seconds']:.2f} s -> {args.out}/ (still.png, depth_normal.png, animation.mp4, animation.gif, "
+              "timings.json, field/)")
+        return 0
     print(f"vlfgl demo ({s['backend']}, {s['triangles']} triangles, {s['dynamic_triangles']} dynamic): "
           f"kernels compiled or loaded in {s['compile_seconds']:.2f} s; field built in {s['build_seconds']:.2f} s; "
           f"still {s['still']['total']:.2f} s; "
