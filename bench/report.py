@@ -237,6 +237,7 @@ def markdown(res: dict) -> str:
     L.extend(_secondary_markdown(res))
     L.extend(_multihit_markdown(res))
     L.extend(_persist_markdown(res))
+    L.extend(_distributed_markdown(res))
     L.extend(_pencils_markdown(res))
     if res.get("errors"):
         L.append("## Errors\n")
@@ -880,5 +881,26 @@ def _persist_markdown(res: dict) -> list[str]:
                  f"| {1e3 * sc['load_whole']['median']:.1f} | {sc['bytes'] / 2**20:.0f} | {sc['build_over_load']:.0f}x "
                  f"| {1e3 * sc['first_query_loaded_s']:.0f} / {1e3 * sc['first_query_built_s']:.0f} "
                  f"| {'yes' if sc['same_answers'] else '**no**'} |")
+    L.append("")
+    return L
+
+
+# -- the Dask section -----------------------------------------------------------------------------
+def _distributed_markdown(res: dict) -> list[str]:
+    r = res.get("distributed")
+    if not r:
+        return []
+    L = [f"## Dask: 2 worker processes x 1 thread against 1 process x {r['cores']} threads\n",
+         "| work | in process | on 2 workers | overhead | same answers |", "|---|---:|---:|---:|---|",
+         f"| {r['rays']:,} rays through the room, sent from the client in chunks of {r['chunk']:,} "
+         f"| {1e3 * r['rays_local']['median']:.0f} ms | {1e3 * r['rays_dask']['median']:.0f} ms "
+         f"| {100 * r['rays_overhead']:+.0f}% | {'yes' if r['rays_same'] else '**no**'} |",
+         f"| the same rays already on the workers, answers left there | {1e3 * r['rays_local']['median']:.0f} ms "
+         f"| {1e3 * r['rays_on_workers']['median']:.0f} ms | {100 * r['rays_on_workers_overhead']:+.0f}% | |",
+         f"| {r['frames']} frames of the demo room, 320x240 | {r['frames_local']['median']:.2f} s "
+         f"| {r['frames_dask']['median']:.2f} s | {100 * r['frames_overhead']:+.0f}% "
+         f"| {'yes' if r['frames_same'] else '**no**'} |", "",
+         "| rays a chunk | tasks | seconds |", "|---:|---:|---:|"]
+    L += [f"| {x['chunk']:,} | {x['tasks']} | {x['seconds']['median']:.2f} |" for x in r["sweep"]]
     L.append("")
     return L

@@ -8,10 +8,10 @@ import time
 import traceback
 from pathlib import Path
 
-from . import curves, dynamic, multihit, pencils, persist, report, secondary, static
+from . import curves, distributed, dynamic, multihit, pencils, persist, report, secondary, static
 from .common import Config, jsonable, log, machine_facts, vlfgl_defaults, write_json
 
-SECTIONS = ("scenes", "curves", "size", "dynamic", "secondary", "pencils", "multihit", "persist")
+SECTIONS = ("scenes", "curves", "size", "dynamic", "secondary", "pencils", "multihit", "persist", "distributed")
 SCENE_NAMES = ("room", "bunny", "bunny261k", "mix")
 
 
@@ -150,6 +150,8 @@ def _main(quick: bool, only: list[str], out: Path, argv: list[str]) -> int:
         res["multihit_seconds"] = time.perf_counter() - t_mh
     if "persist" in wanted:
         section("persist", lambda: res.__setitem__("persist", persist.persist(cfg)))
+    if "distributed" in wanted:
+        section("distributed", lambda: res.__setitem__("distributed", distributed.distributed(cfg)))
     save(plots=True)
     log(f"done in {time.perf_counter() - t0:.0f} s: {out / 'results.json'}, {out / 'results.md'}, "
         + ", ".join(res.get("plots", [])))

@@ -22,8 +22,7 @@ from vlfgl import distributed as vd  # noqa: E402
 
 @pytest.fixture(scope="module")
 def client():
-    cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                       dashboard_address=None, env={"NUMBA_NUM_THREADS": "1"})
+    cluster = vd.local_cluster(2, threads=1)
     with distributed.Client(cluster) as c:
         yield c
     cluster.close()

@@ -7,7 +7,9 @@ is computed until the caller computes the answers, on whatever scheduler it runs
 ``distributed`` cluster, or dask's local ones). ``render_animation`` renders the frames of an
 animation on a cluster's workers, one task a frame, and writes them in order as MP4 or GIF.
 
-A task that fails on a worker (the field file missing or refused there) raises on the client with
+``local_cluster`` starts a cluster of worker processes on this machine set up for vlfgl (see
+WORKER_MALLOC: a cluster started otherwise wants the same worker environment). A task that fails
+on a worker (the field file missing or refused there) raises on the client with
 the worker's message, which names the path. A worker lost mid-run has its tasks run again
 elsewhere by the scheduler; every task is a pure function of its rays and the saved field, so the
 answers are the same.
@@ -25,7 +27,7 @@ import numpy as np
 
 from .persist import HEADER
 
-# per process: (resolved path, header's mtime, id of the scene given or None) -> (field, lock)
+# per process: (resolved path, header's mtime, the scene's token, or None) -> HeldField
 _FIELDS: dict = {}
 _FIELDS_LOCK = threading.Lock()
 # a worker keeps this many loaded fields (the oldest goes first)
@@ -43,10 +45,41 @@ class HeldField(NamedTuple):
     start_poses: dict
 
 
-def worker_field(path, scene=None) -> HeldField:
+# The environment a worker process starts with (distributed's nanny sets it before it spawns
+# the process, where glibc reads it). distributed sets MALLOC_TRIM_THRESHOLD_ low there, to give
+# memory back; that also fixes glibc's mmap threshold at its 128 KiB floor, so that every
+# temporary a frame's shading makes (megabytes each) is a fresh mapping whose pages fault in
+# again at each use. Large temporaries come from the heap again with the mmap threshold raised
+# and the trim threshold with it.
+WORKER_MALLOC = {"MALLOC_MMAP_THRESHOLD_": str(32 << 20), "MALLOC_TRIM_THRESHOLD_": str(1 << 30)}
+
+
+def local_cluster(workers: int, threads: int | None = None):
+    """A distributed LocalCluster of ``workers`` processes on the loopback interface, one task
+    at a time each, numba's ``threads`` each (default: the cores shared out), with WORKER_MALLOC
+    in their environment; no dashboard."""
+    import os
+
+    import dask
+    from distributed import LocalCluster
+
+    workers = int(workers)
+    if workers < 1:
+        raise ValueError(f"workers: expected an integer >= 1, got {workers}")
+    threads = threads or max(1, (os.cpu_count() or 1) // workers)
+    environ = dict(dask.config.get("distributed.nanny.pre-spawn-environ", {}))
+    environ.update(WORKER_MALLOC)
+    environ["NUMBA_NUM_THREADS"] = str(int(threads))
+    with dask.config.set({"distributed.nanny.pre-spawn-environ": environ}):
+        return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                            dashboard_address=None)
+
+
+def worker_field(path, scene=None, token=None) -> HeldField:
     """The field saved at ``path``, loaded at the first call in this process and kept (a newer
     save at the same path is loaded anew). ``scene``: the Scene to load it with (None: the one
-    saved with it)."""
+    saved with it); ``token``: a name of that scene's content (dask's tokenize), so that a later
+    call with an equal scene finds the field it loaded (None: the scene object's identity)."""
     from .field import VisibilityField
 
     p = Path(path)
@@ -54,7 +87,7 @@ def worker_field(path, scene=None) -> HeldField:
         stamp = (p / HEADER).stat().st_mtime_ns
     except OSError:
         stamp = None
-    key = (str(p.resolve()), stamp, None if scene is None else id(scene))
+    key = (str(p.resolve()), stamp, None if scene is None else (token or id(scene)))
     with _FIELDS_LOCK:
         held = _FIELDS.get(key)
         if held is None:
@@ -178,12 +211,12 @@ def occluded(field_path, origins, directions, *, t_min=0.0, t_max=np.inf):
                         concatenate=True, name=f"vlfgl-occluded-{uuid.uuid4().hex}")
 
 
-def _render_frame(path, scene, camera, poses, options):
+def _render_frame(path, scene, token, camera, poses, options):
     """One frame on a worker: the worker's field of ``scene`` posed as ``poses`` says (every
     dynamic mesh not named there at its pose in ``scene`` as given), updated and rendered."""
     from .rendering import render
 
-    held = worker_field(path, scene)
+    held = worker_field(path, scene, token)
     with held.lock:
         for i, pose in held.start_poses.items():
             held.field.scene.set_pose(i, poses.get(i, pose))
@@ -216,6 +249,7 @@ def render_frames(field_path, scene, camera, frames, *, client=None, progress: b
     vlfgl.render takes them. One task a frame, each a pure function of its poses (a worker sets
     every dynamic mesh's pose before it renders), so that frames come back the same whichever
     worker renders them, in any order. ``client``: a distributed Client (None: the current one)."""
+    from dask.base import tokenize
     from distributed import as_completed, get_client
     from tqdm.auto import tqdm
 
@@ -230,9 +264,12 @@ def render_frames(field_path, scene, camera, frames, *, client=None, progress: b
                 raise ValueError(f"frames: frame {k} poses mesh {i}, which is not a dynamic mesh of the scene")
     path = _check_path(field_path)
     client = client or get_client()
-    shared = client.scatter(scene, broadcast=True)
+    # a key of its own (hash=False): the same scene scattered by an earlier call must not share
+    # a key that call's release would drop under this one's tasks
+    shared = client.scatter(scene, broadcast=True, hash=False)
+    token = tokenize(scene)
     run = uuid.uuid4().hex
-    futures = [client.submit(_render_frame, path, shared, camera, {int(i): np.asarray(p, np.float64)
+    futures = [client.submit(_render_frame, path, shared, token, camera, {int(i): np.asarray(p, np.float64)
                                                                   for i, p in poses.items()},
                              render_options, key=f"vlfgl-frame-{k}-{run}")
                for k, poses in enumerate(frames)]

@@ -158,11 +158,9 @@ def _frames_on_dask(field, scene, dyn, animate, frames, cam, lights, shadows, re
     """The animation's frames rendered on a Dask cluster (the scheduler at ``address``, or a
     local one of ``workers`` processes, numba's threads shared out among them) from the field
     saved in out/field: (images, what ran where)."""
-    import os
+    from distributed import Client
 
-    from distributed import Client, LocalCluster
-
-    from ..distributed import render_frames
+    from ..distributed import local_cluster, render_frames
 
     path = field.save(out / "field")
     poses = []
@@ -172,9 +170,7 @@ def _frames_on_dask(field, scene, dyn, animate, frames, cam, lights, shadows, re
     if address is not None:
         cluster, where = None, address
     else:
-        threads = max(1, (os.cpu_count() or 1) // workers)
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                               dashboard_address=None, env={"NUMBA_NUM_THREADS": str(threads)})
+        cluster = local_cluster(workers)
         where = f"a local cluster of {workers} worker processes"
     say(f"rendering the frames on {where} (the field saved in {path})")
     try:
