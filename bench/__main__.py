@@ -2,7 +2,7 @@
 
     cd /work/main && PYTHONPATH=. /work/venv/bin/python -m bench            # full run, 7-10 min here (2 cores)
     cd /work/main && PYTHONPATH=. /work/venv/bin/python -m bench --quick    # < ~5 min (2 cores)
-    python -m bench --only scenes|curves|size|dynamic|secondary|pencils|multihit|persist|room|bunny|bunny261k|mix ...  [--out DIR]
+    python -m bench --only scenes|curves|size|dynamic|secondary|pencils|multihit|persist|distributed|room|bunny|bunny261k|mix ...  [--out DIR]
     python -m bench --replot [--out DIR]     # re-render results.md + PNGs from DIR/results.json
 
 Writes DIR/results.json (everything measured), DIR/results.md (tables), DIR/fig2_dynamic.csv and
@@ -28,6 +28,9 @@ Sections:
            force, the counts compared with Open3D's.
   persist  saved fields: build against save and load (memory-mapped and read whole), the 261k
            bunny and the room, answers compared.
+  distributed  vlfgl.distributed on a local cluster of 2 workers x 1 thread against the field in
+           process (2 threads): 2M rays (sent from the client, and already on the workers), a
+           chunk-size sweep, the demo's 24 frames.
 --quick: 320x240 images, 3 repeats, fewer scenes/backends/points (see bench/common.py Config.make).
 """
 from __future__ import annotations
