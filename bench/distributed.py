@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .common import log, seconds_summary
+from .common import log, timed
 from .multihit import _through_rays
 from .scenes import room
 
@@ -27,15 +27,6 @@ RAYS = 2_000_000
 CHUNK = 250_000
 SWEEP = (10_000, 50_000, 250_000, 1_000_000)
 FRAMES = 24
-
-
-def _median(fn, repeats):
-    times, out = [], None
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t0)
-    return seconds_summary(times), out
 
 
 def distributed(cfg) -> dict:
@@ -67,8 +58,8 @@ def distributed(cfg) -> dict:
         t0 = time.perf_counter()
         on_dask(CHUNK)
         res["first_compute_s"] = time.perf_counter() - t0
-        local, want = _median(lambda: field.cast_rays(o, d), cfg.repeats)
-        spread, got = _median(lambda: on_dask(CHUNK), cfg.repeats)
+        want, local = timed(lambda: field.cast_rays(o, d), cfg.repeats)
+        got, spread = timed(lambda: on_dask(CHUNK), cfg.repeats)
         res["rays_local"], res["rays_dask"] = local, spread
         res["rays_overhead"] = spread["median"] / local["median"] - 1.0
         res["rays_same"] = bool(np.array_equal(got[0], want.t) and np.array_equal(got[1], want.prim_id))
@@ -86,14 +77,14 @@ def distributed(cfg) -> dict:
             return t
 
         on_workers()
-        kept, _ = _median(on_workers, cfg.repeats)
+        _, kept = timed(on_workers, cfg.repeats)
         res["rays_on_workers"] = kept
         res["rays_on_workers_overhead"] = kept["median"] / local["median"] - 1.0
         log(f"  the same rays already on the workers, answers left there: {1e3 * kept['median']:.0f} ms "
             f"(overhead {100 * res['rays_on_workers_overhead']:+.0f}%)")
         res["sweep"] = []
         for chunk in SWEEP:
-            s, _ = _median(lambda: on_dask(chunk), cfg.repeats)
+            _, s = timed(lambda: on_dask(chunk), cfg.repeats)
             tasks = -(-RAYS // chunk)
             res["sweep"].append({"chunk": chunk, "tasks": tasks, "seconds": s})
             log(f"    chunks of {chunk:,} ({tasks} tasks): {1e3 * s['median']:.0f} ms")
@@ -124,8 +115,8 @@ def distributed(cfg) -> dict:
         frames_dask()
         res["first_animation_s"] = time.perf_counter() - t0
         frames_local()
-        local_f, imgs_local = _median(frames_local, cfg.repeats)
-        dask_f, imgs_dask = _median(frames_dask, cfg.repeats)
+        imgs_local, local_f = timed(frames_local, cfg.repeats)
+        imgs_dask, dask_f = timed(frames_dask, cfg.repeats)
         res["frames_local"], res["frames_dask"] = local_f, dask_f
         res["frames_overhead"] = dask_f["median"] / local_f["median"] - 1.0
         res["frames_same"] = all(np.array_equal(a, b) for a, b in zip(imgs_local, imgs_dask))

@@ -15,29 +15,20 @@ from pathlib import Path
 
 import numpy as np
 
-from .common import each_scene, log, seconds_summary
+from .common import each_scene, log, timed
 from .scenes import bunny_subdivided, room
-
-
-def _seconds(fn, repeats):
-    times, out = [], None
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t0)
-    return seconds_summary(times), out
 
 
 def bench_scene(bs, cfg, backend: str) -> dict:
     import vlfgl
 
-    build, field = _seconds(lambda: vlfgl.VisibilityField(bs.scene, backend=backend), cfg.repeats)
+    field, build = timed(lambda: vlfgl.VisibilityField(bs.scene, backend=backend), cfg.repeats)
     where = Path(tempfile.mkdtemp(prefix="vlfgl-field-"))
     try:
-        save, _ = _seconds(lambda: field.save(where / "f"), 1)
+        _, save = timed(lambda: field.save(where / "f"), 1)
         size = sum(p.stat().st_size for p in (where / "f").iterdir())
-        mapped, loaded = _seconds(lambda: vlfgl.VisibilityField.load(where / "f", bs.scene), cfg.repeats)
-        whole, _ = _seconds(lambda: vlfgl.VisibilityField.load(where / "f", bs.scene, mmap=False), cfg.repeats)
+        loaded, mapped = timed(lambda: vlfgl.VisibilityField.load(where / "f", bs.scene), cfg.repeats)
+        _, whole = timed(lambda: vlfgl.VisibilityField.load(where / "f", bs.scene, mmap=False), cfg.repeats)
         o, d = bs.camera.rays()
         t0 = time.perf_counter()
         got = loaded.cast_rays(o, d)
