@@ -22,7 +22,11 @@ from vlfgl import distributed as vd  # noqa: E402
 
 @pytest.fixture(scope="module")
 def client():
+    before = os.environ.get("NUMBA_NUM_THREADS")
     cluster = vd.local_cluster(2, threads=1)
+    # the workers' numba setting stays theirs: in this process it would break numba, whose
+    # threads are running (the whole suite after this module failed so, once)
+    assert os.environ.get("NUMBA_NUM_THREADS") == before
     with distributed.Client(cluster) as c:
         yield c
     cluster.close()

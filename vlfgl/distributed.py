@@ -67,12 +67,15 @@ def local_cluster(workers: int, threads: int | None = None):
     if workers < 1:
         raise ValueError(f"workers: expected an integer >= 1, got {workers}")
     threads = threads or max(1, (os.cpu_count() or 1) // workers)
+    # glibc reads its thresholds when a process starts: the nanny's pre-spawn environment, which
+    # it also writes into this process's os.environ (harmless here: this process has started).
+    # numba's thread count goes in the worker's own environment (applied in the worker before
+    # it imports numba): in this process's it would break numba, whose threads are running.
     environ = dict(dask.config.get("distributed.nanny.pre-spawn-environ", {}))
     environ.update(WORKER_MALLOC)
-    environ["NUMBA_NUM_THREADS"] = str(int(threads))
     with dask.config.set({"distributed.nanny.pre-spawn-environ": environ}):
         return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                            dashboard_address=None)
+                            dashboard_address=None, env={"NUMBA_NUM_THREADS": str(int(threads))})
 
 
 def worker_field(path, scene=None, token=None) -> HeldField:
