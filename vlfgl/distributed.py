@@ -176,12 +176,13 @@ def _occluded_block(*blocks, path, is_array, windows):
 
 
 def _check_path(field_path) -> str:
-    """The field path as a string, after checking here that a field is saved there (each worker
-    checks it again: a worker without the file says so)."""
+    """The field's path, absolute (workers run in directories of their own), after checking
+    here that a field is saved there (each worker checks it again: a worker without the file
+    says so)."""
     from .persist import read_header
 
     read_header(field_path)
-    return str(field_path)
+    return str(Path(field_path).resolve())
 
 
 def cast_rays(field_path, origins, directions, *, t_min=0.0, t_max=np.inf) -> dict:
