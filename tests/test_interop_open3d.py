@@ -143,6 +143,9 @@ def test_errors():
     with pytest.raises(ValueError, match="vertex_positions"):
         scene.add_triangles(object())
     assert "1 geometries" in repr(scene)
+    scene.cast_rays(RAYS)
+    scene.close()                         # the field goes; the next query builds it again
+    assert scene._field is None and scene.cast_rays(RAYS)["geometry_ids"][0] == 0
 
 
 def test_the_same_answers_as_open3d():

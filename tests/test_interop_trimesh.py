@@ -198,3 +198,5 @@ def test_max_hits_and_bad_input():
     sphere.apply_translation([10.0, 0.0, 0.0])
     assert sphere.ray.field is not before
     assert not sphere.ray.intersects_any(o, d).any()
+    sphere.ray.close()
+    assert sphere.ray._field is None and not sphere.ray.intersects_any(o, d).any()

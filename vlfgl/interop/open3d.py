@@ -62,6 +62,12 @@ class RaycastingScene:
     def __repr__(self) -> str:
         return f"vlfgl RaycastingScene({len(self._scene)} geometries)"
 
+    def close(self) -> None:
+        """Release the field's GL objects now (the next query builds the field again)."""
+        if self._field is not None:
+            self._field.close()
+            self._field = None
+
     def add_triangles(self, vertex_positions, triangle_indices=None) -> int:
         """Add a triangle mesh; returns its geometry id (0, 1, ... in the order added)."""
         if triangle_indices is None:

@@ -52,6 +52,12 @@ class RayMeshIntersector:
     def __repr__(self) -> str:
         return f"vlfgl RayMeshIntersector({len(self.mesh.faces)} faces)"
 
+    def close(self) -> None:
+        """Release the field's GL objects now (the next query builds the field again)."""
+        if self._field is not None:
+            self._field.close()
+            self._field = None
+
     def _rays(self, ray_origins, ray_directions):
         o = np.asarray(ray_origins, dtype=np.float64)
         d = np.asarray(ray_directions, dtype=np.float64)
