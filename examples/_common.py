@@ -13,12 +13,6 @@ def out_dir(default="examples_out") -> Path:
 
 
 def make_field(scene, **kwargs) -> VisibilityField:
-    """The GL backend (rasterised tiles) when an OpenGL 4.5 context can be made, else the CPU
-    scan-line backend; both give the same, exact answers."""
-    from vlfgl.tiling.context import GLUnavailable
-
-    try:
-        return VisibilityField(scene, backend="gl", **kwargs)
-    except GLUnavailable as exc:
-        print(f"(no GL context: {exc}; using the cpu backend)")
-        return VisibilityField(scene, backend="cpu", **kwargs)
+    """A field on the GL backend (rasterised tiles) when an OpenGL 4.5 context can be made, else on
+    the CPU scan-line backend (backend="auto" logs why once); both give the same, exact answers."""
+    return VisibilityField(scene, backend="auto", **kwargs)
