@@ -142,6 +142,15 @@ def test_errors():
         scene.compute_occupancy(np.zeros((4, 2)))
     with pytest.raises(ValueError, match="vertex_positions"):
         scene.add_triangles(object())
+    # errors name the arguments as Open3D's callers pass them
+    with pytest.raises(ValueError, match="triangle_indices: row 0 indexes past"):
+        scene.add_triangles(np.eye(3), np.array([[0, 1, 5]]))
+    with pytest.raises(ValueError, match=r"rays \(columns 3-5, the directions\): row 1 has zero length"):
+        scene.count_intersections(np.array([[0, 0, 1, 0, 0, -1], [0, 0, 1, 0, 0, 0]], np.float32))
+    with pytest.raises(ValueError, match="tnear"):
+        scene.test_occlusions(RAYS, tnear=np.nan)
+    with pytest.raises(ValueError, match="query_points: row 0 is not finite"):
+        scene.compute_occupancy(np.array([[np.inf, 0.0, 0.0]]))
     assert "1 geometries" in repr(scene)
     scene.cast_rays(RAYS)
     scene.close()                         # the field goes; the next query builds it again

@@ -193,6 +193,10 @@ def test_max_hits_and_bad_input():
         sphere.ray.intersects_any(o.ravel(), d.ravel())
     with pytest.raises(ValueError, match="mesh"):
         RayMeshIntersector(np.zeros((3, 3)))
+    with pytest.raises(ValueError, match="ray_directions: row 1 has zero length"):
+        sphere.ray.intersects_id(o, [[0.0, 0.0, 1.0], [0.0, 0.0, 0.0]])
+    with pytest.raises(ValueError, match="ray_origins: row 0 is not finite"):
+        sphere.ray.intersects_first([[np.nan, 0.0, 0.0]], [[0.0, 0.0, 1.0]])
     # a changed mesh gets a new field
     before = sphere.ray.field
     sphere.apply_translation([10.0, 0.0, 0.0])

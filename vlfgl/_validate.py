@@ -5,6 +5,7 @@ offending row, as the contract requires. Nothing here is silent: bad rows are ne
 """
 from __future__ import annotations
 
+import contextlib
 import warnings
 
 import numba as nb
@@ -221,3 +222,17 @@ def positional_window(query: str, window: tuple, order: tuple, t_min, t_max):
                   f"they are deprecated", DeprecationWarning, stacklevel=3)
     given = dict(zip(order, window))
     return given.get("t_min", t_min), given.get("t_max", t_max)
+
+
+@contextlib.contextmanager
+def renamed_arguments(names: dict):
+    """Re-raise a ValueError that names one of vlfgl's arguments (its message starts "name:")
+    with the caller's name for it: a facade's users passed ``rays``, not ``origins``."""
+    try:
+        yield
+    except ValueError as e:
+        msg = str(e)
+        for ours, theirs in names.items():
+            if msg.startswith(ours + ":"):
+                raise ValueError(theirs + msg[len(ours):]) from None
+        raise

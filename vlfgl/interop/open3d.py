@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._validate import renamed_arguments
 from ..field import COINCIDENT_REL, VisibilityField
 from ..scene import Scene
 
@@ -44,6 +45,12 @@ def _mesh_arrays(mesh):
         return _array(mesh.vertices, "mesh", np.float64), _array(mesh.triangles, "mesh", np.int64)
     raise ValueError(f"vertex_positions: expected vertex positions and triangle indices, or a mesh, "
                      f"got {type(mesh).__name__}")
+
+
+def _ray_names():
+    """Errors about the rays named as Open3D's callers pass them: one (..., 6) array."""
+    return renamed_arguments({"origins": "rays (columns 0-2, the origins)", "directions": "rays (columns 3-5, the directions)",
+                              "t_min": "tnear", "t_max": "tfar"})
 
 
 class RaycastingScene:
@@ -75,10 +82,12 @@ class RaycastingScene:
         else:
             vertices = _array(vertex_positions, "vertex_positions", np.float64)
             triangles = _array(triangle_indices, "triangle_indices", np.int64)
+        with renamed_arguments({"mesh.vertices": "vertex_positions", "mesh.faces": "triangle_indices"}):
+            geometry_id = self._scene.add((vertices, triangles))
         if self._field is not None:
             self._field.close()
             self._field = None
-        return self._scene.add((vertices, triangles))
+        return geometry_id
 
     @property
     def field(self) -> VisibilityField:
@@ -99,7 +108,8 @@ class RaycastingScene:
         """The first hit of each ray (t in [0, inf)): t_hit (inf on a miss), geometry_ids and
         primitive_ids (INVALID_ID on a miss), primitive_uvs, primitive_normals."""
         o, d, shape = self._rays(rays)
-        hits = self.field.cast_rays(o, d)
+        with _ray_names():
+            hits = self.field.cast_rays(o, d)
         miss = ~np.isfinite(hits.t)
         return self._answer(rays, {
             "t_hit": hits.t,
@@ -112,11 +122,13 @@ class RaycastingScene:
     def test_occlusions(self, rays, tnear: float = 0.0, tfar: float = np.inf, nthreads: int = 0):
         """Is anything hit along each ray in [tnear, tfar]."""
         o, d, shape = self._rays(rays)
-        return self._answer(rays, self.field.occluded(o, d, t_min=tnear, t_max=tfar))
+        with _ray_names():
+            return self._answer(rays, self.field.occluded(o, d, t_min=tnear, t_max=tfar))
 
     def _crossings(self, o, d, shape):
         field = self.field
-        hits = field.list_intersections(o, d)
+        with _ray_names():
+            hits = field.list_intersections(o, d)
         scale = float(np.max(np.abs(self._scene.bounds()))) or 1.0
         norm = np.linalg.norm(d, axis=-1).reshape(-1)
         return hits.merge_coincident(COINCIDENT_REL * scale / np.where(norm > 0, norm, 1.0))
@@ -150,7 +162,8 @@ class RaycastingScene:
         pts = _array(query_points, "query_points", np.float64)
         if pts.ndim == 0 or pts.shape[-1] != 3:
             raise ValueError(f"query_points: expected an (..., 3) array, got shape {pts.shape}")
-        return self._answer(query_points, self.field.contains_points(pts).astype(np.float32))
+        with renamed_arguments({"points": "query_points"}):
+            return self._answer(query_points, self.field.contains_points(pts).astype(np.float32))
 
     @staticmethod
     def _answer(given, answer):

@@ -14,12 +14,18 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._validate import renamed_arguments
 from ..field import COINCIDENT_REL, VisibilityField
 from ..scene import Scene
 
 # hits strictly in front of the origin: a ray that leaves a face does not hit it (the face an
 # origin lies on is met at t = 0 exactly, geometry.py)
 T_FRONT = np.nextafter(0.0, 1.0)
+
+
+def _ray_names():
+    """Errors about the rays named as trimesh's callers pass them."""
+    return renamed_arguments({"origins": "ray_origins", "directions": "ray_directions"})
 
 
 class RayMeshIntersector:
@@ -59,8 +65,11 @@ class RayMeshIntersector:
             self._field = None
 
     def _rays(self, ray_origins, ray_directions):
-        o = np.asarray(ray_origins, dtype=np.float64)
-        d = np.asarray(ray_directions, dtype=np.float64)
+        try:
+            o = np.asarray(ray_origins, dtype=np.float64)
+            d = np.asarray(ray_directions, dtype=np.float64)
+        except (TypeError, ValueError) as e:
+            raise ValueError(f"ray_origins, ray_directions: expected arrays of numbers ({e})") from None
         if o.ndim != 2 or o.shape[-1] != 3:
             raise ValueError(f"ray_origins: expected an (n, 3) array, got shape {o.shape}")
         if d.shape != o.shape:
@@ -71,7 +80,8 @@ class RayMeshIntersector:
         """Every crossing of the surface along each ray: list_intersections with the faces around
         an edge or vertex merged, at most ``max_hits`` a ray (the nearest) when given."""
         field = self.field
-        hits = field.list_intersections(o, d, t_min=T_FRONT)
+        with _ray_names():
+            hits = field.list_intersections(o, d, t_min=T_FRONT)
         scale = float(np.max(np.abs(field.scene.bounds()))) or 1.0
         norm = np.linalg.norm(d, axis=1)
         hits = hits.merge_coincident(COINCIDENT_REL * scale / np.where(norm > 0, norm, 1.0))
@@ -90,7 +100,8 @@ class RayMeshIntersector:
         if multiple_hits:
             index_ray, index_tri, t = self._crossings(o, d, max_hits)
         else:
-            hits = self.field.cast_rays(o, d, t_min=T_FRONT)
+            with _ray_names():
+                hits = self.field.cast_rays(o, d, t_min=T_FRONT)
             index_ray = np.flatnonzero(np.isfinite(hits.t))
             index_tri, t = hits.prim_id[index_ray], hits.t[index_ray]
         if return_locations:
@@ -107,12 +118,14 @@ class RayMeshIntersector:
     def intersects_first(self, ray_origins, ray_directions, **kwargs):
         """The face each ray hits first, -1 where it hits none."""
         o, d = self._rays(ray_origins, ray_directions)
-        return self.field.cast_rays(o, d, t_min=T_FRONT).prim_id
+        with _ray_names():
+            return self.field.cast_rays(o, d, t_min=T_FRONT).prim_id
 
     def intersects_any(self, ray_origins, ray_directions, **kwargs):
         """Does each ray hit the mesh at all."""
         o, d = self._rays(ray_origins, ray_directions)
-        return self.field.occluded(o, d, t_min=T_FRONT)
+        with _ray_names():
+            return self.field.occluded(o, d, t_min=T_FRONT)
 
     def contains_points(self, points):
         """Is each point inside the (closed) mesh: VisibilityField.contains_points."""
