@@ -120,6 +120,23 @@ def timed(fn, repeats: int):
     return res, seconds_summary(times)
 
 
+def turn_about(mine, theirs, repeats):
+    """(seconds summary of mine, of theirs, mine's last answer): both called once to warm up
+    (compiles, first touches), then one call each in turn, ``repeats`` times: the same rays for
+    two engines in one process, so that the host's drift falls on both."""
+    mine(), theirs()
+    tv, to = [], []
+    answer = None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        answer = mine()
+        tv.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        theirs()
+        to.append(time.perf_counter() - t0)
+    return seconds_summary(tv), seconds_summary(to), answer
+
+
 def seconds_summary(times) -> dict:
     times = [float(t) for t in times]
     return {"median": statistics.median(times), "min": min(times), "max": max(times),

@@ -12,10 +12,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .common import each_scene, log, seconds_summary
+from .common import each_scene, log, turn_about
 from .peers import Open3DEngine
 from .scenes import bunny, room
-from .secondary import _timed
 
 MULTIHIT_RAYS = 300_000
 CHECKED_RAYS = 1000
@@ -72,13 +71,7 @@ def bench_scene(bs, cfg, backend: str) -> dict:
             else:
                 mine = lambda: field.list_intersections(o, d)                     # noqa: E731
                 theirs = lambda: o3d.scene.list_intersections(rays)                # noqa: E731
-            mine(), theirs()                                                       # warm
-            tv, to = [], []
-            for _ in range(cfg.repeats):
-                seconds, answer = _timed(mine)
-                tv.append(seconds)
-                to.append(_timed(theirs)[0])
-            sv, so = seconds_summary(tv), seconds_summary(to)
+            sv, so, answer = turn_about(mine, theirs, cfg.repeats)
             row = {"workload": name, "query": query, "rays": int(len(o)), "vlfgl": sv, "open3d": so,
                    "vlfgl_rays_per_s": len(o) / sv["median"], "open3d_rays_per_s": len(o) / so["median"],
                    "ratio_vs_open3d": so["median"] / sv["median"]}

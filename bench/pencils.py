@@ -26,7 +26,7 @@ import time
 
 import numpy as np
 
-from .common import log, seconds_summary
+from .common import log, turn_about
 from .scenes import room, world_meshes
 
 OFFSET = 1e-4               # of the diagonal: shadow rays leave their hit lifted off the surface
@@ -84,21 +84,6 @@ def _vlfgl_camera(bs):
     return Camera(math.radians(bs.camera.yfov_deg), bs.camera.width, bs.camera.height, pose=bs.camera.pose())
 
 
-def _turn_about(mine, theirs, repeats):
-    """(seconds summary of mine, of theirs, mine's last answer): one call each in turn."""
-    mine(), theirs()                 # warm: compiles, first touches
-    tv, to = [], []
-    answer = None
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        answer = mine()
-        tv.append(time.perf_counter() - t0)
-        t0 = time.perf_counter()
-        theirs()
-        to.append(time.perf_counter() - t0)
-    return seconds_summary(tv), seconds_summary(to), answer
-
-
 def _mismatches(scene, o, d, t_min, t_max, answer, kind, rng):
     """(rays whose answer differs from float64 brute force, rays checked): hit / miss for an
     occlusion, hit / miss and t (to 1e-9) for a closest hit."""
@@ -150,7 +135,7 @@ def ray_rows(bs, backend, cfg) -> dict:
     t0 = time.perf_counter()
     view = field.pencil(frustum=cam)
     camera_build = time.perf_counter() - t0
-    sv, so, h = _turn_about(lambda: view.cast_rays(d), lambda: o3d.cast(o, d), cfg.repeats)
+    sv, so, h = turn_about(lambda: view.cast_rays(d), lambda: o3d.cast(o, d), cfg.repeats)
     bad, checked = _mismatches(scene, o, d, 0.0, np.inf, h.t, "closest", rng)
     rows.append(_row("camera", "closest", len(o), sv, so, checked, bad, {"entries": view.stats()["entries"]}))
 
@@ -177,7 +162,7 @@ def ray_rows(bs, backend, cfg) -> dict:
         k = (turn[0] - 1) % len(moving)
         return o3d.cast(*rays_of[k])
 
-    sv, so, h = _turn_about(mine_moving, theirs_moving, cfg.repeats)
+    sv, so, h = turn_about(mine_moving, theirs_moving, cfg.repeats)
     k = (turn[0] - 1) % len(moving)
     bad, checked = _mismatches(scene, rays_of[k][0], rays_of[k][1], 0.0, np.inf, h.t, "closest", rng)
     rows.append(_row("camera_moving", "closest", len(o), sv, so, checked, bad,
@@ -194,7 +179,7 @@ def ray_rows(bs, backend, cfg) -> dict:
     lamp = field.pencil(light)
     light_build = time.perf_counter() - t0
     to_light = light - start
-    sv, so, occ = _turn_about(lambda: lamp.occluded(start), lambda: o3d.occluded(start, to_light, t_max=1.0), cfg.repeats)
+    sv, so, occ = turn_about(lambda: lamp.occluded(start), lambda: o3d.occluded(start, to_light, t_max=1.0), cfg.repeats)
     # the pencil's own rays (from the light back to each point) against brute force
     bad, checked = _mismatches(scene, np.broadcast_to(light, start.shape).copy(), start - light, 0.0, 1.0, occ,
                                "occlusion", rng)
@@ -236,7 +221,7 @@ def frame_rows(backend, cfg) -> dict:
             images["open3d"] = vlfgl.render(rays, cam, lights=lights, reflections=reflections)
             return images["open3d"]
 
-        sv, so, _ = _turn_about(mine, theirs, cfg.repeats)
+        sv, so, _ = turn_about(mine, theirs, cfg.repeats)
         a, b = images["vlfgl"], images["open3d"]
         same_mesh = float(np.mean(a.mesh_id == b.mesh_id))
         rows.append(_row(name, "frame", cam.width * cam.height, sv, so,

@@ -136,22 +136,14 @@ def _main(quick: bool, only: list[str], out: Path, argv: list[str]) -> int:
         section("dynamic", run_dynamic)
         log(f"dynamic section: {time.perf_counter() - t_dyn:.0f} s")
         res["dynamic_seconds"] = time.perf_counter() - t_dyn
-    if "secondary" in wanted:
-        t_sec = time.perf_counter()
-        section("secondary", lambda: res.__setitem__("secondary", secondary.secondary(cfg)))
-        res["secondary_seconds"] = time.perf_counter() - t_sec
-    if "pencils" in wanted:
-        t_pen = time.perf_counter()
-        section("pencils", lambda: res.__setitem__("pencils", pencils.pencils(cfg)))
-        res["pencils_seconds"] = time.perf_counter() - t_pen
-    if "multihit" in wanted:
-        t_mh = time.perf_counter()
-        section("multihit", lambda: res.__setitem__("multihit", multihit.multihit(cfg)))
-        res["multihit_seconds"] = time.perf_counter() - t_mh
-    if "persist" in wanted:
-        section("persist", lambda: res.__setitem__("persist", persist.persist(cfg)))
-    if "distributed" in wanted:
-        section("distributed", lambda: res.__setitem__("distributed", distributed.distributed(cfg)))
+    # the sections that are one call each: results under their name, their time beside it
+    for name, run in (("secondary", secondary.secondary), ("pencils", pencils.pencils),
+                      ("multihit", multihit.multihit), ("persist", persist.persist),
+                      ("distributed", distributed.distributed)):
+        if name in wanted:
+            t_sec = time.perf_counter()
+            section(name, lambda run=run, name=name: res.__setitem__(name, run(cfg)))
+            res[f"{name}_seconds"] = time.perf_counter() - t_sec
     save(plots=True)
     log(f"done in {time.perf_counter() - t0:.0f} s: {out / 'results.json'}, {out / 'results.md'}, "
         + ", ".join(res.get("plots", [])))

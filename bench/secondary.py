@@ -20,7 +20,7 @@ import time
 
 import numpy as np
 
-from .common import each_scene, log, seconds_summary
+from .common import each_scene, log, turn_about
 from .peers import Open3DEngine
 from .scenes import bunny_subdivided, mix
 
@@ -93,13 +93,6 @@ def _check(scene, kind, o, d, t_max, answer, rng):
     return int(bad.sum()), len(idx)
 
 
-def _timed(fn):
-    """(seconds, result) of one call."""
-    t0 = time.perf_counter()
-    out = fn()
-    return time.perf_counter() - t0, out
-
-
 def bench_scene(bs, cfg, backend: str) -> dict:
     import vlfgl
 
@@ -120,13 +113,7 @@ def bench_scene(bs, cfg, backend: str) -> dict:
         else:
             mine = lambda: field.cast_rays(o, d).t               # noqa: E731
             theirs = lambda: o3d.cast(o, d)["t"]                 # noqa: E731
-        tv, to = [], []
-        mine(), theirs()                                          # warm (compiles, first touches)
-        for _ in range(cfg.repeats):                              # turn about
-            seconds, answer = _timed(mine)
-            tv.append(seconds)
-            to.append(_timed(theirs)[0])
-        sv, so = seconds_summary(tv), seconds_summary(to)
+        sv, so, answer = turn_about(mine, theirs, cfg.repeats)
         bad, checked = _check(bs.scene, kind, o, d, t_max, answer, rng)
         row = {"workload": name, "kind": kind, "rays": int(len(o)), "vlfgl": sv, "open3d": so,
                "vlfgl_rays_per_s": len(o) / sv["median"], "open3d_rays_per_s": len(o) / so["median"],

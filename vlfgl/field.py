@@ -58,9 +58,9 @@ CONTAINS_DIRECTIONS = np.array([[0.4395064455, 0.617598629942, 0.652231566745],
                                 [-0.3819660, -0.4472136, -0.8090170],
                                 [0.8660254, 0.1234567, -0.4841229]])
 CONTAINS_DIRECTIONS /= np.linalg.norm(CONTAINS_DIRECTIONS, axis=1)[:, None]
-# hits of one ray closer than this (times the scene's largest |coordinate|, for unit directions)
-# are one crossing of a surface: the faces around an edge or a vertex the ray passes through,
-# whose t differ by rounding alone
+# hits of one ray on one mesh closer than this times the scene's largest |coordinate| (along a
+# unit direction) are one crossing of its surface: the faces around an edge or a vertex the ray
+# passes through, whose t differ by rounding alone
 COINCIDENT_REL = 2.0 ** -36
 RAY_CHUNK = 1 << 20          # rays per traversal call: bounds the temporaries of huge batches
 _NO_BOUND = np.zeros(0)      # trace_movers_from's `near` when the scene's grids get no bound
@@ -192,7 +192,6 @@ class VisibilityField:
 
     def _restore_static(self, header: dict, arrays: dict) -> None:
         """The static part as persist.load_static read it (in place of _build_static)."""
-        t0 = time.perf_counter()
         self._centre = np.asarray(header["centre"], np.float64)
         self._scale = float(header["scale"])
         self._s_tris, self._s_mesh, self._s_prim = arrays["tris"], arrays["mesh"], arrays["prim"]
@@ -206,7 +205,6 @@ class VisibilityField:
                                        self._s_mesh, self._s_prim)
         self._s_ids, self._s_words, self._s_tris = self._prototypes.static_views
         self._timing["build_seconds"] = 0.0
-        self._timing["load_seconds"] = time.perf_counter() - t0
 
     def save(self, path) -> Path:
         """Write the field's static part to the directory ``path`` (docs/api.md, persist.py):
@@ -567,11 +565,20 @@ class VisibilityField:
             k = len(CONTAINS_DIRECTIONS)
             o = np.repeat(flat[near], k, axis=0)
             d = np.tile(CONTAINS_DIRECTIONS, (len(near), 1))
-            scale = float(np.max(np.abs(np.concatenate([lo, hi])))) or 1.0
-            hits = self.list_intersections(o, d).merge_coincident(COINCIDENT_REL * scale)
-            odd = (np.diff(hits.ray_splits) % 2).reshape(len(near), k)
+            odd = (np.diff(self._crossings(o, d).ray_splits) % 2).reshape(len(near), k)
             inside[near] = 2 * odd.sum(axis=1) > k
         return inside.reshape(shape)
+
+    def _crossings(self, origins, directions, t_min=0.0) -> Intersections:
+        """list_intersections of (N, 3) rays with the hits of one mesh at one point of a ray
+        (the faces around an edge or vertex it passes through) merged into one crossing of its
+        surface: Intersections.merge_coincident within COINCIDENT_REL of the scene's largest
+        |coordinate| (from its bounds at the build), in each ray's units of t. What
+        contains_points and the trimesh and Open3D interfaces count."""
+        hits = self.list_intersections(origins, directions, t_min=t_min)
+        extent = float(np.max(np.abs(self._centre)) + self._scale) or 1.0
+        norm = np.linalg.norm(np.asarray(directions, np.float64).reshape(-1, 3), axis=1)
+        return hits.merge_coincident(COINCIDENT_REL * extent / np.where(norm > 0, norm, 1.0))
 
     def _all_hits(self, origins, directions, t_min, t_max, write: bool):
         """multi_hit.trace_all over the batch, a chunk at a time: the hit counts, and with

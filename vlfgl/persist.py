@@ -50,9 +50,10 @@ DYNAMIC, DEFORMING = 1, 2     # mesh_flags bits
 MAPPED = ("tiles", "ids", "words", "tris")
 
 
-def static_hash(scene) -> str:
-    """SHA-256 of the scene's static triangles (corners, mesh ids, face indices, in scene order)."""
-    tris, mesh_of, prim_of = scene.static_triangles()
+def static_hash(scene, static=None) -> str:
+    """SHA-256 of the scene's static triangles (corners, mesh ids, face indices, in scene order);
+    ``static``: scene.static_triangles() if the caller has it already."""
+    tris, mesh_of, prim_of = static if static is not None else scene.static_triangles()
     h = hashlib.sha256()
     for a in (np.ascontiguousarray(tris, np.float64), np.ascontiguousarray(mesh_of, np.int64),
               np.ascontiguousarray(prim_of, np.int64)):
@@ -216,7 +217,9 @@ def load_static(path, scene, mmap: bool = True) -> tuple[dict, dict]:
     rebuild from the header and compare with ``arrays["directions"]``."""
     path = Path(path)
     header = read_header(path)
-    if static_hash(scene) != header["static_sha256"]:
+    static = scene.static_triangles()
+    s_tris, s_mesh = static[0], static[1]
+    if static_hash(scene, static) != header["static_sha256"]:
         _fail(path, "its static triangles differ from the scene's (it was saved for another scene, or the "
                     "scene's static meshes changed since)")
     a = {name: _array(path, header, name, mmap) for name in ARRAYS if not name.startswith(("geometry_", "mesh_"))}
@@ -237,7 +240,6 @@ def load_static(path, scene, mmap: bool = True) -> tuple[dict, dict]:
     if tris.shape[1:] != (3, 3) or len(mesh) != T or len(prim) != T or a["box"].shape != (2, 3):
         _fail(path, "the triangles, their mesh and face ids and their box do not match in size")
     # the stored triangles are the scene's static ones, each once, in some order
-    s_tris, s_mesh, s_prim = scene.static_triangles()
     if T != len(s_tris):
         _fail(path, f"{T} static triangles, the scene has {len(s_tris)}")
     if T:

@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._validate import renamed_arguments
-from ..field import COINCIDENT_REL, VisibilityField
+from ..field import VisibilityField
 from ..scene import Scene
 
 INVALID_ID = np.uint32(0xFFFFFFFF)
@@ -125,25 +125,21 @@ class RaycastingScene:
         with _ray_names():
             return self._answer(rays, self.field.occluded(o, d, t_min=tnear, t_max=tfar))
 
-    def _crossings(self, o, d, shape):
-        field = self.field
+    def _crossings(self, o, d):
         with _ray_names():
-            hits = field.list_intersections(o, d)
-        scale = float(np.max(np.abs(self._scene.bounds()))) or 1.0
-        norm = np.linalg.norm(d, axis=-1).reshape(-1)
-        return hits.merge_coincident(COINCIDENT_REL * scale / np.where(norm > 0, norm, 1.0))
+            return self.field._crossings(o.reshape(-1, 3), d.reshape(-1, 3))
 
     def count_intersections(self, rays, nthreads: int = 0):
         """How many times each ray crosses the surfaces (t >= 0), int32 of the rays' shape."""
         o, d, shape = self._rays(rays)
-        hits = self._crossings(o, d, shape)
+        hits = self._crossings(o, d)
         return self._answer(rays, np.diff(hits.ray_splits).astype(np.int32).reshape(shape))
 
     def list_intersections(self, rays, nthreads: int = 0) -> dict:
         """Every crossing of each ray (t >= 0), flat over the rays: ray_splits (N + 1), ray_ids,
         t_hit, geometry_ids, primitive_ids, primitive_uvs; each ray's sorted by t."""
         o, d, shape = self._rays(rays)
-        hits = self._crossings(o, d, shape)
+        hits = self._crossings(o, d)
         return self._answer(rays, {
             "ray_splits": hits.ray_splits.astype(np.uint32),
             "ray_ids": hits.ray_ids.astype(np.uint32),

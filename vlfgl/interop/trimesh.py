@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._validate import renamed_arguments
-from ..field import COINCIDENT_REL, VisibilityField
+from ..field import VisibilityField
 from ..scene import Scene
 
 # hits strictly in front of the origin: a ray that leaves a face does not hit it (the face an
@@ -79,12 +79,8 @@ class RayMeshIntersector:
     def _crossings(self, o, d, max_hits=None):
         """Every crossing of the surface along each ray: list_intersections with the faces around
         an edge or vertex merged, at most ``max_hits`` a ray (the nearest) when given."""
-        field = self.field
         with _ray_names():
-            hits = field.list_intersections(o, d, t_min=T_FRONT)
-        scale = float(np.max(np.abs(field.scene.bounds()))) or 1.0
-        norm = np.linalg.norm(d, axis=1)
-        hits = hits.merge_coincident(COINCIDENT_REL * scale / np.where(norm > 0, norm, 1.0))
+            hits = self.field._crossings(o, d, t_min=T_FRONT)
         if max_hits is not None:
             rank = np.arange(len(hits.t)) - hits.ray_splits[hits.ray_ids]
             keep = rank < int(max_hits)
