@@ -108,8 +108,6 @@ def _broken(path, how):
         _rewrite_header(path, format="something-else")
     elif how == "newer":
         _rewrite_header(path, version=99)
-    elif how == "older":
-        _rewrite_header(path, version=1)
     elif how == "truncated":
         data = (path / "tiles.npy").read_bytes()
         (path / "tiles.npy").write_bytes(data[:len(data) // 2])
@@ -149,7 +147,7 @@ def _broken(path, how):
 
 @pytest.mark.parametrize("how, says", [
     ("no header", "no field.json"), ("header garbage", "JSON"), ("not a field", "not a vlfgl-field"),
-    ("newer", "newer"), ("older", "older than this vlfgl reads"), ("truncated", "tiles.npy does not load"), ("missing array", "words.npy is missing"),
+    ("newer", "newer"), ("truncated", "tiles.npy does not load"), ("missing array", "words.npy is missing"),
     ("pickled", "ids.npy"), ("dtype", "ids.npy holds int64"), ("shape", "words.npy holds"),
     ("id out of range", "out of range"), ("offsets", "tile offsets"), ("triangles", "not the scene's static"),
     ("faces", "face"), ("directions", "directions"), ("resolution", "tiles is"), ("header types", "level"),

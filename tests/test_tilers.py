@@ -391,34 +391,12 @@ def test_wide_footprint_list_overflow_reruns_with_identical_lists(monkeypatch):
     _assert_same_static(cpu, gl, "WIDE_MAX=4")
 
 
-def test_cover_boxes_meet_exactly_when_they_share_a_cell():
-    """lists.covers_meet against the cells of both boxes listed one by one, over random boxes
-    (and the whole tile's), together with sub_cover's clamping of boxes that leave the tile."""
-    from vlfgl.lists import FULL_COVER, covers_meet, sub_cover
-
-    rng = np.random.default_rng(5)
-
-    def cells(c):
-        return {(x, y) for x in range(c & 15, ((c >> 4) & 15) + 1) for y in range((c >> 8) & 15, ((c >> 12) & 15) + 1)}
-
-    boxes = [FULL_COVER]
-    for _ in range(300):
-        x = np.sort(rng.uniform(-0.3, 1.3, 2)) + 3
-        y = np.sort(rng.uniform(-0.3, 1.3, 2)) + 5
-        boxes.append(int(sub_cover(x[0], x[1], y[0], y[1], 3, 5)))
-    assert sub_cover(-1.0, 9.0, -1.0, 9.0, 3, 5) == FULL_COVER
-    assert all((c & 15) <= ((c >> 4) & 15) and ((c >> 8) & 15) <= ((c >> 12) & 15) for c in boxes)
-    for a in boxes[:60]:
-        for b in boxes:
-            assert bool(covers_meet(a, b)) == bool(cells(a) & cells(b)), (hex(a), hex(b))
-
-
 @pytest.mark.parametrize("backend", ["cpu", "gl"])
 def test_entry_cover_holds_every_point_of_its_triangle(backend):
-    """Each static entry's cover box (lists.py: columns and rows of the tile's 16 x 16 cover
-    cells) must contain the cover cell of every point of its triangle inside the tile: corners,
-    edge points and interior points, in dense tiles (where the traversal filters by cover) and
-    sparse ones. A cell left out would make a ray skip a triangle it hits."""
+    """Each static entry's 4 x 4 sub-cell cover (lists.py) must contain the sub-cell of every
+    point of its triangle inside the tile: corners, edge points and interior points, in dense
+    tiles (where the traversal filters by cover) and sparse ones. A missing bit would make a ray
+    skip a triangle it hits."""
     skip_unless_gl(backend)
     rng = np.random.default_rng(31)
     scene = vlfgl.Scene()
@@ -443,8 +421,7 @@ def test_entry_cover_holds_every_point_of_its_triangle(backend):
         x, y = P[..., 0], P[..., 1]
         i = np.clip(np.floor(x), 0, n - 1).astype(np.int64)
         j = np.clip(np.floor(y), 0, n - 1).astype(np.int64)
-        col = np.clip(np.floor((x - i) * 16), 0, 15).astype(np.int64).ravel()
-        row = np.clip(np.floor((y - j) * 16), 0, 15).astype(np.int64).ravel()
+        bit = (np.clip(np.floor((y - j) * 4), 0, 3) * 4 + np.clip(np.floor((x - i) * 4), 0, 3)).astype(np.int64)
         L = len(frames.basis)
         tile = (np.arange(L)[:, None, None] * n + j) * n + i
         want = (tile * T + np.arange(T)[None, :, None]).ravel()
@@ -452,8 +429,7 @@ def test_entry_cover_holds_every_point_of_its_triangle(backend):
         found = (at < len(keys)) & (keys[np.minimum(at, len(keys) - 1)] == want)
         assert found.all(), f"{(~found).sum()} triangle points lie in tiles whose list lacks the triangle"
         cover = (words[at].astype(np.int64) >> 16) & 0xFFFF
-        missing = ((col < (cover & 15)) | (col > (cover >> 4) & 15)
-                   | (row < (cover >> 8) & 15) | (row > (cover >> 12) & 15))
+        missing = (cover >> bit.ravel()) & 1 == 0
         assert not missing.any(), f"{missing.sum()} of {missing.size} points outside their entry's cover"
 
 

@@ -17,7 +17,7 @@ from ._linalg import transform_rows
 
 # tile units: every stored list holds each triangle in every tile it comes within this margin of
 # (the CPU fill exactly this, the GL tiler's float32 slack more), far above float64 projection
-# error (~1e-13 tile units); the ordered lists' depth ranges and cover boxes are widened by it too,
+# error (~1e-13 tile units); the ordered lists' depth and sub-cell ranges are widened by it too,
 # and the traversal's own margins (traversal.WALK_EPS) stay far inside it
 LIST_EPS = 1e-7
 

@@ -16,13 +16,12 @@ near and farthest far of its entries, and beside it an occupancy word marks whic
 bins of that range its entries' intervals touch (a ray whose window in the tile meets no marked
 bin skips the tile on that word alone: in a room most tiles a ray crosses hold walls at both
 ends and air between). Against that tile range to 8 bits: each entry's word.
-Besides its depths, an entry's word holds the triangle's *cover*: its bounding box in the tile,
-to 1/16 of the tile a side (first and last column and row of a 16 x 16 grid, 4 bits each). A ray
-tests an entry only where the box of its own path through the tile meets that box: in a crowded
-tile (a dense mesh, many small triangles) a ray nearly parallel to the beam, such as a shadow
-ray along a stored direction, crosses one or two of those cells and skips most of the tile's
-triangles at the cost of four integer comparisons. 8 bytes an entry: an int32 id and a uint32
-word (near 8 bits, running-max far 8, cover 16).
+Besides its depths, an entry's word holds the triangle's *cover*: which of the tile's 4 x 4
+sub-cells its bounding box touches. A ray tests an entry only where its own path through the
+tile touches one of those sub-cells: in a crowded tile (a dense mesh, many small triangles) a ray
+nearly parallel to the beam passes through one or two sub-cells and skips most of the tile's
+triangles at the cost of an AND. 8 bytes an entry: an int32 id and a uint32 word (near 8 bits,
+running-max far 8, cover 16).
 
 Entries whose triangle misses the widened tile (a GPU entry that only touched it within float32
 slack) are dropped here: the same float64 separating-axis test decides for both backends, so
@@ -37,9 +36,7 @@ from .frames import LIST_EPS, GridFrames, project_point
 
 Q_MAX = 65535          # tile words: depth quantised to 16 bits over the direction's range
 ENTRY_Q_MAX = 255      # entry words: depth quantised to 8 bits over the tile's own range
-COVER_EPS = 1e-6       # tile units (>> LIST_EPS): a box within this of a cover cell covers it
-COVER_CELLS = 16       # a tile's side in cover cells (4 bits a bound of an entry's cover box)
-FULL_COVER = 0xF0F0    # the cover box of the whole tile (columns 0..15, rows 0..15)
+COVER_EPS = 1e-6       # tile units (>> LIST_EPS): a box within this of a sub-cell covers it
 # entry word (uint32): near | running-max far << ENTRY_FAR_SHIFT | cover << COVER_SHIFT
 ENTRY_FAR_SHIFT = 8
 COVER_SHIFT = 16
@@ -66,32 +63,24 @@ def occupancy_bins(lo, hi):
 
 
 @nb.njit(cache=True, inline="always")
-def _cover_cell(x, k):
-    """Which of the COVER_CELLS columns (or rows) of cell [k, k+1] holds x (clamped: beyond the
-    cell is its end column)."""
-    return int(min(max((x - k) * float(COVER_CELLS), 0.0), COVER_CELLS - 1.0))
+def _quarter(x, k):
+    """Which quarter (0..3) of cell [k, k+1] holds x (clamped: beyond the cell is its end)."""
+    return int(min(max((x - k) * 4.0, 0.0), 3.0))
 
 
 @nb.njit(cache=True, inline="always")
 def sub_cover(xlo, xhi, ylo, yhi, i, j):
-    """The box [xlo, xhi] x [ylo, yhi], widened by COVER_EPS, in cover cells of tile (i, j): 16
-    bits, first column | last column << 4 | first row << 8 | last row << 12 (clamped to the
-    tile). The build takes a triangle's box, the traversal its ray's path through the tile: if
-    the two boxes share no cover cell (covers_meet), the ray cannot hit the triangle inside
-    this tile."""
-    return (_cover_cell(xlo - COVER_EPS, i) | (_cover_cell(xhi + COVER_EPS, i) << 4)
-            | (_cover_cell(ylo - COVER_EPS, j) << 8) | (_cover_cell(yhi + COVER_EPS, j) << 12))
-
-
-@nb.njit(cache=True, inline="always")
-def covers_meet(a, b):
-    """Do the cover boxes a and b (sub_cover's 16 bits, in the low bits of any integer) share a
-    cell? Each of the four comparisons is a difference that is negative when the boxes are
-    apart on that side: one sign test of their OR, no branch per side."""
-    a = np.int64(a) & 0xFFFF
-    b = np.int64(b) & 0xFFFF
-    return ((((b >> 4) & 15) - (a & 15)) | (((a >> 4) & 15) - (b & 15))
-            | (((b >> 12) & 15) - ((a >> 8) & 15)) | (((a >> 12) & 15) - ((b >> 8) & 15))) >= 0
+    """16-bit mask of the 4 x 4 sub-cells of tile (i, j) (bit 4 row + column) that the box
+    [xlo, xhi] x [ylo, yhi], widened by COVER_EPS, touches. The build takes a triangle's box,
+    the traversal its ray's path through the tile: if the two masks share no bit, the ray
+    cannot hit the triangle inside this tile."""
+    c0 = _quarter(xlo - COVER_EPS, i)
+    c1 = _quarter(xhi + COVER_EPS, i)
+    r0 = _quarter(ylo - COVER_EPS, j)
+    r1 = _quarter(yhi + COVER_EPS, j)
+    cols = (1 << (c1 + 1)) - (1 << c0)                     # one row's bits c0..c1
+    rows = (1 << (4 * r1 + 4)) - (1 << (4 * r0))           # the rows r0..r1, every bit
+    return (cols * 0x1111) & rows
 
 
 @nb.njit(cache=True, inline="always")

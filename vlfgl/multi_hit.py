@@ -26,8 +26,8 @@ import numpy as np
 from .directions import nearest_direction
 from .frames import project_point_in
 from .geometry import intersect_sheared_at, map_point, map_vector, ray_shear
-from .lists import (COVER_SHIFT, ENTRY_FAR_SHIFT, ENTRY_Q_MAX, FULL_COVER, Q_MAX, TILE_FAR_SHIFT, TILE_NEAR_SHIFT,
-                    TILE_START_MASK, covers_meet, occupancy_bins)
+from .lists import (COVER_SHIFT, ENTRY_FAR_SHIFT, ENTRY_Q_MAX, Q_MAX, TILE_FAR_SHIFT, TILE_NEAR_SHIFT,
+                    TILE_START_MASK, occupancy_bins)
 from .pencil_cells import world_surface
 from .traversal import (COVER_MIN_ENTRIES, RAY_BLOCK, WALK_EPS, _border_t, _box_window, _dda_start,
                         _instance_candidates, _mover_surface, _path_cover, _slab, _step_tile, _t_at_entry_depth)
@@ -137,9 +137,9 @@ def _walk_all(o, d, l, basis, frame, ordered, tiles, words, s_ids, s_tris, offse
             e_exit = (q_exit - tile_near) * e_scale
             # the entries whose depth range can meet the window, as _walk finds them: sorted by
             # near depth, each word holding the running maximum of the far ones; in a crowded
-            # tile, only those whose cover box meets the box of the ray's path from the first candidate's
+            # tile, only those covering a sub-cell of the ray's path from the first candidate's
             # depth on
-            ray_cover = FULL_COVER
+            ray_cover = 0xFFFF
             crowded = b - a > COVER_MIN_ENTRIES
             if dsd > 0.0:
                 lo = a
@@ -178,7 +178,7 @@ def _walk_all(o, d, l, basis, frame, ordered, tiles, words, s_ids, s_tris, offse
                                            tile_near, e_scale, q_origin, q_slope, c0, c1)
                     ray_cover = _path_cover(x0, y0, dx, dy, ca, c1, i, j)
             for k in range(k0, k1):
-                if not covers_meet(words[k] >> COVER_SHIFT, ray_cover):
+                if (words[k] >> COVER_SHIFT) & ray_cover == 0:
                     continue
                 e = s_ids[k]
                 t, u, v = intersect_sheared_at(okx, oky, okz, kx, ky, kz, sx, sy, sz, s_tris, e, t_lo, t_hi)

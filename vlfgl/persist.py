@@ -1,6 +1,6 @@
 """Saved fields: a field's static part written once, loaded by any number of processes.
 
-Format (a directory; ``FORMAT_VERSION`` 2)::
+Format (a directory; ``FORMAT_VERSION`` 1)::
 
     field.json       the header: format, version, the direction set (level, extra directions),
                      resolution, backend, movers mode, the static cuboid's centre and scale, a
@@ -31,11 +31,7 @@ import numpy as np
 from .lists import TILE_START_MASK
 
 FORMAT = "vlfgl-field"
-FORMAT_VERSION = 2
-# the entry words of version 1 held a 4 x 4 sub-cell mask where version 2 holds a cover box
-# (lists.py): read as boxes, those bits would make rays skip triangles they hit, so such a file
-# is refused, not converted (the static lists are rebuilt by building the field again)
-OLDEST_READABLE_VERSION = 2
+FORMAT_VERSION = 1
 HEADER = "field.json"
 # name -> (dtype, number of dimensions); shapes are checked against the header and one another
 ARRAYS = {
@@ -182,9 +178,6 @@ def read_header(path) -> dict:
     version = header.get("version")
     if not isinstance(version, int) or version < 1:
         _fail(path, f"format version {version!r} is not a version")
-    if version < OLDEST_READABLE_VERSION:
-        _fail(path, f"format version {version} is older than this vlfgl reads ({OLDEST_READABLE_VERSION} to "
-                    f"{FORMAT_VERSION}): its entry words are laid out otherwise; build the field again and save it")
     if version > FORMAT_VERSION:
         _fail(path, f"format version {version} is newer than this vlfgl reads ({FORMAT_VERSION}); "
                     "upgrade vlfgl or save the field again")

@@ -10,9 +10,9 @@ rounding, about |x0| 2^-52 tile units, stays below that margin, i.e. for origins
 there is passed over on that word alone; in the others the static entries are searched through
 their depth order (see lists.py). The dynamic entries are searched, when their stamp equals the
 field's generation, linearly (in any order: a tie goes to the lower triangle index); in a
-crowded tile a static entry is tested only if the box of the ray's path through the tile meets
-its triangle's cover box (lists.py; the path from the depth where the first candidate begins:
-before it the ray meets no entry, and its box there would only let more candidates through). The walk stops
+crowded tile a static entry is tested only if the ray's path through the tile touches a sub-cell
+its triangle covers (the path from the depth where the first candidate begins: before it the ray
+meets no entry, and its sub-cells there would only let more candidates through). The walk stops
 once the next tile starts beyond the best hit. Before either grid is walked, the ray's window is
 clipped to that grid's world-space bounding box (padded): most rays miss a small dynamic object,
 and rays from outside miss most of a scene, at the cost of three slabs instead of a grid walk.
@@ -29,7 +29,7 @@ from .frames import project_point_in
 from .directions import nearest_direction
 from .geometry import barycentric, intersect_sheared_at, map_point, map_vector, normal_to_world, ray_shear, unit_normal
 from .lists import (COVER_SHIFT, ENTRY_FAR_SHIFT, ENTRY_Q_MAX, Q_MAX, TILE_FAR_SHIFT, TILE_NEAR_SHIFT,
-                    FULL_COVER, TILE_START_MASK, covers_meet, occupancy_bins, sub_cover)
+                    TILE_START_MASK, occupancy_bins, sub_cover)
 from .mover_pencils import F_G as PEN_G, F_LO as PEN_LO, pencil_search
 from .origin_map import ray_cell
 from .pencil_cells import pencil_cell, search_pencil, world_surface
@@ -37,7 +37,7 @@ from .pencil_cells import pencil_cell, search_pencil, world_surface
 WALK_EPS = 1e-9   # tile units; << frames.LIST_EPS, the widening every stored list already has
 BOX_PAD = 1e-9    # x (diagonal + largest |coordinate|): how far every corner lies inside its box
 T_SLACK = 1e-12   # relative: the box slabs' t rounds by a few ulps; accept within this margin
-# a tile with more entries than this filters them by their cover boxes (lists.py); in sparser tiles
+# a tile with more entries than this filters them by sub-cell cover (lists.py); in sparser tiles
 # working out the ray's own cover costs more than the few tests it would save
 COVER_MIN_ENTRIES = 8
 # rays a parallel iteration of trace takes in turn, sharing the scratch of the movers' part
@@ -142,8 +142,7 @@ def _dda_start(x0, y0, dx, dy, ta, n):
 
 @nb.njit(cache=True)
 def _path_cover(x0, y0, dx, dy, c0, c1, i, j):
-    """The cover box (lists.sub_cover) in tile (i, j) of the ray's path over [c0, c1] (its
-    window there)."""
+    """Sub-cells of tile (i, j) that the ray's path over [c0, c1] (its window there) touches."""
     xa = x0 + c0 * dx
     xb = x0 + c1 * dx
     ya = y0 + c0 * dy
@@ -247,7 +246,7 @@ def _walk(o, d, shear, l, basis, frame, ordered,
             e_scale = ENTRY_Q_MAX / max(tile_far - tile_near, 1.0)
             e_enter = (q_enter - tile_near) * e_scale
             e_exit = (q_exit - tile_near) * e_scale
-            ray_cover = FULL_COVER     # the whole tile: test every candidate
+            ray_cover = 0xFFFF     # every sub-cell: test every candidate
             crowded = b - a > COVER_MIN_ENTRIES
             if dsd > 0.0:
                 # skip entries wholly before the entry depth: running max far < e_enter
@@ -270,7 +269,7 @@ def _walk(o, d, shear, l, basis, frame, ordered,
                     word = words[k]
                     if word & ENTRY_Q_MAX > e_exit:
                         break
-                    if not covers_meet(word >> COVER_SHIFT, ray_cover):
+                    if (word >> COVER_SHIFT) & ray_cover == 0:
                         continue
                     t, u, v = intersect_sheared_at(okx, oky, okz, kx, ky, kz, sx, sy, sz, s_tris, s_ids[k], t_lo, best_t)
                     if t < np.inf:
@@ -298,7 +297,7 @@ def _walk(o, d, shear, l, basis, frame, ordered,
                     word = words[k]
                     if (word >> ENTRY_FAR_SHIFT) & ENTRY_Q_MAX < e_exit:
                         break
-                    if not covers_meet(word >> COVER_SHIFT, ray_cover):
+                    if (word >> COVER_SHIFT) & ray_cover == 0:
                         continue
                     t, u, v = intersect_sheared_at(okx, oky, okz, kx, ky, kz, sx, sy, sz, s_tris, s_ids[k], t_lo, best_t)
                     if t < np.inf:
