@@ -141,6 +141,25 @@ def test_nearest_is_the_argmax_of_abs_dot(sets, level):
     assert np.array_equal(ds.nearest(-ds.vectors), np.arange(L))
 
 
+def test_runs_of_one_direction_get_each_row_s_own_answer(sets):
+    """nearest_many gives a row equal to the one before it that row's answer: runs of one
+    direction (a sun's rays), runs that cross its blocks' borders, a signed zero beside an
+    unsigned one and runs broken by single other rows must all answer as row by row."""
+    from vlfgl.directions import NEAREST_BLOCK
+
+    ds = sets[3]
+    rng = np.random.default_rng(8)
+    picks = rng.normal(size=(40, 3))
+    picks[0] = [0.0, -0.0, 1.0]
+    picks[1] = [-0.0, 0.0, 1.0]
+    runs = rng.integers(1, 2 * NEAREST_BLOCK, 40)
+    d = np.repeat(picks, runs, axis=0)
+    d[rng.choice(len(d), 50, replace=False)] = rng.normal(size=(50, 3))
+    one_by_one = np.array([ds.nearest(row[None])[0] for row in np.unique(d, axis=0)])
+    want = one_by_one[np.unique(d, axis=0, return_inverse=True)[1].ravel()]
+    assert np.array_equal(ds.nearest(d), want)
+
+
 @pytest.mark.parametrize("level", [0, 2, 5])
 @pytest.mark.parametrize("magnitude", [1e-300, 1e-310, 1e-150, 1e150, 1e300, 1e308])
 def test_nearest_ignores_the_length(sets, level, magnitude):

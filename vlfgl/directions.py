@@ -20,6 +20,7 @@ PARALLEL_TOL = 1e-12    # |cos| >= 1 - this: two directions are one (their angle
 SOLID_ANGLE_SAMPLES = 1 << 20   # directions behind solid_angles(), in batches of SOLID_ANGLE_BATCH
 SOLID_ANGLE_BATCH = 1 << 18
 SOLID_ANGLE_SEED = 20260101
+NEAREST_BLOCK = 1024    # rays a parallel task of nearest_many takes in turn
 
 
 def _tetrahedron_points(level: int) -> np.ndarray:
@@ -263,6 +264,15 @@ def nearest_direction(dx, dy, dz, grid, cell_offsets, cell_items, vectors):
 
 @nb.njit(parallel=True, cache=True)
 def nearest_many(d, grid, cell_offsets, cell_items, vectors, out):
-    """out[r] = nearest_direction of row r of d, for every row (in parallel)."""
-    for r in nb.prange(d.shape[0]):
-        out[r] = nearest_direction(d[r, 0], d[r, 1], d[r, 2], grid, cell_offsets, cell_items, vectors)
+    """out[r] = nearest_direction of row r of d, for every row (in parallel, NEAREST_BLOCK rows a
+    task). A row equal to the one before it in its block takes that row's answer: the rays of
+    a sun or of an orthographic camera share one direction, and the comparison costs less
+    than the look-up (the same direction, the same answer)."""
+    n = d.shape[0]
+    for blk in nb.prange((n + NEAREST_BLOCK - 1) // NEAREST_BLOCK):
+        a = blk * NEAREST_BLOCK
+        for r in range(a, min(n, a + NEAREST_BLOCK)):
+            if r > a and d[r, 0] == d[r - 1, 0] and d[r, 1] == d[r - 1, 1] and d[r, 2] == d[r - 1, 2]:
+                out[r] = out[r - 1]
+            else:
+                out[r] = nearest_direction(d[r, 0], d[r, 1], d[r, 2], grid, cell_offsets, cell_items, vectors)
