@@ -5,12 +5,14 @@
 
 The host's noise between processes (the same batch 1.5-2x apart an hour later) hides any change
 smaller than that; within one process it falls on both sides. Each revision's ``vlfgl`` package
-(``git archive``; ``.`` for the working tree) is copied into a scratch folder as a package of
-its own name (``vlfgl_a``, ``vlfgl_b``: vlfgl imports itself relatively, and numba caches by
-file, so the two compile and run independently), a field of the same scene is built with each,
-and each workload is run by both in turn, in both orders (the second of a pair runs a few
-percent slower or faster for reasons of its own), ``repeats`` times each order. Prints each
-workload's medians and b/a per order, and fails if the two answer differently.
+(``git archive`` of a commit, kept under ~/.cache/vlfgl-ab; ``.``: the working tree, copied into
+a scratch folder) is loaded as a package of its own name (``vlfgl_a``, ``vlfgl_b``: vlfgl
+imports itself relatively, and numba caches by file, so the two compile and run independently),
+a field of the same scene is built with each, and each workload is run by both in turn, in
+both orders (the second of a pair runs a few percent slower or faster for reasons of its own),
+``repeats`` times each order. Prints each workload's medians and b/a per order, and fails if
+the two answer differently. The first comparison of a commit compiles it (minutes); its
+kernels are kept for the next.
 """
 from __future__ import annotations
 
@@ -32,21 +34,34 @@ from .scenes import bunny_subdivided, mix
 from .secondary import SUN, VIEW, _unit, workloads
 
 REPO = Path(__file__).resolve().parents[1]
+CACHE = Path.home() / ".cache" / "vlfgl-ab"     # commits' packages and their compiled kernels
 SCENES = {"mix": lambda: mix(subdivisions=0), "mix_s1": lambda: mix(subdivisions=1),
           "bunny261k": lambda: bunny_subdivided(2)}
 
 
-def _package(rev: str, name: str, into: Path) -> None:
-    """Revision rev's vlfgl/ (the working tree for '.') as package ``name`` under ``into``."""
-    dest = into / name
+def _package(rev: str, name: str, scratch: Path) -> Path:
+    """The folder that holds revision rev's vlfgl/ as package ``name``: the working tree's (for
+    '.') copied into ``scratch``, a commit's kept under CACHE/<sha> with numba's caches beside
+    it (a commit never changes, so its compiled kernels serve the next comparison too; the
+    working tree's are compiled afresh, as numba's cache misses changes in a callee's file)."""
     if rev == ".":
-        shutil.copytree(REPO / "vlfgl", dest, ignore=shutil.ignore_patterns("__pycache__"))
-        return
-    data = subprocess.run(["git", "-C", str(REPO), "archive", rev, "vlfgl"], check=True,
-                          capture_output=True).stdout
-    with tarfile.open(fileobj=io.BytesIO(data)) as tar:
-        tar.extractall(into / "_tmp", filter="data")
-    (into / "_tmp" / "vlfgl").rename(dest)
+        shutil.copytree(REPO / "vlfgl", scratch / name, ignore=shutil.ignore_patterns("__pycache__"))
+        return scratch
+    sha = subprocess.run(["git", "-C", str(REPO), "rev-parse", "--verify", rev + "^{commit}"], check=True,
+                         capture_output=True, text=True).stdout.strip()
+    home = CACHE / sha
+    if not (home / name / "__init__.py").is_file():
+        data = subprocess.run(["git", "-C", str(REPO), "archive", sha, "vlfgl"], check=True,
+                              capture_output=True).stdout
+        tmp = Path(tempfile.mkdtemp(prefix="extract-", dir=scratch))
+        with tarfile.open(fileobj=io.BytesIO(data)) as tar:
+            tar.extractall(tmp, filter="data")
+        home.mkdir(parents=True, exist_ok=True)
+        part = home / (name + ".part")     # moved whole, then renamed: never a half-copied package
+        shutil.rmtree(part, ignore_errors=True)
+        shutil.move(str(tmp / "vlfgl"), str(part))
+        part.rename(home / name)
+    return home
 
 
 def _field(pkg, bs, backend):
@@ -84,8 +99,7 @@ def main(argv=None) -> int:
     scratch = Path(tempfile.mkdtemp(prefix="vlfgl-ab-"))
     try:
         for rev, name in ((args.rev_a, "vlfgl_a"), (args.rev_b, "vlfgl_b")):
-            _package(rev, name, scratch)
-        sys.path.insert(0, str(scratch))
+            sys.path.insert(0, str(_package(rev, name, scratch)))
         a, b = importlib.import_module("vlfgl_a"), importlib.import_module("vlfgl_b")
         bs = SCENES[args.scene]()
         log(f"{args.scene} ({bs.n_triangles} triangles): building a field with each version ({args.backend})")
