@@ -3,8 +3,8 @@
     python -m bench.ab REV_A REV_B [--scene mix|mix_s1|bunny261k] [--workloads sun,ortho,...]
                                    [--repeats N] [--backend cpu|gl]
 
-The host's noise between processes (the same batch 1.5-2x apart an hour later) hides any change
-smaller than that; within one process it falls on both sides. Each revision's ``vlfgl`` package
+The host's drift between processes (bench/README.md says how large) hides any change smaller
+than it; within one process it falls on both sides. Each revision's ``vlfgl`` package
 (``git archive`` of a commit, kept under ~/.cache/vlfgl-ab; ``.``: the working tree, copied into
 a scratch folder) is loaded as a package of its own name (``vlfgl_a``, ``vlfgl_b``: vlfgl
 imports itself relatively, and numba caches by file, so the two compile and run independently),
@@ -24,12 +24,11 @@ import subprocess
 import sys
 import tarfile
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
 
-from .common import log
+from .common import log, turn_about
 from .scenes import bunny_subdivided, mix
 from .secondary import SUN, VIEW, _unit, workloads
 
@@ -73,20 +72,6 @@ def _field(pkg, bs, backend):
                                extra_directions=[-_unit(SUN), _unit(VIEW)])
 
 
-def _pair(f, g, repeats):
-    """Medians of f and of g called turn about ``repeats`` times, f first each time."""
-    f(), g()
-    tf, tg = [], []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        f()
-        tf.append(time.perf_counter() - t0)
-        t0 = time.perf_counter()
-        g()
-        tg.append(time.perf_counter() - t0)
-    return float(np.median(tf)), float(np.median(tg))
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m bench.ab", description=__doc__.split("\n\n")[0])
     ap.add_argument("rev_a")
@@ -118,8 +103,8 @@ def main(argv=None) -> int:
             if not np.array_equal(qa(), qb()):
                 log(f"  {w}: the two versions answer differently")
                 return 1
-            a1, b1 = _pair(qa, qb, args.repeats)
-            b2, a2 = _pair(qb, qa, args.repeats)
+            a1, b1 = (x["median"] for x in turn_about(qa, qb, args.repeats)[:2])
+            b2, a2 = (x["median"] for x in turn_about(qb, qa, args.repeats)[:2])
             log(f"  {w}: a {1e3 * a1:.1f} / {1e3 * a2:.1f} ms, b {1e3 * b1:.1f} / {1e3 * b2:.1f} ms "
                 f"(a first / b first); b/a {b1 / a1:.3f} / {b2 / a2:.3f}")
         fa.close()

@@ -716,23 +716,31 @@ def _target_cells(row) -> str:
     return f">= {tgt} | " + ("pass" if row["ratio_vs_open3d"] >= tgt else "**miss**")
 
 
-def _secondary_markdown(res: dict) -> list[str]:
-    sec = res.get("secondary")
+def _scene_table(sec, title: str, header: str, rule: str, scene_rows) -> list[str]:
+    """A section's table: ``title``, ``header`` and ``rule``, then each scene's lines
+    (``scene_rows(sc)``), or one row naming the error of a scene that failed; [] when the
+    section measured no scene."""
     if not sec or not sec.get("scenes"):
         return []
-    L = [f"## Secondary rays (origins: {sec['points']:,} points over the surfaces)\n",
-         "| scene | tris | workload | vlfgl rays/s | Open3D rays/s | x O3D | target | pass / miss | brute force |",
-         "|---|---:|---|---:|---:|---:|---:|---|---:|"]
+    blanks = " |" * (header.count("|") - 4)      # the cells after scene, tris and the error
+    L = [title, header, rule]
     for sc in sec["scenes"]:
-        if "error" in sc:
-            L.append(f"| {sc['scene']} | | error: {sc['error']} | | | | | | |")
-            continue
-        for r in sc["rows"]:
-            L.append(f"| {sc['scene']} ({sc['backend']}) | {sc['triangles']:,} | {SECONDARY_LABELS.get(r['workload'], r['workload'])} "
-                     f"| {_rate(r['vlfgl_rays_per_s'])} | {_rate(r['open3d_rays_per_s'])} | {r['ratio_vs_open3d']:.2f} "
-                     f"| {_target_cells(r)} | {r['mismatches']} of {r['checked']} differ |")
+        L += [f"| {sc['scene']} | | error: {sc['error']} |{blanks}"] if "error" in sc else scene_rows(sc)
     L.append("")
     return L
+
+
+def _secondary_markdown(res: dict) -> list[str]:
+    sec = res.get("secondary")
+
+    def rows(sc):
+        return [f"| {sc['scene']} ({sc['backend']}) | {sc['triangles']:,} | {SECONDARY_LABELS.get(r['workload'], r['workload'])} "
+                f"| {_rate(r['vlfgl_rays_per_s'])} | {_rate(r['open3d_rays_per_s'])} | {r['ratio_vs_open3d']:.2f} "
+                f"| {_target_cells(r)} | {r['mismatches']} of {r['checked']} differ |" for r in sc["rows"]]
+
+    return _scene_table(sec, f"## Secondary rays (origins: {sec['points']:,} points over the surfaces)\n" if sec else "",
+                        "| scene | tris | workload | vlfgl rays/s | Open3D rays/s | x O3D | target | pass / miss | brute force |",
+                        "|---|---:|---|---:|---:|---:|---:|---|---:|", rows)
 
 
 def _plot_secondary(res, out, plt):
@@ -841,16 +849,8 @@ def _plot_pencils(res, out, plt):
 
 # -- the multi-hit section ------------------------------------------------------------------------
 def _multihit_markdown(res: dict) -> list[str]:
-    sec = res.get("multihit")
-    if not sec or not sec.get("scenes"):
-        return []
-    L = ["## Multi-hit queries (count_intersections / list_intersections, same rays as Open3D)\n",
-         "| scene | tris | rays | query | vlfgl rays/s | Open3D rays/s | x O3D | hits | brute force | counts as Open3D's |",
-         "|---|---:|---|---|---:|---:|---:|---:|---:|---:|"]
-    for sc in sec["scenes"]:
-        if "error" in sc:
-            L.append(f"| {sc['scene']} | | error: {sc['error']} | | | | | | | |")
-            continue
+    def rows(sc):
+        L = []
         for r in sc["rows"]:
             checks = " | | "
             if r["query"] == "list":
@@ -859,30 +859,27 @@ def _multihit_markdown(res: dict) -> list[str]:
             L.append(f"| {sc['scene']} ({sc['backend']}) | {sc['triangles']:,} | {r['workload']} ({r['rays']:,}) "
                      f"| {r['query']} | {_rate(r['vlfgl_rays_per_s'])} | {_rate(r['open3d_rays_per_s'])} "
                      f"| {r['ratio_vs_open3d']:.2f} | {checks} |")
-    L.append("")
-    return L
+        return L
+
+    return _scene_table(res.get("multihit"),
+                        "## Multi-hit queries (count_intersections / list_intersections, same rays as Open3D)\n",
+                        "| scene | tris | rays | query | vlfgl rays/s | Open3D rays/s | x O3D | hits | brute force "
+                        "| counts as Open3D's |", "|---|---:|---|---|---:|---:|---:|---:|---:|---:|", rows)
 
 
 # -- the saved-fields section ---------------------------------------------------------------------
 def _persist_markdown(res: dict) -> list[str]:
-    sec = res.get("persist")
-    if not sec or not sec.get("scenes"):
-        return []
-    L = ["## Saved fields (build against load)\n",
-         "| scene | tris | build s | save s | load ms (mmap) | load ms (read whole) | MiB | build / load "
-         "| first camera batch ms: loaded / built | same answers |",
-         "|---|---:|---:|---:|---:|---:|---:|---:|---|---|"]
-    for sc in sec["scenes"]:
-        if "error" in sc:
-            L.append(f"| {sc['scene']} | | error: {sc['error']} | | | | | | | |")
-            continue
-        L.append(f"| {sc['scene']} ({sc['backend']}) | {sc['triangles']:,} | {sc['build']['median']:.2f} "
-                 f"| {sc['save']['median']:.2f} | {1e3 * sc['load_mapped']['median']:.1f} "
-                 f"| {1e3 * sc['load_whole']['median']:.1f} | {sc['bytes'] / 2**20:.0f} | {sc['build_over_load']:.0f}x "
-                 f"| {1e3 * sc['first_query_loaded_s']:.0f} / {1e3 * sc['first_query_built_s']:.0f} "
-                 f"| {'yes' if sc['same_answers'] else '**no**'} |")
-    L.append("")
-    return L
+    def rows(sc):
+        return [f"| {sc['scene']} ({sc['backend']}) | {sc['triangles']:,} | {sc['build']['median']:.2f} "
+                f"| {sc['save']['median']:.2f} | {1e3 * sc['load_mapped']['median']:.1f} "
+                f"| {1e3 * sc['load_whole']['median']:.1f} | {sc['bytes'] / 2**20:.0f} | {sc['build_over_load']:.0f}x "
+                f"| {1e3 * sc['first_query_loaded_s']:.0f} / {1e3 * sc['first_query_built_s']:.0f} "
+                f"| {'yes' if sc['same_answers'] else '**no**'} |"]
+
+    return _scene_table(res.get("persist"), "## Saved fields (build against load)\n",
+                        "| scene | tris | build s | save s | load ms (mmap) | load ms (read whole) | MiB | build / load "
+                        "| first camera batch ms: loaded / built | same answers |",
+                        "|---|---:|---:|---:|---:|---:|---:|---:|---|---|", rows)
 
 
 # -- the Dask section -----------------------------------------------------------------------------

@@ -67,9 +67,9 @@ from .traversal import Answers, trace_pencil
 NEAR = 1e-5            # a triangle nearer c than this x (its and c's largest |coordinate|) is everywhere
 CELL_MARGIN = 1e-7     # cell units: the plane bound's cells are widened by this much
 NORMAL_ERROR = 1e-8    # the unit normal's and h's rounding, relative, for a well-shaped triangle
-# the plane bound applies to a triangle whose normal is well defined (|e1 x e2| at least
-# SHAPE_MIN times its longer edge squared) and whose plane is not seen edge-on (h at least
-# SHAPE_MIN times its reach)
+# the plane bound applies to a triangle whose normal is well defined (the cross product of its
+# edges no shorter than SHAPE_MIN times its longer edge squared) and whose plane is not seen
+# edge-on (h no smaller than SHAPE_MIN times its reach)
 SHAPE_MIN = 1e-6
 COORD_ROUNDING = 4e-12  # a difference of coordinates rounds by at most this x their largest |value|
 DEPTH_SLACK = 1e-9     # depth bounds are deflated by this much of themselves ...
