@@ -215,6 +215,12 @@ def test_not_a_scene_or_direction_set(scene):
     _raises(lambda: vlfgl.VisibilityField(scene, directions=np.eye(3), backend="cpu"), "directions")
 
 
+@pytest.mark.parametrize("bad", ["fine", 0, -4, 5000, 2.5, None])
+def test_bad_extra_resolution(scene, bad):
+    _raises(lambda: vlfgl.VisibilityField(scene, level=1, resolution=8, backend="cpu", extra_directions=[[0, 0, 1]],
+                                          extra_resolution=bad), "extra_resolution")
+
+
 @pytest.mark.parametrize("bad", [[[0.0, 0.0, 0.0]], [[1.0, 0.0, 0.0], [-3.0, 0.0, 0.0]], [[np.nan, 1.0, 0.0]],
                                  [[1.0, 2.0]], "sun"])
 def test_bad_extra_directions(scene, bad):

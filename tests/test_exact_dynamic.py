@@ -7,6 +7,7 @@ import pytest
 import trimesh.creation as tc
 
 import vlfgl
+from vlfgl.field import extra_auto_resolution
 from support.oracle import Snapshot, assert_exact
 from support.rays import aimed_rays, random_directions, random_rays
 from support.scenes import pose, soup, translate
@@ -56,6 +57,34 @@ def _down_ray(point):
     """A ray straight down (-z) through ``point`` from 5 units above it."""
     p = np.asarray(point, float)
     return (p + [0.0, 0.0, 5.0])[None], np.array([[0.0, 0.0, -1.0]])
+
+
+def test_rays_along_an_extra_direction_among_movers(backend, movers):
+    """Shadow rays along an extra direction (through its own finer grid) from points scattered
+    over every surface, static and moving, their opposites, and rays leaning just off it (which
+    walk the static grid), before and after the movers move: exact."""
+    scene, ball, crate = _static_plus_movers()
+    sun = np.array([0.3, -0.4, 1.0])
+    field = vlfgl.VisibilityField(scene, level=LEVEL, resolution=RES, backend=backend, movers=movers,
+                                  extra_directions=[sun])
+    assert field.extra_resolution == extra_auto_resolution(RES) > RES
+    assert field.stats()["extra_resolution"] == field.extra_resolution
+    assert field.stats()["extra_entries"] > 0
+    rng = np.random.default_rng(23)
+    for step in range(2):
+        if step:
+            scene.set_pose(ball, translate((4.4, 0.3, 0.1)))
+            scene.set_pose(crate, pose((0.2, 1.0, 0.3), 0.7, (5.0, 1.0, 0.4)))
+            field.update()
+        snap = Snapshot(scene)
+        tris = snap.tris
+        k = rng.integers(0, len(tris), 2500)
+        o = np.einsum("ij,ijk->ik", rng.dirichlet([1.0, 1.0, 1.0], 2500), tris[k])
+        d = sun * rng.choice([-1.0, 1.0], (len(o), 1)) * rng.uniform(0.5, 2.0, (len(o), 1))
+        leaning = d + rng.normal(size=d.shape) * 1e-4 * np.linalg.norm(d, axis=1, keepdims=True)
+        for label, dd in (("along", d), ("leaning", leaning)):
+            assert_exact(field, snap, o, dd, t_min=1e-9, label=f"step {step} {label}")
+            assert_exact(field, snap, o, dd, t_max=0.3, label=f"step {step} {label} short")
 
 
 def test_moves_are_exact_and_generation_steps_by_one(backend, movers):

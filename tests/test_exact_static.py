@@ -12,6 +12,7 @@ import pytest
 import trimesh.creation as tc
 
 import vlfgl
+from vlfgl.field import extra_auto_resolution
 from vlfgl.camera import OrthographicCamera
 from support.oracle import Snapshot, assert_exact, brute
 from support.rays import random_directions, random_rays, standard_ray_cases
@@ -390,9 +391,10 @@ def test_rays_at_the_bounding_box(distance, backend):
 @pytest.mark.parametrize("block", [1 << 16, 700])
 def test_incoherent_batches_are_traced_by_direction_with_the_same_answers(backend, block, monkeypatch):
     """A batch whose rays hop between stored directions (random, like AO rays) is traced sorted
-    by direction and origin cell, its answers put back in place; a batch already grouped by
-    direction is traced as it comes. Both give the same answers, bit for bit, and agree with
-    brute force. (block: rays gathered and traced at a time; 700 splits the batch unevenly.)"""
+    by direction and origin cell, its answers put back in place; a batch grouped by direction
+    is sorted by origin cell alone (its origins are scattered). Both give the same answers, bit
+    for bit, and agree with brute force. (block: rays gathered and traced at a time; 700 splits
+    the batch unevenly.)"""
     import vlfgl.field
     from vlfgl.ray_order import counting_order, incoherent, origin_cells
 
@@ -406,8 +408,8 @@ def test_incoherent_batches_are_traced_by_direction_with_the_same_answers(backen
     ray_dir = ds.nearest(d)
     assert incoherent(ray_dir), "random rays should count as incoherent"
     keys = np.empty(len(d), np.int64)
-    sf = field._static_frames
-    n_keys = origin_cells(o, ray_dir, field._basis, field._centre, sf.origin, sf.inv_size, field.resolution, keys)
+    cells, n_keys = field._coarse_key_cells
+    origin_cells(o, ray_dir, field._basis, field._centre, field._coarse_walk, cells, keys)
     order = np.empty(len(d), np.int64)
     counting_order(keys, n_keys, order)
     assert np.array_equal(order, np.argsort(keys, kind="stable"))
@@ -427,10 +429,12 @@ def test_incoherent_batches_are_traced_by_direction_with_the_same_answers(backen
 @pytest.mark.parametrize("name", ["soup", "room", "far"])
 def test_rays_along_extra_directions_are_exact(backend, name):
     """A field storing directions of the caller's choosing (a sun's, an orthographic view's, a
-    few random ones): shadow rays from points scattered over the surfaces along them, their
-    opposites, the parallel rays of an orthographic camera, and the same directions nudged by
-    a few ulps (the next stored direction may be another), closest hit and occlusion, windows
-    ending on and short of the surfaces."""
+    few random ones), each with a finer grid of its own: shadow rays from points scattered over
+    the surfaces along them, their opposites, the parallel rays of an orthographic camera, the
+    same directions nudged by a few ulps (the next stored direction may be another) and leaning
+    off them a little, closest hit and occlusion, windows ending on and short of the surfaces;
+    in batches of every extra direction (walked through the static grid) and of one at a time
+    (scattered shadow rays: through its own grid)."""
     rng = np.random.default_rng(zlib.crc32(name.encode()))
     scene = _build(name)
     snap = Snapshot(scene)
@@ -438,7 +442,8 @@ def test_rays_along_extra_directions_are_exact(backend, name):
     sun = np.array([0.3, -1.0, 0.2])
     extra = np.concatenate([[sun], rng.normal(size=(3, 3))])
     field = vlfgl.VisibilityField(scene, level=LEVEL, resolution=RES, backend=backend, extra_directions=extra)
-    assert field.stats()["extra_directions"] == 4
+    assert field.stats()["extra_directions"] == 4 and field.stats()["extra_grids"] == 4
+    assert field.extra_resolution == extra_auto_resolution(RES) > RES
     ds = field.directions
     # points on the surfaces (where shadow and AO rays start), and in the air
     k = rng.integers(0, len(tris), 1500)
@@ -451,9 +456,16 @@ def test_rays_along_extra_directions_are_exact(backend, name):
     d = extra[pick] * rng.choice([-1.0, 1.0], (len(o), 1)) * rng.uniform(0.1, 10.0, (len(o), 1))
     assert np.array_equal(ds.nearest(d), ds.extra_ids[pick])
     nudged = d * (1.0 + rng.integers(-4, 5, d.shape) * np.finfo(float).eps)
+    # leaning off them (still nearest to them): a walk across several of the finer tiles
+    leaning = d + rng.normal(size=d.shape) * rng.choice([3e-7, 1e-6, 3e-6], (len(d), 1)) * np.abs(d).max(axis=1,
+                                                                                                          keepdims=True)
     diag = float(np.linalg.norm(hi - lo))
-    for label, dd in (("along", d), ("nudged", nudged)):
+    for label, dd in (("along", d), ("nudged", nudged), ("leaning", leaning)):
         assert_exact(field, snap, o, dd, t_min=1e-6 * diag, label=f"{name} {label}")
+        # one direction at a time, as a sun's shadow rays come: through its own finer grid
+        for e in range(len(extra)):
+            one = pick == e
+            assert_exact(field, snap, o[one], dd[one], t_min=1e-6 * diag, label=f"{name} {label} extra {e}")
         t = field.cast_rays(o, dd, t_min=1e-6 * diag).t
         end = np.where(np.isfinite(t), t, 1.0)
         assert_exact(field, snap, o, dd, t_min=1e-6 * diag, t_max=np.where(rng.random(len(o)) < 0.5, end, 0.5 * end),

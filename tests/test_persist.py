@@ -52,9 +52,13 @@ def test_a_loaded_field_answers_as_the_saved_one(backend, tmp_path):
         assert loaded.backend == backend and loaded.resolution == RES
         assert len(loaded.directions) == len(field.directions)
         assert isinstance(loaded._prototypes.tiles, np.ndarray)
+        # the extra direction's own grid, built again on loading
+        assert loaded.extra_resolution == field.extra_resolution > RES
+        assert loaded.stats()["extra_entries"] == field.stats()["extra_entries"] > 0
         loaded.update()
         rng = np.random.default_rng(1)
         o, d = random_rays(sc.all_triangles()[0], 4000, rng)
+        d[::2] = [0.3, -1.0, 0.2]          # along the extra direction
         _same_answers(field, loaded, o, d)
         # the movers move: both follow
         sc.set_pose(2, pose((1, 0, 0), 1.1, (1.0, -1.0, 0.5)))
@@ -62,6 +66,21 @@ def test_a_loaded_field_answers_as_the_saved_one(backend, tmp_path):
         field.update()
         loaded.update()
         _same_answers(field, loaded, o, d)
+        loaded.close()
+
+
+def test_a_file_saved_before_extra_resolution_loads_without_extra_grids(tmp_path):
+    sc = _scene()
+    with vlfgl.VisibilityField(sc, level=LEVEL, resolution=RES, backend="cpu", extra_directions=[[0.3, -1.0, 0.2]],
+                               extra_resolution=RES) as old:
+        old.save(tmp_path / "f")
+        header = json.loads((tmp_path / "f" / "field.json").read_text())
+        del header["extra_resolution"]
+        (tmp_path / "f" / "field.json").write_text(json.dumps(header))
+        loaded = vlfgl.VisibilityField.load(tmp_path / "f", sc)
+        assert loaded.extra_resolution == RES and loaded.stats()["extra_grids"] == 0
+        o, d = random_rays(sc.all_triangles()[0], 2000, np.random.default_rng(4))
+        _same_answers(old, loaded, o, d)
         loaded.close()
 
 

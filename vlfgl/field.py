@@ -41,11 +41,11 @@ from .mover_pencils import MoverPencils, PencilScratch
 from .multi_hit import KEPT_HITS, trace_all
 from .origin_map import OriginMap, shared_origin, static_near
 from .pencil import Pencil
-from .ray_order import counting_order, gather_rays, incoherent, origin_cells
+from .ray_order import counting_order, gather_rays, incoherent, key_cells, origin_cells, scattered
 from .scene import MOVERS, Scene
 from .tiling import BACKENDS, make_tiler
-from .traversal import (Answers, DynamicGrid, StaticGrid, hit_ids, keep_mover_hits, trace, trace_movers_from,
-                        world_box)
+from .traversal import (Answers, DynamicGrid, StaticGrid, StaticWalk, hit_ids, keep_mover_hits, trace,
+                        trace_movers_from, world_box)
 
 log = logging.getLogger("vlfgl")
 
@@ -75,6 +75,12 @@ MAX_TILES = 2 ** 31          # tile keys are 32-bit on the GPU
 AUTO_BASE_RESOLUTION = 64
 AUTO_BASE_TRIANGLES = 65536
 AUTO_MAX_RESOLUTION = 128
+# extra_resolution="auto": the extra directions' own grids are this many times finer than the
+# static one, up to EXTRA_MAX_RESOLUTION tiles a side (one direction's grid holds each triangle
+# in a few tiles, so a fine grid costs a direction's memory at most a few times over; the
+# rays along it, which stay in one tile, test fewer entries; bench/README.md has the curve)
+EXTRA_RESOLUTION_FACTOR = 4
+EXTRA_MAX_RESOLUTION = 512
 
 
 class VisibilityField:
@@ -82,7 +88,8 @@ class VisibilityField:
 
     def __init__(self, scene: Scene, level: int = 3, resolution: int | str = "auto", backend: str = "gl",
                  directions: DirectionSet | None = None, progress: bool | None = None, gl_options=None,
-                 movers: str = "instanced", extra_directions=None, _saved=None):
+                 movers: str = "instanced", extra_directions=None, extra_resolution: int | str = "auto",
+                 _saved=None):
         if not isinstance(scene, Scene):
             raise ValueError(f"scene: expected a vlfgl.Scene, got {type(scene).__name__}")
         if backend not in BACKENDS + ("auto",):
@@ -99,6 +106,14 @@ class VisibilityField:
                                  f"got {resolution!r}")
             resolution = scene_auto_resolution(scene)
         self.resolution = as_int_in_range("resolution", resolution, 1, MAX_RESOLUTION)
+        if isinstance(extra_resolution, str):
+            if extra_resolution != "auto":
+                raise ValueError(f"extra_resolution: expected an integer in [1, {MAX_RESOLUTION}] or 'auto', "
+                                 f"got {extra_resolution!r}")
+            extra_resolution = extra_auto_resolution(self.resolution)
+        # an extra direction gets a grid of its own only when it is finer than the static one
+        self.extra_resolution = max(self.resolution,
+                                    as_int_in_range("extra_resolution", extra_resolution, 1, MAX_RESOLUTION))
         if directions is None:
             directions = DirectionSet(level, extra=check_extra(extra_directions, "extra_directions"))
         elif not isinstance(directions, DirectionSet):
@@ -145,10 +160,11 @@ class VisibilityField:
     def _check_memory(self) -> None:
         """Refuse, before building, a field whose tile arrays alone would not fit."""
         L, n = len(self.directions), self.resolution
-        tiles = L * n * n
+        tiles = L * n * n + self._fine_count() * self.extra_resolution ** 2
         if tiles >= MAX_TILES:
-            raise ValueError(f"resolution: {L} directions x {n}^2 tiles = {tiles} tiles exceeds the "
-                             f"{MAX_TILES} a field can index; lower level or resolution")
+            raise ValueError(f"resolution: {L} directions x {n}^2 tiles (and the extra directions' own "
+                             f"grids) = {tiles} tiles exceeds the {MAX_TILES} a field can index; lower level, "
+                             "resolution or extra_resolution")
         # static tile records (16 B: word and occupancy) plus, with dynamic meshes, 16 B a tile
         # for each stamped grid (the re-tiled one, the instance one); entries come on top
         has_dynamic = any(m.dynamic for m in self.scene.meshes)
@@ -180,15 +196,73 @@ class VisibilityField:
         # any order within a tile: order_static_lists sorts each tile by (near depth, id) itself
         offsets, ids = self._tiler.tile(tris, frames, what="static", progress=progress, ascending=False)
         t2 = time.perf_counter()
-        self._s_tiles, self._s_ids, self._s_words = order_static_lists(tris, frames, offsets, ids)
+        lists = order_static_lists(tris, frames, offsets, ids)
         self._static_frames = frames
         self._static_version = scene.static_version
         self._timing["static_tile_seconds"] = t2 - t1
         self._timing["static_raw_entries"] = int(len(ids))
-        self._prototypes.attach_static(self._s_tiles, self._s_ids, self._s_words, self._s_tris,
-                                       self._s_mesh, self._s_prim)
-        self._s_ids, self._s_words, self._s_tris = self._prototypes.static_views
+        self._attach_static(*lists, progress)
         self._timing["build_seconds"] = time.perf_counter() - t0
+
+    def _fine_count(self) -> int:
+        """How many directions have a grid of their own (the extras, when finer)."""
+        return len(self.directions.extra) if self.extra_resolution > self.resolution else 0
+
+    def _attach_static(self, tiles, ids, words, progress=False) -> None:
+        """The static lists (built or loaded) and the extra directions' own grids, built here
+        from the static triangles with the field's tiler, into the store: the static field's
+        tiles, then the fine grids' (ids index the same triangles). _s_tiles, _s_ids and
+        _s_words stay the static field's alone (views of the store): multi-hit queries and
+        saving read them as the static grid of L n^2 tiles."""
+        n_tiles, n_entries = len(tiles), len(ids)
+        sf = self._static_frames
+        # the grid trace walks for each direction: the static one's, an extra's own where it has one
+        walk = StaticWalk(sf.origin.copy(), sf.inv_size.copy(), sf.depth.copy(),
+                          np.full(len(self.directions), self.resolution, np.int64),
+                          np.zeros(len(self.directions), np.int64))
+        fine_ids = self.directions.extra_ids if self._fine_count() else np.zeros(0, np.int64)
+        if len(fine_ids):
+            t0 = time.perf_counter()
+            tris = self._s_tris
+            nf = self.extra_resolution
+            frames = GridFrames.fit(np.ascontiguousarray(self._basis[fine_ids]), self._centre, tris.reshape(-1, 3),
+                                    nf, self._scale)
+            f_offsets, f_ids = self._tiler.tile(tris, frames, what="static", progress=progress, ascending=False)
+            f_tiles, f_ids, f_words = order_static_lists(tris, frames, f_offsets, f_ids)
+            if n_entries + len(f_ids) >= 2 ** 32:
+                raise MemoryError(f"{n_entries + len(f_ids)} static entries exceed the 2^32 a field can index; "
+                                  "lower level, resolution or extra_resolution")
+            # the start field is the word's low 32 bits: adding the base carries into none
+            tiles = np.concatenate([tiles[:-1], f_tiles + np.array([n_entries, 0], np.uint64)])
+            ids = np.concatenate([ids, f_ids])
+            words = np.concatenate([words, f_words])
+            walk.origin[fine_ids], walk.inv_size[fine_ids], walk.depth[fine_ids] = (frames.origin, frames.inv_size,
+                                                                                    frames.depth)
+            walk.n[fine_ids] = nf
+            # extra k's tiles begin at n_tiles - 1 + k nf^2 (the static grid's end row is the
+            # first fine tile's word); the walk adds l nf^2 itself
+            walk.tile_base[fine_ids] = n_tiles - 1 + (np.arange(len(fine_ids)) - fine_ids) * nf * nf
+            self._timing["extra_tile_seconds"] = time.perf_counter() - t0
+        self._walk = walk
+        # the static grid alone: coherent batches (an orthographic view's rays, in image order)
+        # read each tile for several rays running, and coarser tiles keep more of them in cache
+        self._coarse_walk = StaticWalk(sf.origin, sf.inv_size, sf.depth,
+                                       np.full(len(self.directions), self.resolution, np.int64),
+                                       np.zeros(len(self.directions), np.int64))
+        fine = np.zeros(len(self.directions), bool)
+        fine[fine_ids] = True
+        self._key_cells = key_cells(walk.n, fine)
+        self._coarse_key_cells = key_cells(self._coarse_walk.n, np.zeros(len(self.directions), bool))
+        self._s_tiles = tiles[:n_tiles]
+        self._n_static_entries = n_entries
+        self._prototypes.attach_static(tiles, ids, words, self._s_tris, self._s_mesh, self._s_prim)
+        self._take_static_views()
+
+    def _take_static_views(self) -> None:
+        """_s_ids, _s_words, _s_tris as the store holds them (views, not copies), the static
+        field's entries alone."""
+        ids, words, self._s_tris = self._prototypes.static_views
+        self._s_ids, self._s_words = ids[:self._n_static_entries], words[:self._n_static_entries]
 
     def _restore_static(self, header: dict, arrays: dict) -> None:
         """The static part as persist.load_static read it (in place of _build_static)."""
@@ -198,12 +272,9 @@ class VisibilityField:
         self._s_box = arrays["box"]
         self._static_frames = GridFrames(self._basis, self._centre, arrays["frame_origin"], arrays["frame_inv_size"],
                                          arrays["frame_depth"], self.resolution)
-        self._s_tiles, self._s_ids, self._s_words = arrays["tiles"], arrays["ids"], arrays["words"]
         self._static_version = self.scene.static_version
         self._timing["static_raw_entries"] = int(len(arrays["ids"]))
-        self._prototypes.attach_static(self._s_tiles, self._s_ids, self._s_words, self._s_tris,
-                                       self._s_mesh, self._s_prim)
-        self._s_ids, self._s_words, self._s_tris = self._prototypes.static_views
+        self._attach_static(arrays["tiles"], arrays["ids"], arrays["words"])
         self._timing["build_seconds"] = 0.0
 
     def save(self, path) -> Path:
@@ -239,7 +310,7 @@ class VisibilityField:
                              "vlfgl makes for its level and extra directions")
         field = cls(scene, resolution=header["resolution"], backend=backend or header["backend"],
                     directions=directions, progress=progress, gl_options=gl_options, movers=header["movers"],
-                    _saved=(header, arrays))
+                    extra_resolution=header["extra_resolution"], _saved=(header, arrays))
         field._timing["load_seconds"] = time.perf_counter() - t0
         return field
 
@@ -261,7 +332,7 @@ class VisibilityField:
         t1 = time.perf_counter()
         # bottom level: a field of each geometry not seen before (built once, kept while used)
         proto_of = self._prototypes.ensure([meshes[i] for i in instanced])
-        self._s_ids, self._s_words, self._s_tris = self._prototypes.static_views
+        self._take_static_views()
         t2 = time.perf_counter()
         self._timing["update_pose_seconds"] = t1 - t0
         self._timing["update_prototype_seconds"] = t2 - t1
@@ -360,8 +431,18 @@ class VisibilityField:
             ray_dir = np.empty(b - a, np.int64)
             nearest_many(d, *ds.lookup, ray_dir)
             with_movers = movers is None
+            # rays that change direction or jump between origin cells often (AO and bounce rays,
+            # shadow rays from points scattered over the surfaces) read the lists of a new tile
+            # nearly every ray, and are traced in key order; camera rays, and rays from the hits
+            # of an image in its order (which step to neighbouring cells), keep their own
+            # (the extra directions' own grids serve the rays of the latter, along one direction
+            # from everywhere; in a batch of every direction, a ray along an extra direction is
+            # a chance, and one leaning off it would cross more of the finer tiles)
             if incoherent(ray_dir):
-                self._trace_sorted(o, d, lo, hi, any_hit, ray_dir, out, a, with_movers)
+                self._trace_sorted(o, d, lo, hi, any_hit, ray_dir, out, a, with_movers, self._coarse_walk,
+                                   self._coarse_key_cells)
+            elif scattered(o, ray_dir, self._basis, self._centre, self._walk, self._key_cells[0]):
+                self._trace_sorted(o, d, lo, hi, any_hit, ray_dir, out, a, with_movers, self._walk, self._key_cells)
             else:
                 self._trace(o, d, lo, hi, any_hit, ray_dir, _rows(out, a, b, any_hit), with_movers)
             if movers is not None:
@@ -450,18 +531,17 @@ class VisibilityField:
             self._origin_map = cache = (grid.corners, omap)
         return cache[1]
 
-    def _trace_sorted(self, o, d, lo, hi, any_hit, ray_dir, out, a, with_movers=True):
-        """Trace an incoherent chunk (rows a.. of ``out``) in direction and origin-cell order
-        (see ray_order.py), SORT_BLOCK rays at a time gathered into buffers
-        reused block after block, the answers put back after each block (gathering a whole
-        chunk into fresh arrays would cost more in page faults than the gather itself)."""
+    def _trace_sorted(self, o, d, lo, hi, any_hit, ray_dir, out, a, with_movers, walk, cells):
+        """Trace a chunk (rows a.. of ``out``) in direction and origin-cell order (see
+        ray_order.py; ``cells``: key_cells' of the grids ``walk`` names, the static triangles'
+        for each direction), SORT_BLOCK rays at a time gathered into buffers reused block after
+        block, the answers put back after each block (gathering a whole chunk into fresh arrays
+        would cost more in page faults than the gather itself)."""
         m = len(ray_dir)
-        sf = self._static_frames
         keys = np.empty(m, np.int64)
-        n_keys = origin_cells(o, ray_dir, self._basis, self._centre, sf.origin, sf.inv_size,
-                              self.resolution, keys)
+        origin_cells(o, ray_dir, self._basis, self._centre, walk, cells[0], keys)
         order = np.empty(m, np.int64)
-        counting_order(keys, n_keys, order)
+        counting_order(keys, cells[1], order)
         size = min(SORT_BLOCK, m)
         bufs = (np.empty((size, 3)), np.empty((size, 3)), np.empty(size), np.empty(size), np.empty(size, np.int64))
         block_out = _answers(0 if any_hit else size, size if any_hit else 0)
@@ -471,7 +551,7 @@ class VisibilityField:
             view = [x[:k] for x in bufs]
             gather_rays(idx, o, d, lo, hi, ray_dir, *view)
             res = _rows(block_out, 0, k, any_hit)
-            self._trace(*view[:4], any_hit, view[4], res, with_movers)
+            self._trace(*view[:4], any_hit, view[4], res, with_movers, walk)
             rows = idx + a
             if any_hit:
                 out[5][rows] = res[5]
@@ -483,13 +563,15 @@ class VisibilityField:
         sf, store = self._static_frames, self._prototypes
         return StaticGrid(self._s_box, sf.origin, sf.inv_size, sf.depth, store.tiles, store.ids, store.words, store.tris)
 
-    def _trace(self, o, d, lo, hi, any_hit, ray_dir, res, with_movers=True):
+    def _trace(self, o, d, lo, hi, any_hit, ray_dir, res, with_movers=True, walk=None):
+        """trace over rays in the order given, the static triangles walked through ``walk``
+        (None: the static grid alone)."""
         df = self._dynamic_frames
         dynamic = DynamicGrid(self._d_box, df.n, df.origin, df.inv_size, df.depth, self._dyn_offsets, self._dyn_counts,
                               self._dyn_ids, self._dyn_stamps, self.generation, self._d_tris)
-        trace(o, d, lo, hi, any_hit, ray_dir, self._basis, self._centre, self.resolution, self.directions.lookup,
-              self._static_grid(), dynamic, self._instance_grid.trace_arrays(self._prototypes, with_movers),
-              Answers(*res))
+        trace(o, d, lo, hi, any_hit, ray_dir, self._basis, self._centre, self.directions.lookup,
+              self._static_grid(), self._coarse_walk if walk is None else walk, dynamic,
+              self._instance_grid.trace_arrays(self._prototypes, with_movers), Answers(*res))
 
     def cast_rays(self, origins, directions, *window, t_min=0.0, t_max=np.inf) -> RayHits:
         """The nearest hit in [t_min, t_max] of every ray. origins, directions: (N, 3), or
@@ -664,7 +746,9 @@ class VisibilityField:
         has walked it since the last update, so that its entries are counted)."""
         protos, grid = self._prototypes, self._instance_grid.tiled()
         pencils = self._origin_map[1].pencils if self._origin_map is not None else None
-        static_bytes = self._s_tiles.nbytes + self._s_ids.nbytes + self._s_words.nbytes
+        # the static lists with the extra directions' own grids after them
+        store_ids = self._prototypes.static_views[0]
+        static_bytes = (len(self._s_tiles) + self._fine_count() * self.extra_resolution ** 2) * 16 + 8 * len(store_ids)
         dyn_bytes = (self._dyn_stamps.nbytes + self._dyn_offsets.nbytes + self._dyn_counts.nbytes
                      + self._dyn_ids.nbytes)
         tri_bytes = self._s_tris.nbytes + self._d_tris.nbytes
@@ -679,6 +763,10 @@ class VisibilityField:
             "level": self.directions.level,
             "extra_directions": len(self.directions.extra),
             "resolution": self.resolution,
+            # the extra directions' own grids (none when no finer than the static one)
+            "extra_resolution": self.extra_resolution,
+            "extra_grids": self._fine_count(),
+            "extra_entries": int(len(self._prototypes.static_views[0]) - static_entries),
             "dynamic_resolution": self._dynamic_frames.n,
             "max_angle_deg": float(np.degrees(self.directions.max_angle)),
             "static_triangles": n_static,
@@ -778,6 +866,13 @@ def flat_batch(origins, directions, t_min, t_max):
         else:
             raise ValueError(f"{name}: expected a scalar or the rays' shape {shape}, got {arr.shape}")
     return o.reshape(-1, 3), d.reshape(-1, 3), windows[0], windows[1], shape
+
+
+def extra_auto_resolution(resolution: int) -> int:
+    """Tiles a side of the extra directions' own grids for ``extra_resolution="auto"``:
+    EXTRA_RESOLUTION_FACTOR times the static grid's, at most EXTRA_MAX_RESOLUTION (and never
+    coarser than the static grid)."""
+    return max(resolution, min(EXTRA_MAX_RESOLUTION, EXTRA_RESOLUTION_FACTOR * resolution))
 
 
 def scene_auto_resolution(scene: Scene) -> int:

@@ -3,7 +3,8 @@
 Format (a directory; ``FORMAT_VERSION`` 1)::
 
     field.json       the header: format, version, the direction set (level, extra directions),
-                     resolution, backend, movers mode, the static cuboid's centre and scale, a
+                     resolution (and the extra directions' own, their grids built on loading),
+                     backend, movers mode, the static cuboid's centre and scale, a
                      SHA-256 of the scene's static triangles, and every array's dtype and shape
     <name>.npy       one array each (ARRAYS): the static lists (tile words, entry ids, entry
                      words), the static triangles as stored (with their mesh and face), their
@@ -72,14 +73,19 @@ def save(field, path) -> Path:
         raise ValueError(f"path: {path} exists and is not a directory")
     path.mkdir(parents=True, exist_ok=True)
     sf = field._static_frames
-    arrays = {"tiles": field._s_tiles, "ids": field._s_ids, "words": field._s_words, "tris": field._s_tris,
+    # the static grid's tiles end with a row that holds only the end of its entries (in the
+    # field, the extra directions' grids may follow it: their first tile's word is that row)
+    tiles = np.array(field._s_tiles)
+    tiles[-1] = [tiles[-1, 0] & TILE_START_MASK, 0]
+    arrays = {"tiles": tiles, "ids": field._s_ids, "words": field._s_words, "tris": field._s_tris,
               "mesh": field._s_mesh, "prim": field._s_prim, "box": field._s_box, "frame_origin": sf.origin,
               "frame_inv_size": sf.inv_size, "frame_depth": sf.depth, "directions": field.directions.vectors}
     arrays.update(_scene_arrays(field.scene))
     header = {
         "format": FORMAT, "version": FORMAT_VERSION, "vlfgl": __version__,
         "level": int(field.directions.level), "extra": np.asarray(field.directions.extra, np.float64).tolist(),
-        "resolution": int(field.resolution), "backend": field.backend, "movers": field.movers,
+        "resolution": int(field.resolution), "extra_resolution": int(field.extra_resolution),
+        "backend": field.backend, "movers": field.movers,
         "centre": [float(x) for x in field._centre], "scale": float(field._scale),
         "static_sha256": static_hash(field.scene),
         "mesh_names": [m.name for m in field.scene.meshes],
@@ -189,6 +195,12 @@ def read_header(path) -> dict:
         if not isinstance(value, kind) or isinstance(value, bool):
             _fail(path, f"header field {key!r} is missing or not a {kind.__name__}")
         header[key] = value
+    # (the extra directions' own grids are built on loading, as fine as when saved; a file
+    # from before they existed has none)
+    extra_resolution = header.get("extra_resolution", header["resolution"])
+    if not isinstance(extra_resolution, int) or isinstance(extra_resolution, bool) or not 1 <= extra_resolution <= 4096:
+        _fail(path, f"header field 'extra_resolution' is not a resolution ({extra_resolution!r})")
+    header["extra_resolution"] = extra_resolution
     return header
 
 

@@ -1,10 +1,12 @@
 """The order an incoherent batch of rays is traced in: by stored direction, then by the cell of
 its origin in that direction's grid (numba).
 
-Each direction's lists are a region of memory of their own: rays that hop between directions,
-or across a direction's grid, miss the caches on every ray (AO rays do; camera and shadow rays
-change direction at a few rays in a hundred). The field sorts such a batch by counting, gathers
-it block by block into reused buffers, traces it and puts the answers back.
+Each direction's lists are a region of memory of their own, and each tile's a part of it: rays
+that hop between directions, or across a direction's grid, miss the caches on every ray (AO
+rays do, and so do shadow rays from points scattered over the surfaces, whose origins fall in a
+new tile nearly every ray; camera rays change direction at a few rays in a hundred, and rays
+from the hits of an image, in its order, step from tile to tile). The field sorts such a batch
+by counting, gathers it block by block into reused buffers, traces it and puts the answers back.
 """
 from __future__ import annotations
 
@@ -14,10 +16,14 @@ import numpy as np
 from .frames import project_point_in
 
 # a batch in which more than this fraction of consecutive rays change stored direction (AO rays:
-# nearly all; camera and shadow rays: a few in a hundred) is traced sorted; coherent batches
+# nearly all; camera and shadow rays: a few in a hundred), or whose origins jump between cells
+# as often (rays from points scattered over the surfaces), is traced sorted; coherent batches
 # gain too little from the order to pay for the gather (bench/README.md has the times)
 INCOHERENT_FRACTION = 0.25
 ORDER_CELL = 2      # tiles a side of an origin cell
+ORDER_CELLS_MAX = 56      # cells a side at most (see key_cells)
+FINE_CELLS_MAX = 256      # the same on an extra direction's own finer grid
+SCATTER_SAMPLES = 1024    # pairs of consecutive rays scattered() looks at
 
 
 @nb.njit(cache=True)
@@ -30,10 +36,11 @@ def incoherent(ray_dir):
 
 
 @nb.njit(cache=True, inline="always")
-def _cell_of(x, m):
-    """Cell 0..m-1 of grid coordinate x (cell 1 starts at 0), clamped as a float first: a huge
-    coordinate, or a NaN one (inf - inf from an origin near 1e308), must not reach int()."""
-    f = x / ORDER_CELL + 1.0
+def _cell_of(x, m, cell):
+    """Cell 0..m-1 of grid coordinate x (cell 1 starts at 0) in cells of ``cell`` tiles, clamped
+    as a float first: a huge coordinate, or a NaN one (inf - inf from an origin near 1e308),
+    must not reach int()."""
+    f = x / cell + 1.0
     if not f > 0.0:
         return 0
     if not f < m - 1.0:
@@ -41,18 +48,60 @@ def _cell_of(x, m):
     return int(f)
 
 
+def key_cells(n, fine) -> tuple:
+    """The cells origin_cells keys rays by, for grids of n[l] tiles a side (one a direction;
+    (L,) int64; fine[l]: direction l's is an extra direction's own): (tiles a side of a cell,
+    cells a side (the grid's, rounded up, and one border each side), the direction's first key),
+    each (L,) int64, and the number of keys.
+
+    ORDER_CELL tiles a side, or more on a grid of over ORDER_CELLS_MAX cells a side (of
+    FINE_CELLS_MAX for an extra direction's own finer grid: few, and walked by rays that stay
+    in one tile), so that the keys (and the count the sort clears and sums) stay bounded."""
+    n = np.asarray(n, np.int64)
+    most = np.where(np.asarray(fine, bool), FINE_CELLS_MAX, ORDER_CELLS_MAX)
+    cell = np.maximum(ORDER_CELL, n // most)
+    m = n // cell + 3
+    size = m * m
+    base = np.concatenate([[0], np.cumsum(size)[:-1]]).astype(np.int64)
+    return (cell, m, base), int(size.sum())
+
+
+@nb.njit(cache=True, inline="always")
+def _ray_key(p, l, basis, centre, walk, cells):
+    """origin_cells' key of a ray from p whose stored direction is l."""
+    w_origin, w_inv, _, _, _ = walk
+    cell, m, base = cells
+    x, y, _ = project_point_in(basis, centre[0], centre[1], centre[2], w_origin[l, 0], w_origin[l, 1],
+                               w_inv[l, 0], w_inv[l, 1], l, p)
+    return base[l] + _cell_of(y, m[l], cell[l]) * m[l] + _cell_of(x, m[l], cell[l])
+
+
 @nb.njit(parallel=True, cache=True)
-def origin_cells(origins, ray_dir, basis, centre, grid_origin, inv_size, n, out_key):
-    """Sort key of every ray: its stored direction, then the cell of ORDER_CELL x ORDER_CELL
-    tiles of that direction's grid its origin projects into (row by row; origins off the grid
-    fall into a border cell). Returns the number of keys."""
-    m = n // ORDER_CELL + 3           # cells a side: the grid's, rounded up, and one border each side
+def origin_cells(origins, ray_dir, basis, centre, walk, cells, out_key):
+    """Sort key of every ray: its stored direction, then the cell (``cells``: key_cells') of the
+    grid its direction's rays walk (``walk``: traversal.StaticWalk) that its origin projects
+    into, row by row (origins off the grid fall into a border cell)."""
     for r in nb.prange(origins.shape[0]):
-        l = ray_dir[r]
-        x, y, _ = project_point_in(basis, centre[0], centre[1], centre[2], grid_origin[l, 0], grid_origin[l, 1],
-                                   inv_size[l, 0], inv_size[l, 1], l, origins[r])
-        out_key[r] = (l * m + _cell_of(y, m)) * m + _cell_of(x, m)
-    return basis.shape[0] * m * m
+        out_key[r] = _ray_key(origins[r], ray_dir[r], basis, centre, walk, cells)
+
+
+@nb.njit(cache=True)
+def scattered(origins, ray_dir, basis, centre, walk, cells):
+    """Do the origins of a batch jump between cells: does more than INCOHERENT_FRACTION of
+    SCATTER_SAMPLES pairs of consecutive rays, spread over the batch, have keys (origin_cells')
+    that cannot be the same or neighbouring cells of a grid? (Rays from one point, or from the
+    hits of an image in its order, step to neighbouring cells; rays from points sampled over
+    the surfaces land anywhere.)"""
+    reach = cells[1].max() + 1       # row-major cells: a neighbour's key differs by at most this
+    n_rays = origins.shape[0]
+    pairs = min(SCATTER_SAMPLES, n_rays - 1)
+    jumps = 0
+    for k in range(pairs):
+        r = 1 + (k * (n_rays - 1)) // pairs
+        a = _ray_key(origins[r - 1], ray_dir[r - 1], basis, centre, walk, cells)
+        b = _ray_key(origins[r], ray_dir[r], basis, centre, walk, cells)
+        jumps += abs(b - a) > reach
+    return pairs > 0 and jumps > INCOHERENT_FRACTION * pairs
 
 
 @nb.njit(cache=True)

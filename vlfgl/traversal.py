@@ -50,6 +50,11 @@ RAY_BLOCK = 256
 # The static grid's frames and box, and the ordered lists' store: the static field's, then every
 # mover's own field (instances.Prototypes).
 StaticGrid = namedtuple("StaticGrid", "box origin inv_size depth tiles ids words tris")
+# The grid trace walks for each direction's rays, static triangles, one row a direction: the
+# static grid's frame, or, for an extra direction with a finer grid of its own (the field's
+# extra_resolution), that grid's; n[l] tiles a side, and tile_base[l] such that the walk's tile
+# tile_base + (l n + j) n + i lands on its tiles in the store (after the static field's).
+StaticWalk = namedtuple("StaticWalk", "origin inv_size depth n tile_base")
 # The grid of the triangles re-tiled at every update: stamped linear lists (generation: GV).
 DynamicGrid = namedtuple("DynamicGrid", "box n origin inv_size depth offsets counts ids stamps generation tris")
 # What a trace writes: the hit arrays (t, tri, inst, uv, normal) or the occlusion flags; the
@@ -537,7 +542,7 @@ def _write_answer(out_t, out_tri, out_inst, out_uv, out_normal, r, hit, t, i, in
 
 
 @nb.njit(parallel=True, cache=True)
-def trace(origins, dirs, t_min, t_max, any_hit, ray_dir, basis, centre, n, lookup, static, dynamic, instances, out):
+def trace(origins, dirs, t_min, t_max, any_hit, ray_dir, basis, centre, lookup, static, walk, dynamic, instances, out):
     """Closest hit (any_hit=False) or occlusion (any_hit=True) for every ray; ray_dir[r] is ray
     r's stored direction (nearest_many).
 
@@ -547,8 +552,11 @@ def trace(origins, dirs, t_min, t_max, any_hit, ray_dir, basis, centre, n, looku
     s_words, s_tris). out_inst[r] is the instance hit (-1: a triangle of the
     static or dynamic grid); out_tri[r] indexes the stored triangles (static and the movers'
     own, then the dynamic ones). ``static``: a StaticGrid, ``dynamic``: a DynamicGrid,
-    ``instances``: instances.InstanceGrid.trace_arrays, ``out``: Answers."""
-    s_box, s_origin, s_inv, s_depth, s_tiles, s_ids, s_words, s_tris = static
+    ``instances``: instances.InstanceGrid.trace_arrays, ``out``: Answers. The static
+    triangles are walked through ``walk`` (StaticWalk): an extra direction's rays through its
+    own finer grid, the same triangles ordered the same way in smaller tiles."""
+    s_box, _, _, _, s_tiles, s_ids, s_words, s_tris = static
+    w_origin, w_inv, w_depth, w_n, w_base = walk
     d_box, d_n, d_origin, d_inv, d_depth, d_offsets, d_counts, d_ids, d_stamps, generation, d_tris = dynamic
     out_t, out_tri, out_inst, out_uv, out_normal, out_occluded = out
     (i_box, i_n, i_origin, i_inv, i_depth, i_offsets, i_counts, i_ids, i_stamps, inst_depth,
@@ -611,8 +619,8 @@ def trace(origins, dirs, t_min, t_max, any_hit, ray_dir, basis, centre, n, looku
                     if g == 0:
                         if n_static == 0 or not _box_window(o, d, inv_d, s_box, t_lo, best_t):
                             continue
-                        frame = (s_origin[l, 0], s_origin[l, 1], s_inv[l, 0], s_inv[l, 1], s_depth[l, 0], s_depth[l, 1],
-                                 n, 0, 0, cx, cy, cz)
+                        frame = (w_origin[l, 0], w_origin[l, 1], w_inv[l, 0], w_inv[l, 1], w_depth[l, 0],
+                                 w_depth[l, 1], w_n[l], 0, w_base[l], cx, cy, cz)
                     else:
                         if d_tris.shape[0] == 0 or not _box_window(o, d, inv_d, d_box, t_lo, best_t):
                             break
