@@ -12,8 +12,8 @@ import pytest
 import trimesh.creation as tc
 
 import vlfgl
-from vlfgl.field import extra_auto_resolution
 from vlfgl.camera import OrthographicCamera
+from vlfgl.field import extra_auto_resolution
 from support.oracle import Snapshot, assert_exact, brute
 from support.rays import random_directions, random_rays, standard_ray_cases
 from support.scenes import (load_real_mesh, needles_and_specks, plane_grid, pose, procedural_meshes, room_scene,
