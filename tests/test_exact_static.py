@@ -408,8 +408,8 @@ def test_incoherent_batches_are_traced_by_direction_with_the_same_answers(backen
     ray_dir = ds.nearest(d)
     assert incoherent(ray_dir), "random rays should count as incoherent"
     keys = np.empty(len(d), np.int64)
-    cells, n_keys = field._coarse_key_cells
-    origin_cells(o, ray_dir, field._basis, field._centre, field._coarse_walk, cells, keys)
+    walk, (cells, n_keys) = field._static_order
+    origin_cells(o, ray_dir, field._basis, field._centre, walk, cells, keys)
     order = np.empty(len(d), np.int64)
     counting_order(keys, n_keys, order)
     assert np.array_equal(order, np.argsort(keys, kind="stable"))

@@ -77,8 +77,8 @@ AUTO_BASE_TRIANGLES = 65536
 AUTO_MAX_RESOLUTION = 128
 # extra_resolution="auto": the extra directions' own grids are this many times finer than the
 # static one, up to EXTRA_MAX_RESOLUTION tiles a side (one direction's grid holds each triangle
-# in a few tiles, so a fine grid costs a direction's memory at most a few times over; the
-# rays along it, which stay in one tile, test fewer entries; bench/README.md has the curve)
+# in a few tiles, so a fine grid costs a few directions' memory; the rays along it, which stay
+# in one tile, read fewer entries; bench/README.md has the curve and the sizes)
 EXTRA_RESOLUTION_FACTOR = 4
 EXTRA_MAX_RESOLUTION = 512
 
@@ -216,10 +216,13 @@ class VisibilityField:
         saving read them as the static grid of L n^2 tiles."""
         n_tiles, n_entries = len(tiles), len(ids)
         sf = self._static_frames
-        # the grid trace walks for each direction: the static one's, an extra's own where it has one
-        walk = StaticWalk(sf.origin.copy(), sf.inv_size.copy(), sf.depth.copy(),
-                          np.full(len(self.directions), self.resolution, np.int64),
-                          np.zeros(len(self.directions), np.int64))
+        L = len(self.directions)
+        # (the grid trace walks for each direction, origin_cells' keys over those grids): the
+        # static grid alone, and with each extra direction's own grid in its place
+        coarse = StaticWalk(sf.origin, sf.inv_size, sf.depth, np.full(L, self.resolution, np.int64),
+                            np.zeros(L, np.int64))
+        self._static_order = (coarse, key_cells(coarse.n, np.zeros(L, bool)))
+        self._extra_order = self._static_order
         fine_ids = self.directions.extra_ids if self._fine_count() else np.zeros(0, np.int64)
         if len(fine_ids):
             t0 = time.perf_counter()
@@ -236,23 +239,18 @@ class VisibilityField:
             tiles = np.concatenate([tiles[:-1], f_tiles + np.array([n_entries, 0], np.uint64)])
             ids = np.concatenate([ids, f_ids])
             words = np.concatenate([words, f_words])
-            walk.origin[fine_ids], walk.inv_size[fine_ids], walk.depth[fine_ids] = (frames.origin, frames.inv_size,
-                                                                                    frames.depth)
+            walk = StaticWalk(*(np.array(x) for x in coarse))
+            walk.origin[fine_ids] = frames.origin
+            walk.inv_size[fine_ids] = frames.inv_size
+            walk.depth[fine_ids] = frames.depth
             walk.n[fine_ids] = nf
             # extra k's tiles begin at n_tiles - 1 + k nf^2 (the static grid's end row is the
             # first fine tile's word); the walk adds l nf^2 itself
             walk.tile_base[fine_ids] = n_tiles - 1 + (np.arange(len(fine_ids)) - fine_ids) * nf * nf
+            fine = np.zeros(L, bool)
+            fine[fine_ids] = True
+            self._extra_order = (walk, key_cells(walk.n, fine))
             self._timing["extra_tile_seconds"] = time.perf_counter() - t0
-        self._walk = walk
-        # the static grid alone: coherent batches (an orthographic view's rays, in image order)
-        # read each tile for several rays running, and coarser tiles keep more of them in cache
-        self._coarse_walk = StaticWalk(sf.origin, sf.inv_size, sf.depth,
-                                       np.full(len(self.directions), self.resolution, np.int64),
-                                       np.zeros(len(self.directions), np.int64))
-        fine = np.zeros(len(self.directions), bool)
-        fine[fine_ids] = True
-        self._key_cells = key_cells(walk.n, fine)
-        self._coarse_key_cells = key_cells(self._coarse_walk.n, np.zeros(len(self.directions), bool))
         self._s_tiles = tiles[:n_tiles]
         self._n_static_entries = n_entries
         self._prototypes.attach_static(tiles, ids, words, self._s_tris, self._s_mesh, self._s_prim)
@@ -437,12 +435,13 @@ class VisibilityField:
             # of an image in its order (which step to neighbouring cells), keep their own
             # (the extra directions' own grids serve the rays of the latter, along one direction
             # from everywhere; in a batch of every direction, a ray along an extra direction is
-            # a chance, and one leaning off it would cross more of the finer tiles)
+            # a chance, and one leaning off it would cross more of the finer tiles; a coherent
+            # batch reads each tile for several rays running, and coarser tiles keep more of them
+            # in cache)
             if incoherent(ray_dir):
-                self._trace_sorted(o, d, lo, hi, any_hit, ray_dir, out, a, with_movers, self._coarse_walk,
-                                   self._coarse_key_cells)
-            elif scattered(o, ray_dir, self._basis, self._centre, self._walk, self._key_cells[0]):
-                self._trace_sorted(o, d, lo, hi, any_hit, ray_dir, out, a, with_movers, self._walk, self._key_cells)
+                self._trace_sorted(o, d, lo, hi, any_hit, ray_dir, out, a, with_movers, self._static_order)
+            elif scattered(o, ray_dir, self._basis, self._centre, self._extra_order[0], self._extra_order[1][0]):
+                self._trace_sorted(o, d, lo, hi, any_hit, ray_dir, out, a, with_movers, self._extra_order)
             else:
                 self._trace(o, d, lo, hi, any_hit, ray_dir, _rows(out, a, b, any_hit), with_movers)
             if movers is not None:
@@ -531,17 +530,19 @@ class VisibilityField:
             self._origin_map = cache = (grid.corners, omap)
         return cache[1]
 
-    def _trace_sorted(self, o, d, lo, hi, any_hit, ray_dir, out, a, with_movers, walk, cells):
+    def _trace_sorted(self, o, d, lo, hi, any_hit, ray_dir, out, a, with_movers, grids):
         """Trace a chunk (rows a.. of ``out``) in direction and origin-cell order (see
-        ray_order.py; ``cells``: key_cells' of the grids ``walk`` names, the static triangles'
-        for each direction), SORT_BLOCK rays at a time gathered into buffers reused block after
-        block, the answers put back after each block (gathering a whole chunk into fresh arrays
-        would cost more in page faults than the gather itself)."""
+        ray_order.py), its static triangles walked through the grids ``grids`` names
+        (_static_order or _extra_order: the StaticWalk, and key_cells' cells over it),
+        SORT_BLOCK rays at a time gathered into buffers reused block after block, the answers
+        put back after each block (gathering a whole chunk into fresh arrays would cost more in
+        page faults than the gather itself)."""
+        walk, (cells, n_keys) = grids
         m = len(ray_dir)
         keys = np.empty(m, np.int64)
-        origin_cells(o, ray_dir, self._basis, self._centre, walk, cells[0], keys)
+        origin_cells(o, ray_dir, self._basis, self._centre, walk, cells, keys)
         order = np.empty(m, np.int64)
-        counting_order(keys, cells[1], order)
+        counting_order(keys, n_keys, order)
         size = min(SORT_BLOCK, m)
         bufs = (np.empty((size, 3)), np.empty((size, 3)), np.empty(size), np.empty(size), np.empty(size, np.int64))
         block_out = _answers(0 if any_hit else size, size if any_hit else 0)
@@ -565,12 +566,12 @@ class VisibilityField:
 
     def _trace(self, o, d, lo, hi, any_hit, ray_dir, res, with_movers=True, walk=None):
         """trace over rays in the order given, the static triangles walked through ``walk``
-        (None: the static grid alone)."""
+        (a StaticWalk; None: the static grid alone)."""
         df = self._dynamic_frames
         dynamic = DynamicGrid(self._d_box, df.n, df.origin, df.inv_size, df.depth, self._dyn_offsets, self._dyn_counts,
                               self._dyn_ids, self._dyn_stamps, self.generation, self._d_tris)
         trace(o, d, lo, hi, any_hit, ray_dir, self._basis, self._centre, self.directions.lookup,
-              self._static_grid(), self._coarse_walk if walk is None else walk, dynamic,
+              self._static_grid(), self._static_order[0] if walk is None else walk, dynamic,
               self._instance_grid.trace_arrays(self._prototypes, with_movers), Answers(*res))
 
     def cast_rays(self, origins, directions, *window, t_min=0.0, t_max=np.inf) -> RayHits:
@@ -747,8 +748,8 @@ class VisibilityField:
         protos, grid = self._prototypes, self._instance_grid.tiled()
         pencils = self._origin_map[1].pencils if self._origin_map is not None else None
         # the static lists with the extra directions' own grids after them
-        store_ids = self._prototypes.static_views[0]
-        static_bytes = (len(self._s_tiles) + self._fine_count() * self.extra_resolution ** 2) * 16 + 8 * len(store_ids)
+        static_lists = self._prototypes.static_lists
+        static_bytes = sum(a.nbytes for a in static_lists)
         dyn_bytes = (self._dyn_stamps.nbytes + self._dyn_offsets.nbytes + self._dyn_counts.nbytes
                      + self._dyn_ids.nbytes)
         tri_bytes = self._s_tris.nbytes + self._d_tris.nbytes
@@ -766,7 +767,7 @@ class VisibilityField:
             # the extra directions' own grids (none when no finer than the static one)
             "extra_resolution": self.extra_resolution,
             "extra_grids": self._fine_count(),
-            "extra_entries": int(len(self._prototypes.static_views[0]) - static_entries),
+            "extra_entries": int(len(static_lists[1]) - static_entries),
             "dynamic_resolution": self._dynamic_frames.n,
             "max_angle_deg": float(np.degrees(self.directions.max_angle)),
             "static_triangles": n_static,

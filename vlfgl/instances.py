@@ -167,6 +167,12 @@ class Prototypes:
         assert self.frames.shape == (P * L, 6)
 
     @property
+    def static_lists(self):
+        """(tiles, ids, words) of the static field (with the extra directions' own grids after
+        it), the ids and words as held in the store."""
+        return self._static[0], self._static[1], self._static[2]
+
+    @property
     def static_views(self):
         """(ids, words, tris) of the static field as held in the store."""
         return self._static[1], self._static[2], self._static[3]
