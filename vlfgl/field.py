@@ -41,7 +41,7 @@ from .mover_pencils import MoverPencils, PencilScratch
 from .multi_hit import KEPT_HITS, trace_all
 from .origin_map import OriginMap, shared_origin, static_near
 from .pencil import Pencil
-from .ray_order import counting_order, gather_rays, incoherent, key_cells, origin_cells, scattered
+from .ray_order import counting_order, gather_rays, incoherent, key_cells, origin_cells, scatter_answers, scattered
 from .scene import MOVERS, Scene
 from .tiling import BACKENDS, make_tiler
 from .traversal import (Answers, DynamicGrid, StaticGrid, StaticWalk, hit_ids, keep_mover_hits, trace,
@@ -553,12 +553,7 @@ class VisibilityField:
             gather_rays(idx, o, d, lo, hi, ray_dir, *view)
             res = _rows(block_out, 0, k, any_hit)
             self._trace(*view[:4], any_hit, view[4], res, with_movers, walk)
-            rows = idx + a
-            if any_hit:
-                out[5][rows] = res[5]
-            else:
-                for dst, src in zip(out[:5], res[:5]):
-                    dst[rows] = src
+            scatter_answers(idx, a, any_hit, res, out)
 
     def _static_grid(self) -> StaticGrid:
         sf, store = self._static_frames, self._prototypes

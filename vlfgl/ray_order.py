@@ -130,3 +130,26 @@ def gather_rays(order, o, d, lo, hi, ray_dir, o_out, d_out, lo_out, hi_out, ray_
         lo_out[k] = lo[r]
         hi_out[k] = hi[r]
         ray_dir_out[k] = ray_dir[r]
+
+
+@nb.njit(parallel=True, cache=True)
+def scatter_answers(order, a, any_hit, block, out):
+    """Row a + order[k] of each answer in ``out`` = row k of its twin in ``block`` (both as
+    field._answers holds them: t, tri, inst, uv, normal, occluded): the answers of a block traced
+    in sorted order put back in the rays' order, the occlusion flags alone when any_hit (numpy's
+    fancy-index assignment of the (k, 2) and (k, 3) rows took longer than tracing a block's
+    bounces' gather and sort together)."""
+    t, tri, inst, uv, normal, occluded = block
+    out_t, out_tri, out_inst, out_uv, out_normal, out_occluded = out
+    for k in nb.prange(order.shape[0]):
+        r = a + order[k]
+        if any_hit:
+            out_occluded[r] = occluded[k]
+            continue
+        out_t[r] = t[k]
+        out_tri[r] = tri[k]
+        out_inst[r] = inst[k]
+        out_uv[r, 0] = uv[k, 0]
+        out_uv[r, 1] = uv[k, 1]
+        for c in range(3):
+            out_normal[r, c] = normal[k, c]
