@@ -426,6 +426,65 @@ def test_incoherent_batches_are_traced_by_direction_with_the_same_answers(backen
     assert_exact(field, snap, o, d, t_max=t_max, label="incoherent batch")
 
 
+@pytest.mark.parametrize("odd", [None, "direction", "t_min", "t_max"])
+def test_sorted_batches_fill_the_columns_every_ray_shares(backend, odd, monkeypatch):
+    """A sun's shadow rays from points scattered over the surfaces share their direction and
+    their window (given as numbers): traced sorted, those columns are filled once instead of
+    gathered. With one ray, the last (past the first block), differing from the rest in one of
+    them, that column is gathered ray by ray (and so with every 97th). Exact against brute force either way, and the
+    same answers as the rays traced in any order."""
+    import vlfgl.field
+
+    monkeypatch.setattr(vlfgl.field, "SORT_BLOCK", 700)
+    seen = []
+    shared_columns = vlfgl.field.shared_columns
+    monkeypatch.setattr(vlfgl.field, "shared_columns", lambda *a: seen.append(shared_columns(*a)) or seen[-1])
+    field, snap = field_and_snapshot("procedural_torus", backend)
+    rng = np.random.default_rng(5)
+    tris = snap.tris
+    k = rng.integers(0, len(tris), 2000)
+    o = np.einsum("ij,ijk->ik", rng.dirichlet([1.0, 1.0, 1.0], len(k)), tris[k])
+    sun = np.array([0.3, -1.0, 0.2])
+    d = np.tile(sun, (len(o), 1))
+    t_min = np.zeros(len(o))
+    t_max = np.full(len(o), np.inf)
+    # the odd rays: every 97th and the last
+    odd_rays = np.r_[np.arange(96, len(o), 97), len(o) - 1]
+    if odd == "direction":
+        d[odd_rays] = -sun
+    elif odd == "t_min":
+        t_min[odd_rays] = 0.3
+    elif odd == "t_max":
+        t_max[odd_rays] = 1e-3
+    assert_exact(field, snap, o, d, t_min=t_min, t_max=t_max, label=f"sun, odd {odd}")
+    assert seen, "scattered rays along one direction are traced sorted"
+    assert all(s == tuple(c != odd for c in ("direction", "t_min", "t_max")) for s in seen)
+    flip = rng.permutation(len(o))
+    a = field.cast_rays(o, d, t_min=t_min, t_max=t_max)
+    b = field.cast_rays(o[flip], d[flip], t_min=t_min[flip], t_max=t_max[flip])
+    for key in ("t", "mesh_id", "prim_id", "uv", "normal"):
+        assert np.array_equal(getattr(a, key)[flip], getattr(b, key)), key
+    occluded = field.occluded(o, d, t_min=t_min, t_max=t_max)
+    assert np.array_equal(occluded, np.isfinite(a.t))
+    assert np.array_equal(occluded[flip], field.occluded(o[flip], d[flip], t_min=t_min[flip], t_max=t_max[flip]))
+
+
+def test_same_rows_compares_bits():
+    """same_rows: every row equal to the first, bit for bit: 0.0 and -0.0 differ, and a
+    difference in the last value, past any block of the comparison, is found."""
+    from vlfgl.ray_order import SAME_ROWS_BLOCK, same_rows
+
+    for n in (1, 2, 3, SAME_ROWS_BLOCK // 3 + 2, 3 * SAME_ROWS_BLOCK + 5):
+        rows = np.tile([0.5, -0.0, np.inf], (n, 1))
+        assert same_rows(rows.reshape(-1).view(np.int64), 3)
+        for r, c, value in ((n - 1, 2, -np.inf), (n - 1, 1, 0.0), (n // 2, 0, np.nextafter(0.5, 1.0))):
+            if r == 0:
+                continue
+            other = rows.copy()
+            other[r, c] = value
+            assert not same_rows(other.reshape(-1).view(np.int64), 3), (n, r, c)
+
+
 @pytest.mark.parametrize("name", ["soup", "room", "far"])
 def test_rays_along_extra_directions_are_exact(backend, name):
     """A field storing directions of the caller's choosing (a sun's, an orthographic view's, a

@@ -41,7 +41,8 @@ from .mover_pencils import MoverPencils, PencilScratch
 from .multi_hit import KEPT_HITS, trace_all
 from .origin_map import OriginMap, shared_origin, static_near
 from .pencil import Pencil
-from .ray_order import counting_order, gather_rays, incoherent, key_cells, origin_cells, scatter_answers, scattered
+from .ray_order import (counting_order, fill_shared, gather_rays, incoherent, key_cells, origin_cells, scatter_answers,
+                        scattered, shared_columns)
 from .scene import MOVERS, Scene
 from .tiling import BACKENDS, make_tiler
 from .traversal import (Answers, DynamicGrid, StaticGrid, StaticWalk, hit_ids, keep_mover_hits, trace,
@@ -136,6 +137,7 @@ class VisibilityField:
                         "pencil_build_seconds": 0.0}
         self._origin_map = None     # (the movers' corners it was made for, OriginMap)
         self._mover_scratch = {}    # any_hit -> (answers, windows) of _trace_movers_from
+        self._sort_scratch = {}     # _trace_sorted's buffers (_sort_buffers)
         self._pencil_scratch = PencilScratch()
         self._kept_pencils = {}     # render's pencils: ("camera",), ("light", i) -> Pencil
         # (origin, resolution, static version) -> its static_near bound, None until its second use
@@ -536,24 +538,42 @@ class VisibilityField:
         (_static_order or _extra_order: the StaticWalk, and key_cells' cells over it),
         SORT_BLOCK rays at a time gathered into buffers reused block after block, the answers
         put back after each block (gathering a whole chunk into fresh arrays would cost more in
-        page faults than the gather itself)."""
+        page faults than the gather itself). The columns every ray shares (a sun's direction, a
+        window given as a number) are filled once, not gathered."""
         walk, (cells, n_keys) = grids
         m = len(ray_dir)
-        keys = np.empty(m, np.int64)
+        keys, order, bufs, block_out = self._sort_buffers(m, any_hit)
         origin_cells(o, ray_dir, self._basis, self._centre, walk, cells, keys)
-        order = np.empty(m, np.int64)
         counting_order(keys, n_keys, order)
-        size = min(SORT_BLOCK, m)
-        bufs = (np.empty((size, 3)), np.empty((size, 3)), np.empty(size), np.empty(size), np.empty(size, np.int64))
-        block_out = _answers(0 if any_hit else size, size if any_hit else 0)
+        shared = shared_columns(d, lo, hi)
+        fill_shared(shared, d, lo, hi, ray_dir, *bufs[1:])
         for s in range(0, m, SORT_BLOCK):
             idx = order[s:s + SORT_BLOCK]
             k = len(idx)
             view = [x[:k] for x in bufs]
-            gather_rays(idx, o, d, lo, hi, ray_dir, *view)
+            gather_rays(idx, o, d, lo, hi, ray_dir, *view, shared)
             res = _rows(block_out, 0, k, any_hit)
             self._trace(*view[:4], any_hit, view[4], res, with_movers, walk)
             scatter_answers(idx, a, any_hit, res, out)
+
+    def _sort_buffers(self, m: int, any_hit: bool):
+        """_trace_sorted's scratch for a chunk of m rays, kept on the field from call to call
+        (fresh pages cost more to fault in than the sort and the gather that fill them): the
+        rays' keys and order (m), the gathered rays (origins, directions, t_min, t_max, stored
+        directions) and a block's answers (SORT_BLOCK, or m when fewer)."""
+        scratch = self._sort_scratch
+        if len(scratch.get("keys", ())) < m:
+            scratch["keys"], scratch["order"] = np.empty(m, np.int64), np.empty(m, np.int64)
+        size = min(SORT_BLOCK, m)
+        if len(scratch.get("rays", ((),))[0]) < size:
+            scratch["rays"] = (np.empty((size, 3)), np.empty((size, 3)), np.empty(size), np.empty(size),
+                               np.empty(size, np.int64))
+            scratch.pop(True, None)
+            scratch.pop(False, None)
+        if any_hit not in scratch:
+            n = len(scratch["rays"][0])
+            scratch[any_hit] = _answers(0 if any_hit else n, n if any_hit else 0)
+        return scratch["keys"][:m], scratch["order"][:m], scratch["rays"], scratch[any_hit]
 
     def _static_grid(self) -> StaticGrid:
         sf, store = self._static_frames, self._prototypes
