@@ -6,7 +6,8 @@ that hop between directions, or across a direction's grid, miss the caches on ev
 rays do, and so do shadow rays from points scattered over the surfaces, whose origins fall in a
 new tile nearly every ray; camera rays change direction at a few rays in a hundred, and rays
 from the hits of an image, in its order, step from tile to tile). The field sorts such a batch
-by counting, gathers it block by block into reused buffers, traces it and puts the answers back.
+by counting, gathers it block by block into reused buffers (the columns every ray shares, such as
+a sun's direction, filled once instead), traces it and puts the answers back.
 """
 from __future__ import annotations
 
@@ -162,7 +163,7 @@ def gather_rays(order, o, d, lo, hi, ray_dir, o_out, d_out, lo_out, hi_out, ray_
     are traced (reading them through ``order`` inside the trace, one cache miss per array per
     ray, cost as much as the order saved). The columns ``shared`` (shared_columns) names are
     skipped, their buffers filled beforehand (fill_shared): each array read through the order
-    costs a cache miss a ray."""
+    costs a cache miss a ray, which a column every ray shares need not."""
     same_d, same_lo, same_hi = shared
     for k in nb.prange(order.shape[0]):
         r = order[k]
@@ -182,9 +183,9 @@ def gather_rays(order, o, d, lo, hi, ray_dir, o_out, d_out, lo_out, hi_out, ray_
 def scatter_answers(order, a, any_hit, block, out):
     """Row a + order[k] of each answer in ``out`` = row k of its twin in ``block`` (both as
     field._answers holds them: t, tri, inst, uv, normal, occluded): the answers of a block traced
-    in sorted order put back in the rays' order, the occlusion flags alone when any_hit (numpy's
-    fancy-index assignment of the (k, 2) and (k, 3) rows took longer than tracing a block's
-    bounces' gather and sort together)."""
+    in sorted order put back in the rays' order, the occlusion flags alone when any_hit (in
+    parallel: numpy's fancy-index assignment of the (k, 2) and (k, 3) rows runs on one thread,
+    element by element)."""
     t, tri, inst, uv, normal, occluded = block
     out_t, out_tri, out_inst, out_uv, out_normal, out_occluded = out
     for k in nb.prange(order.shape[0]):
