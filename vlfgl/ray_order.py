@@ -15,6 +15,7 @@ import numba as nb
 import numpy as np
 
 from .frames import project_point_in
+from .traversal import copy_answer
 
 # a batch in which more than this fraction of consecutive rays change stored direction (AO rays:
 # nearly all; camera and shadow rays: a few in a hundred), or whose origins jump between cells
@@ -193,10 +194,4 @@ def scatter_answers(order, a, any_hit, block, out):
         if any_hit:
             out_occluded[r] = occluded[k]
             continue
-        out_t[r] = t[k]
-        out_tri[r] = tri[k]
-        out_inst[r] = inst[k]
-        out_uv[r, 0] = uv[k, 0]
-        out_uv[r, 1] = uv[k, 1]
-        for c in range(3):
-            out_normal[r, c] = normal[k, c]
+        copy_answer(t, tri, inst, uv, normal, k, out_t, out_tri, out_inst, out_uv, out_normal, r)

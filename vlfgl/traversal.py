@@ -739,18 +739,24 @@ def trace_movers_from(origin, dirs, t_min, t_max, any_hit, basis, lookup, cells,
                 out_tri[r] = -1
 
 
+@nb.njit(cache=True, inline="always")
+def copy_answer(t, tri, inst, uv, normal, k, out_t, out_tri, out_inst, out_uv, out_normal, r):
+    """Row r of the hit answers out_* = row k of t, tri, inst, uv, normal."""
+    out_t[r] = t[k]
+    out_tri[r] = tri[k]
+    out_inst[r] = inst[k]
+    out_uv[r, 0] = uv[k, 0]
+    out_uv[r, 1] = uv[k, 1]
+    for c in range(3):
+        out_normal[r, c] = normal[k, c]
+
+
 @nb.njit(parallel=True, cache=True)
 def keep_mover_hits(m_t, m_tri, m_inst, m_uv, m_normal, out_t, out_tri, out_inst, out_uv, out_normal):
     """Where the scene's grids found nothing (out_tri < 0), the mover's hit (if any) stands."""
     for r in nb.prange(out_t.shape[0]):
         if out_tri[r] < 0 and m_tri[r] >= 0:
-            out_t[r] = m_t[r]
-            out_tri[r] = m_tri[r]
-            out_inst[r] = m_inst[r]
-            out_uv[r, 0] = m_uv[r, 0]
-            out_uv[r, 1] = m_uv[r, 1]
-            for c in range(3):
-                out_normal[r, c] = m_normal[r, c]
+            copy_answer(m_t, m_tri, m_inst, m_uv, m_normal, r, out_t, out_tri, out_inst, out_uv, out_normal, r)
 
 
 @nb.njit(parallel=True, cache=True)
