@@ -25,6 +25,7 @@ stamp, so their stale entries are ignored without being visited.
 from __future__ import annotations
 
 import logging
+import threading
 import time
 from pathlib import Path
 
@@ -138,6 +139,11 @@ class VisibilityField:
         self._origin_map = None     # (the movers' corners it was made for, OriginMap)
         self._mover_scratch = {}    # any_hit -> (answers, windows) of _trace_movers_from
         self._sort_scratch = {}     # _trace_sorted's buffers (_sort_buffers)
+        # held by every cast_rays / occluded: a query fills the scratch above and the caches
+        # below (origin maps, their static bounds, the movers' pencils), and numba runs its
+        # kernels without the GIL, so queries from several threads take turns (each already
+        # runs on every core)
+        self._query_lock = threading.RLock()
         self._pencil_scratch = PencilScratch()
         self._kept_pencils = {}     # render's pencils: ("camera",), ("light", i) -> Pencil
         # (origin, resolution, static version) -> its static_near bound, None until its second use
@@ -412,6 +418,10 @@ class VisibilityField:
 
     # -- queries ------------------------------------------------------------------------------
     def _run(self, origins, directions, t_min, t_max, any_hit: bool):
+        with self._query_lock:
+            return self._run_locked(origins, directions, t_min, t_max, any_hit)
+
+    def _run_locked(self, origins, directions, t_min, t_max, any_hit: bool):
         rays = RayBatch(origins, directions, t_min, t_max)
         n = rays.n
         # only the answers the query returns are allocated (the trace writes either the hit
