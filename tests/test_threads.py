@@ -33,11 +33,14 @@ def test_queries_from_several_threads_on_one_field(monkeypatch):
         if k % 2:
             d = np.tile(d[0], (len(d), 1))                          # one direction: its columns shared
         batches.append((o, d, rng.uniform(0.2, 3.0, len(o))))
-    alone = [(field.cast_rays(o, d, t_max=t).t, field.occluded(o, d, t_max=t)) for o, d, t in batches]
+    def answers(o, d, t):
+        hits = field.cast_rays(o, d, t_max=t)
+        return hits.t, hits.mesh_id, hits.prim_id, hits.uv, field.occluded(o, d, t_max=t)
+
+    alone = [answers(*b) for b in batches]
 
     def query(k):
-        o, d, t = batches[k % len(batches)]
-        return k, field.cast_rays(o, d, t_max=t).t, field.occluded(o, d, t_max=t)
+        return k, answers(*batches[k % len(batches)])
 
     try:
         sys.setswitchinterval(1e-6)
@@ -45,8 +48,41 @@ def test_queries_from_several_threads_on_one_field(monkeypatch):
             together = list(pool.map(query, range(32)))
     finally:
         sys.setswitchinterval(interval)
-    for k, t, occluded in together:
-        assert np.array_equal(t, alone[k % len(batches)][0]), f"batch {k}: closest hits differ"
-        assert np.array_equal(occluded, alone[k % len(batches)][1]), f"batch {k}: occlusion differs"
+    for k, got in together:
+        for name, x, y in zip(("t", "mesh_id", "prim_id", "uv", "occluded"), got, alone[k % len(batches)]):
+            assert np.array_equal(x, y), f"batch {k}: {name} differs"
     o, d, t = batches[0]
     assert_exact(field, snap, o, d, t_max=t, label="threads")
+
+
+def test_pencil_queries_from_several_threads():
+    """A point light's pencil queried from several threads at once: each answer as alone."""
+    interval = sys.getswitchinterval()
+    scene = vlfgl.Scene()
+    for name, mesh in list(procedural_meshes().items())[:3]:
+        scene.add(mesh, name=name)
+    field = vlfgl.VisibilityField(scene, level=2, resolution=24, backend="cpu")
+    snap = Snapshot(scene)
+    lo, hi = snap.tris.reshape(-1, 3).min(axis=0), snap.tris.reshape(-1, 3).max(axis=0)
+    pencil = field.pencil(0.5 * (lo + hi) + 0.1 * (hi - lo), resolution=16)
+    rng = np.random.default_rng(4)
+    batches = [rng.normal(size=(300, 3)) for _ in range(6)]
+    def answers(hits):
+        return hits.t, hits.mesh_id, hits.prim_id
+
+    alone = [answers(pencil.cast_rays(d)) for d in batches]
+
+    def query(k):
+        return k, answers(pencil.cast_rays(batches[k % len(batches)]))
+
+    try:
+        sys.setswitchinterval(1e-6)
+        with ThreadPoolExecutor(4) as pool:
+            together = list(pool.map(query, range(400)))
+    finally:
+        sys.setswitchinterval(interval)
+    for k, got in together:
+        for name, x, y in zip(("t", "mesh_id", "prim_id"), got, alone[k % len(batches)]):
+            assert np.array_equal(x, y), f"batch {k}: {name} differs"
+    c = pencil.centre
+    assert_exact(field, snap, np.broadcast_to(c, batches[0].shape), batches[0], label="pencil threads")

@@ -606,7 +606,12 @@ class Pencil:
     # -- queries --------------------------------------------------------------------------------
     def _query(self, d, lo, hi, any_hit, to_points=False):
         """Answers (field._answers' layout) of rays d (validated, float64) from the centre (with
-        to_points, d holds points and the rays run from the centre towards them)."""
+        to_points, d holds points and the rays run from the centre towards them), under the
+        field's query lock: the query reads and fills the field's caches and its own scratch."""
+        with self._field._query_lock:
+            return self._query_locked(d, lo, hi, any_hit, to_points)
+
+    def _query_locked(self, d, lo, hi, any_hit, to_points):
         t0 = time.perf_counter()
         f = self._field
         self._refresh()
@@ -646,7 +651,9 @@ class Pencil:
     def cast_rays(self, directions, t_min=0.0, t_max=np.inf) -> RayHits:
         """The nearest hit in [t_min, t_max] of every ray from the centre along ``directions``
         (N, 3) (not unit: t is in their units), as VisibilityField.cast_rays answers it."""
-        return self._field._hits(*self._query(*rays_from_one_point(directions, t_min, t_max), False)[:5], None)
+        # the triangles and instances _query answers are its scratch: named under the same lock
+        with self._field._query_lock:
+            return self._field._hits(*self._query(*rays_from_one_point(directions, t_min, t_max), False)[:5], None)
 
     def occluded(self, points, t_min=0.0, t_max=1.0) -> np.ndarray:
         """(N,) bool: is anything hit on the segment from the centre to each point, the rays
