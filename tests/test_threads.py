@@ -1,5 +1,5 @@
 """Queries from several threads on one field: each gets its own answers. (numba runs the
-kernels without the GIL, and a query keeps buffers and caches on the field between its kernels
+parallel kernels without the GIL, and a query keeps buffers and caches on the field between its kernels
 and between calls: without the field's query lock, threads shared them.)"""
 from __future__ import annotations
 

@@ -141,7 +141,7 @@ class VisibilityField:
         self._sort_scratch = {}     # _trace_sorted's buffers (_sort_buffers)
         # held by every cast_rays / occluded: a query fills the scratch above and the caches
         # below (origin maps, their static bounds, the movers' pencils), and numba runs its
-        # kernels without the GIL, so queries from several threads take turns (each already
+        # parallel kernels without the GIL, so queries from several threads take turns (each already
         # runs on every core)
         self._query_lock = threading.RLock()
         self._pencil_scratch = PencilScratch()
