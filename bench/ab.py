@@ -5,7 +5,7 @@
 
 The host's drift between processes (bench/README.md says how large) hides any change smaller
 than it; within one process it falls on both sides. Each revision's ``vlfgl`` package
-(``git archive`` of a commit, kept under ~/.cache/vlfgl-ab; ``.``: the working tree, copied into
+(``git archive`` of a commit, kept under ~/.cache/vlfgl-ab-2; ``.``: the working tree, copied into
 a scratch folder) is loaded as a package of its own name (``vlfgl_a``, ``vlfgl_b``: vlfgl
 imports itself relatively, and numba caches by file, so the two compile and run independently),
 a field of the same scene is built with each, and each workload is run by both in turn, in
@@ -41,22 +41,25 @@ from .scenes import bunny_subdivided, mix
 from .secondary import SUN, VIEW, _unit, workloads
 
 REPO = Path(__file__).resolve().parents[1]
-CACHE = Path.home() / ".cache" / "vlfgl-ab"     # commits' packages and their compiled kernels
+CACHE = Path.home() / ".cache" / "vlfgl-ab-2"   # commits' packages and their compiled kernels, a folder a name
 SCENES = {"mix": lambda: mix(subdivisions=0), "mix_s1": lambda: mix(subdivisions=1),
           "bunny261k": lambda: bunny_subdivided(2)}
 
 
 def _package(rev: str, name: str, scratch: Path) -> Path:
-    """The folder that holds revision rev's vlfgl/ as package ``name``: the working tree's (for
-    '.') copied into ``scratch``, a commit's kept under CACHE/<sha> with numba's caches beside
-    it (a commit never changes, so its compiled kernels serve the next comparison too; the
-    working tree's are compiled afresh, as numba's cache misses changes in a callee's file)."""
+    """The folder that holds revision rev's vlfgl/ as package ``name`` and nothing else (it goes
+    on sys.path: a folder holding both names would answer the other side's import too): the
+    working tree's (for '.') copied into ``scratch``/``name``, a commit's kept under
+    CACHE/<sha>/<name> with numba's caches beside it (a commit never changes, so its compiled
+    kernels serve the next comparison too; the working tree's are compiled afresh, as numba's
+    cache misses changes in a callee's file)."""
     if rev == ".":
-        shutil.copytree(REPO / "vlfgl", scratch / name, ignore=shutil.ignore_patterns("__pycache__"))
-        return scratch
+        home = scratch / name
+        shutil.copytree(REPO / "vlfgl", home / name, ignore=shutil.ignore_patterns("__pycache__"))
+        return home
     sha = subprocess.run(["git", "-C", str(REPO), "rev-parse", "--verify", rev + "^{commit}"], check=True,
                          capture_output=True, text=True).stdout.strip()
-    home = CACHE / sha
+    home = CACHE / sha / name
     if not (home / name / "__init__.py").is_file():
         data = subprocess.run(["git", "-C", str(REPO), "archive", sha, "vlfgl"], check=True,
                               capture_output=True).stdout
@@ -86,9 +89,13 @@ def _compare(args) -> dict:
     scratch = Path(tempfile.mkdtemp(prefix="vlfgl-ab-"))
     ratios = {}
     try:
-        for rev, name in ((args.rev_a, "vlfgl_a"), (args.rev_b, "vlfgl_b")):
-            sys.path.insert(0, str(_package(rev, name, scratch)))
+        homes = [_package(rev, name, scratch) for rev, name in ((args.rev_a, "vlfgl_a"), (args.rev_b, "vlfgl_b"))]
+        for home in homes:
+            sys.path.insert(0, str(home))
         a, b = importlib.import_module("vlfgl_a"), importlib.import_module("vlfgl_b")
+        for pkg, home in ((a, homes[0]), (b, homes[1])):
+            if Path(pkg.__file__).resolve().parent.parent != home.resolve():
+                raise SystemExit(f"{pkg.__name__} was imported from {pkg.__file__}, not from {home}")
         bs = SCENES[args.scene]()
         log(f"{args.scene} ({bs.n_triangles} triangles): building a field with each version ({args.backend}); "
             f"a = {args.rev_a}, b = {args.rev_b}")
