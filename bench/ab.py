@@ -13,7 +13,7 @@ both orders (the second of a pair runs a few percent slower or faster for reason
 ``repeats`` times each order.
 
 The package loaded as ``vlfgl_b`` runs slower than ``vlfgl_a`` even when both are the same
-commit (by 4-12% here, whichever field is built or imported first), so one process cannot tell
+commit (by 4-15% here, whichever field is built or imported first), so one process cannot tell
 a change of that size. Unless ``--one-process``, the comparison is run twice, in two processes,
 the second with the revisions' roles swapped: with r1 = B/A measured with B as ``vlfgl_b`` and
 r2 = A/B with A as ``vlfgl_b``, B/A is sqrt(r1 / r2) and the side's bias sqrt(r1 r2). Prints each
