@@ -141,8 +141,8 @@ class VisibilityField:
         self._sort_scratch = {}     # _trace_sorted's buffers (_sort_buffers)
         # held by every cast_rays / occluded: a query fills the scratch above and the caches
         # below (origin maps, their static bounds, the movers' pencils), and numba runs its
-        # parallel kernels without the GIL, so queries from several threads take turns (each already
-        # runs on every core)
+        # parallel kernels without the GIL, so queries from several threads take turns (each
+        # already runs on every core)
         self._query_lock = threading.RLock()
         self._pencil_scratch = PencilScratch()
         self._kept_pencils = {}     # render's pencils: ("camera",), ("light", i) -> Pencil
