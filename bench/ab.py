@@ -38,7 +38,7 @@ import numpy as np
 
 from .common import log, turn_about
 from .scenes import bunny_subdivided, mix
-from .secondary import SUN, VIEW, _unit, workloads
+from .secondary import SUN, VIEW, WORKLOADS, _unit, workloads
 
 REPO = Path(__file__).resolve().parents[1]
 CACHE = Path.home() / ".cache" / "vlfgl-ab-2"   # commits' packages and their compiled kernels, a folder a name
@@ -136,10 +136,9 @@ def main(argv=None) -> int:
                     help="one process, B as vlfgl_b: its b/a carries that side's bias")
     ap.add_argument("--json", action="store_true", help=argparse.SUPPRESS)   # the swapped run's report
     args = ap.parse_args(argv)
-    known = ("sun", "sun_unstored", "ortho", "ao_stored", "ao_random", "bounce")
     for w in args.workloads.split(","):
-        if w not in known:
-            ap.error(f"--workloads: {w!r} is not one of {', '.join(known)}")
+        if w not in WORKLOADS:
+            ap.error(f"--workloads: {w!r} is not one of {', '.join(WORKLOADS)}")
     if args.one_process or args.json:
         ratios = _compare(args)
         if args.json:

@@ -31,6 +31,7 @@ CHECKED_RAYS = 1000         # rays a workload checked against brute force
 SUN = np.array([-0.35, -1.0, -0.25])
 UNSTORED_SUN = np.array([0.55, -1.0, 0.1])
 VIEW = np.array([0.3, -0.6, -0.75])
+WORKLOADS = ("sun", "sun_unstored", "ortho", "ao_stored", "ao_random", "bounce")
 TARGETS = {"sun": 1.5, "ortho": 1.5, "ao_stored": 1.5, "bounce": 0.6, "ao_random": 0.6}
 
 
@@ -67,14 +68,14 @@ def workloads(bs, field, rng, n=SECONDARY_POINTS):
     rand = cosine_hemisphere(nrm, 1, rng)
     stored = stored_cosine_directions(nrm, 1, rng, field.directions)
     inf = np.full(n, np.inf)
-    return {
-        "sun": ("occlusion", o, np.ascontiguousarray(np.broadcast_to(-sun, o.shape)), inf),
-        "sun_unstored": ("occlusion", o, np.ascontiguousarray(np.broadcast_to(-other, o.shape)), inf),
-        "ortho": ("closest", oc, dc, np.full(len(oc), np.inf)),
-        "ao_stored": ("occlusion", o, stored, np.full(n, AO_REACH * diag)),
-        "ao_random": ("occlusion", o, rand, np.full(n, AO_REACH * diag)),
-        "bounce": ("closest", o, rand, inf),
-    }
+    return dict(zip(WORKLOADS, (
+        ("occlusion", o, np.ascontiguousarray(np.broadcast_to(-sun, o.shape)), inf),
+        ("occlusion", o, np.ascontiguousarray(np.broadcast_to(-other, o.shape)), inf),
+        ("closest", oc, dc, np.full(len(oc), np.inf)),
+        ("occlusion", o, stored, np.full(n, AO_REACH * diag)),
+        ("occlusion", o, rand, np.full(n, AO_REACH * diag)),
+        ("closest", o, rand, inf),
+    )))
 
 
 def _check(scene, kind, o, d, t_max, answer, rng):

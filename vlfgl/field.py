@@ -34,7 +34,7 @@ import numpy as np
 from ._linalg import MAX_POSE_CONDITION, world_to_local
 from ._validate import RayBatch, as_int_in_range, positional_window
 from .directions import DirectionSet, check_extra, nearest_many
-from .frames import GridFrames, direction_bases
+from .frames import MAX_RESOLUTION, GridFrames, direction_bases
 from .hits import Intersections, RayHits
 from .instances import InstanceGrid, Prototypes
 from .lists import TILE_START_MASK, morton_order, order_static_lists, stamp_lists
@@ -51,7 +51,6 @@ from .traversal import (Answers, DynamicGrid, StaticGrid, StaticWalk, hit_ids, k
 
 log = logging.getLogger("vlfgl")
 
-MAX_RESOLUTION = 4096
 # contains_points' votes: fixed unit directions far from the axes and from one another (an
 # odd number, so that the vote has no tie)
 CONTAINS_DIRECTIONS = np.array([[0.4395064455, 0.617598629942, 0.652231566745],
@@ -578,12 +577,10 @@ class VisibilityField:
         if len(scratch.get("rays", ((),))[0]) < size:
             scratch["rays"] = (np.empty((size, 3)), np.empty((size, 3)), np.empty(size), np.empty(size),
                                np.empty(size, np.int64))
-            scratch.pop(True, None)
-            scratch.pop(False, None)
-        if any_hit not in scratch:
-            n = len(scratch["rays"][0])
-            scratch[any_hit] = _answers(0 if any_hit else n, n if any_hit else 0)
-        return scratch["keys"][:m], scratch["order"][:m], scratch["rays"], scratch[any_hit]
+        answers = scratch.get(any_hit)
+        if answers is None or len(answers[5 if any_hit else 0]) < size:
+            answers = scratch[any_hit] = _answers(0 if any_hit else size, size if any_hit else 0)
+        return scratch["keys"][:m], scratch["order"][:m], scratch["rays"], answers
 
     def _static_grid(self) -> StaticGrid:
         sf, store = self._static_frames, self._prototypes

@@ -20,6 +20,7 @@ from ._linalg import transform_rows
 # error (~1e-13 tile units); the ordered lists' depth and sub-cell ranges are widened by it too,
 # and the traversal's own margins (traversal.WALK_EPS) stay far inside it
 LIST_EPS = 1e-7
+MAX_RESOLUTION = 4096   # tiles a side of any grid a field builds or loads
 
 
 @nb.njit(cache=True, inline="always")

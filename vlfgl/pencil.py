@@ -606,12 +606,9 @@ class Pencil:
     # -- queries --------------------------------------------------------------------------------
     def _query(self, d, lo, hi, any_hit, to_points=False):
         """Answers (field._answers' layout) of rays d (validated, float64) from the centre (with
-        to_points, d holds points and the rays run from the centre towards them), under the
-        field's query lock: the query reads and fills the field's caches and its own scratch."""
-        with self._field._query_lock:
-            return self._query_locked(d, lo, hi, any_hit, to_points)
-
-    def _query_locked(self, d, lo, hi, any_hit, to_points):
+        to_points, d holds points and the rays run from the centre towards them). Callers hold
+        the field's query lock: the query reads and fills the field's caches and its own
+        scratch, and the triangles and instances it answers are that scratch."""
         t0 = time.perf_counter()
         f = self._field
         self._refresh()
@@ -651,7 +648,6 @@ class Pencil:
     def cast_rays(self, directions, t_min=0.0, t_max=np.inf) -> RayHits:
         """The nearest hit in [t_min, t_max] of every ray from the centre along ``directions``
         (N, 3) (not unit: t is in their units), as VisibilityField.cast_rays answers it."""
-        # the triangles and instances _query answers are its scratch: named under the same lock
         with self._field._query_lock:
             return self._field._hits(*self._query(*rays_from_one_point(directions, t_min, t_max), False)[:5], None)
 
@@ -670,7 +666,8 @@ class Pencil:
                           2: ("points", "is the pencil's centre (no segment)"), 3: ("t_min", "is NaN"),
                           4: ("t_max", "is NaN"), 5: ("t_min", f"is greater than t_max ({lo[row]} > {hi[row]})")}[why]
             raise ValueError(f"{name}: row {row} {what}")
-        return self._query(p, lo, hi, True, to_points=True)[5]
+        with self._field._query_lock:
+            return self._query(p, lo, hi, True, to_points=True)[5]
 
     def stats(self) -> dict:
         """Its kind, cells, entries and costs (the last build and query)."""

@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .frames import MAX_RESOLUTION
 from .lists import TILE_START_MASK
 
 FORMAT = "vlfgl-field"
@@ -198,7 +199,8 @@ def read_header(path) -> dict:
     # (the extra directions' own grids are built on loading, as fine as when saved; a file
     # from before they existed has none)
     extra_resolution = header.get("extra_resolution", header["resolution"])
-    if not isinstance(extra_resolution, int) or isinstance(extra_resolution, bool) or not 1 <= extra_resolution <= 4096:
+    if (not isinstance(extra_resolution, int) or isinstance(extra_resolution, bool)
+            or not 1 <= extra_resolution <= MAX_RESOLUTION):
         _fail(path, f"header field 'extra_resolution' is not a resolution ({extra_resolution!r})")
     header["extra_resolution"] = extra_resolution
     return header
@@ -236,7 +238,7 @@ def load_static(path, scene, mmap: bool = True) -> tuple[dict, dict]:
                     "scene's static meshes changed since)")
     a = {name: _array(path, header, name, mmap) for name in ARRAYS if not name.startswith(("geometry_", "mesh_"))}
     n, L = header["resolution"], len(a["directions"])
-    if not 1 <= n <= 4096:
+    if not 1 <= n <= MAX_RESOLUTION:
         _fail(path, f"resolution {n} out of range")
     if a["directions"].shape[1] != 3 or not np.all(np.isfinite(a["directions"])):
         _fail(path, "the direction vectors are not (L, 3) finite numbers")

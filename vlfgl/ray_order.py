@@ -147,15 +147,14 @@ def shared_columns(d, lo, hi) -> tuple:
 def fill_shared(shared, d, lo, hi, ray_dir, d_out, lo_out, hi_out, ray_dir_out) -> None:
     """The gather's buffers of the columns ``shared`` says every ray has in common, filled with
     that row (the gather leaves them alone)."""
-    same_d, same_lo, same_hi = shared
-    if len(ray_dir):
-        if same_d:
-            d_out[:] = d[0]
-            ray_dir_out[:] = ray_dir[0]
-        if same_lo:
-            lo_out[:] = lo[0]
-        if same_hi:
-            hi_out[:] = hi[0]
+    same_d, same_lo, same_hi = shared     # all False for no rays (shared_columns)
+    if same_d:
+        d_out[:] = d[0]
+        ray_dir_out[:] = ray_dir[0]
+    if same_lo:
+        lo_out[:] = lo[0]
+    if same_hi:
+        hi_out[:] = hi[0]
 
 
 @nb.njit(parallel=True, cache=True)
