@@ -537,6 +537,108 @@ def test_rays_along_extra_directions_are_exact(backend, name):
     assert_exact(field, snap, oc, dc, t_min=t_min, t_max=t_max, label=f"{name} orthographic")
 
 
+def _aligned_spy(monkeypatch):
+    """Counts of the aligned path's batches and of the rays it left to the walk."""
+    seen = {"batches": 0, "left": 0}
+    real = vlfgl.field.trace_aligned
+
+    def spy(*args):
+        real(*args)
+        seen["batches"] += 1
+        seen["left"] += int(np.count_nonzero(args[-1]))
+
+    monkeypatch.setattr(vlfgl.field, "trace_aligned", spy)
+    return seen
+
+
+def _grid_border_points(basis, centre, origin, inv_size, depth, n, l, rng, k):
+    """k world points whose projections onto direction l's grid (origin, inv_size: its tile
+    frame, n tiles a side, depth its cuboid's range) lie on tile borders and corners, at depths
+    inside and beyond the cuboid."""
+    ij = rng.integers(0, n + 1, (k, 2)).astype(float)
+    ij[k // 2:, 0] += rng.uniform(0, 1, k - k // 2)
+    u = ij[:, 0] / inv_size[l, 0] + origin[l, 0]
+    w = ij[:, 1] / inv_size[l, 1] + origin[l, 1]
+    s = rng.uniform(1.5 * depth[l, 0] - 0.5 * depth[l, 1], 1.5 * depth[l, 1] - 0.5 * depth[l, 0], k)
+    return centre + u[:, None] * basis[l, 0] + w[:, None] * basis[l, 1] + s[:, None] * basis[l, 2]
+
+
+@pytest.mark.parametrize("name", ["soup", "room", "far"])
+def test_aligned_batches_are_exact(backend, name, monkeypatch):
+    """Batches of rays that all share one direction stored by the field (an extra one, with its
+    own finer grid, or one of the subdivision's; either sign; any length) take the aligned path:
+    shadow rays from points scattered over the surfaces and in the air (sorted, through the
+    extra grid), an orthographic view's parallel rays (in image order, through the static grid),
+    and rays from points on the tile borders of the grid they walk, which rounding may carry
+    into the next tile (left to the walk); closest hit and occlusion, windows from 0, from a
+    little above it, ending on the surfaces and short of them."""
+    seen = _aligned_spy(monkeypatch)
+    rng = np.random.default_rng(zlib.crc32(name.encode()) + 7)
+    scene = _build(name)
+    snap = Snapshot(scene)
+    tris = snap.tris
+    sun = np.array([0.3, -1.0, 0.2])
+    field = vlfgl.VisibilityField(scene, level=LEVEL, resolution=RES, backend=backend, extra_directions=[sun])
+    ds, basis, centre = field.directions, field._basis, field._centre
+    lo, hi = tris.reshape(-1, 3).min(axis=0), tris.reshape(-1, 3).max(axis=0)
+    diag = float(np.linalg.norm(hi - lo))
+    k = rng.integers(0, len(tris), 600)
+    on = np.einsum("ij,ijk->ik", rng.dirichlet([1.0, 1.0, 1.0], 600), tris[k])
+    scattered = np.concatenate([on, rng.uniform(lo - 0.2 * diag, hi + 0.2 * diag, (300, 3))])
+    static_l = int(ds.nearest(np.array([[0.2, 0.5, 0.8]]))[0])
+    extra_l = int(ds.extra_ids[0])
+    walk = field._extra_order[0]
+    sf = field._static_frames
+    batches = 0
+    for l, scale in ((extra_l, 1.0), (extra_l, -3.7), (static_l, 1e-3), (static_l, -1.0)):
+        v = ds.vectors[l] * scale
+        assert int(ds.nearest(v[None])[0]) == l
+        # the grid this direction's scattered rays walk, and the one an image's rays walk
+        grids = [(walk.origin, walk.inv_size, walk.depth, int(walk.n[l])), (sf.origin, sf.inv_size, sf.depth, sf.n)]
+        on_borders = [_grid_border_points(basis, centre, *g, l, rng, 300) for g in grids]
+        cam = OrthographicCamera.frame_bounds(np.stack([lo, hi]), v, 40, 30)
+        oc, dc = cam.generate_rays()
+        assert np.all(ds.nearest(dc.reshape(-1, 3)) == l)
+        for label, o, d in (("scattered", scattered, None), ("borders, own grid", on_borders[0], None),
+                            ("borders, static grid", on_borders[1], None), ("orthographic", oc.reshape(-1, 3), dc.reshape(-1, 3))):
+            d = np.tile(v, (len(o), 1)) if d is None else d
+            t = field.cast_rays(o, d).t
+            end = np.where(np.isfinite(t), t, 1.0)
+            for t_min, t_max in ((0.0, np.inf), (1e-6 * diag, np.inf), (0.0, end),
+                                 (rng.uniform(0, 0.5, len(o)) * end, np.where(rng.random(len(o)) < 0.5, end, 0.5 * end))):
+                assert_exact(field, snap, o, d, t_min=t_min, t_max=t_max, label=f"{name} direction {l} x {scale} {label}")
+            batches += 1
+    assert seen["batches"] >= batches, seen
+    assert seen["left"] > 0, "rays on tile borders should be left to the walk"
+
+
+def test_aligned_path_only_for_one_stored_direction_in_a_static_field(backend, monkeypatch):
+    """Batches the aligned path does not take: a direction leaning off the stored one by more
+    than rounding, rays whose directions differ, and any batch while the field holds moving
+    triangles; each still exact."""
+    seen = _aligned_spy(monkeypatch)
+    rng = np.random.default_rng(41)
+    scene = _build("soup")
+    field = vlfgl.VisibilityField(scene, level=LEVEL, resolution=RES, backend=backend)
+    snap = Snapshot(scene)
+    v = field.directions.vectors[3]
+    o = rng.uniform(-1.0, 1.0, (500, 3))
+    leaning = v + 1e-9 * field._basis[3, 0]
+    mixed = np.tile(v, (len(o), 1))
+    mixed[rng.integers(0, len(o))] *= 1.0 + 2 * np.finfo(float).eps
+    for d in (np.tile(leaning, (len(o), 1)), mixed):
+        assert_exact(field, snap, o, d, label="not aligned")
+    assert seen["batches"] == 0
+    assert_exact(field, snap, o, np.tile(v, (len(o), 1)), label="aligned")
+    aligned = seen["batches"]
+    assert aligned > 0
+    moving = _build("soup")
+    moving.add(tc.icosphere(subdivisions=1, radius=0.2), dynamic=True)
+    with vlfgl.VisibilityField(moving, level=LEVEL, resolution=RES, backend=backend) as f2:
+        assert_exact(f2, Snapshot(moving), o, np.tile(v, (len(o), 1)), label="moving triangles")
+    assert seen["batches"] == aligned
+
+
 def test_image_shaped_batches_answer_in_their_shape(backend):
     """Rays given as (H, W, 3) arrays: the answers come shaped (H, W) (uv (H, W, 2), normal
     (H, W, 3)), equal to the same rays as a flat batch; windows of the rays' shape too."""

@@ -42,8 +42,9 @@ from .mover_pencils import MoverPencils, PencilScratch
 from .multi_hit import KEPT_HITS, trace_all
 from .origin_map import OriginMap, shared_origin, static_near
 from .pencil import Pencil
-from .ray_order import (counting_order, fill_shared, gather_rays, incoherent, key_cells, origin_cells, scatter_answers,
-                        scattered, shared_columns)
+from .aligned import is_aligned, trace_aligned
+from .ray_order import (counting_order, fill_shared, gather_rays, incoherent, key_cells, origin_cells, rows_equal,
+                        scatter_answers, scattered, shared_columns)
 from .scene import MOVERS, Scene
 from .tiling import BACKENDS, make_tiler
 from .traversal import (Answers, DynamicGrid, StaticGrid, StaticWalk, hit_ids, keep_mover_hits, trace,
@@ -138,6 +139,7 @@ class VisibilityField:
         self._origin_map = None     # (the movers' corners it was made for, OriginMap)
         self._mover_scratch = {}    # any_hit -> (answers, windows) of _trace_movers_from
         self._sort_scratch = {}     # _trace_sorted's buffers (_sort_buffers)
+        self._aligned_left = np.zeros(0, np.bool_)     # the aligned path's flags (_trace)
         # held by every cast_rays / occluded: a query fills the scratch above and the caches
         # below (origin maps, their static bounds, the movers' pencils), and numba runs its
         # parallel kernels without the GIL, so queries from several threads take turns (each
@@ -562,7 +564,7 @@ class VisibilityField:
             view = [x[:k] for x in bufs]
             gather_rays(idx, o, d, lo, hi, ray_dir, *view, shared)
             res = _rows(block_out, 0, k, any_hit)
-            self._trace(*view[:4], any_hit, view[4], res, with_movers, walk)
+            self._trace(*view[:4], any_hit, view[4], res, with_movers, walk, shared[0])
             scatter_answers(idx, a, any_hit, res, out)
 
     def _sort_buffers(self, m: int, any_hit: bool):
@@ -586,15 +588,48 @@ class VisibilityField:
         sf, store = self._static_frames, self._prototypes
         return StaticGrid(self._s_box, sf.origin, sf.inv_size, sf.depth, store.tiles, store.ids, store.words, store.tris)
 
-    def _trace(self, o, d, lo, hi, any_hit, ray_dir, res, with_movers=True, walk=None):
+    def _trace(self, o, d, lo, hi, any_hit, ray_dir, res, with_movers=True, walk=None, same_d=None):
         """trace over rays in the order given, the static triangles walked through ``walk``
-        (a StaticWalk; None: the static grid alone)."""
+        (a StaticWalk; None: the static grid alone). A batch along one stored direction, in a
+        field of static triangles alone, takes the aligned path (aligned.py) and leaves the walk
+        only the rays that reach past their tiles. same_d: whether every row of d is the same,
+        when the caller knows (None: looked at here where it matters)."""
+        walk = self._static_order[0] if walk is None else walk
+        if self._aligned_batch(d, ray_dir, same_d):
+            if len(self._aligned_left) < len(d):
+                self._aligned_left = np.empty(len(d), np.bool_)
+            left = self._aligned_left[:len(d)]
+            trace_aligned(o, d[0], lo, hi, any_hit, int(ray_dir[0]), self._basis, self._centre,
+                          self._static_grid(), walk, Answers(*res), left)
+            rows = np.flatnonzero(left)
+            if len(rows) == 0:
+                return
+            sub = _answers(0 if any_hit else len(rows), len(rows) if any_hit else 0)
+            self._walk_rays(o[rows], d[rows], lo[rows], hi[rows], any_hit, ray_dir[rows], sub, with_movers, walk)
+            for column, part in zip(res, sub):
+                if len(part):
+                    column[rows] = part
+            return
+        self._walk_rays(o, d, lo, hi, any_hit, ray_dir, res, with_movers, walk)
+
+    def _aligned_batch(self, d, ray_dir, same_d) -> bool:
+        """Does the batch take the aligned path: static triangles alone in the field, and every
+        ray along one direction that a stored direction matches to rounding?"""
+        if len(d) == 0 or len(self._d_tris) or len(self._instance_grid.mesh) or ray_dir[0] != ray_dir[-1]:
+            return False
+        if not is_aligned(d[0], int(ray_dir[0]), self._basis):
+            return False
+        return bool(same_d) if same_d is not None else rows_equal(d)
+
+    def _walk_rays(self, o, d, lo, hi, any_hit, ray_dir, res, with_movers, walk):
+        """traversal.trace over the rays in the order given (``walk``: the StaticWalk of the
+        static triangles)."""
         df = self._dynamic_frames
         dynamic = DynamicGrid(self._d_box, df.n, df.origin, df.inv_size, df.depth, self._dyn_offsets, self._dyn_counts,
                               self._dyn_ids, self._dyn_stamps, self.generation, self._d_tris)
         trace(o, d, lo, hi, any_hit, ray_dir, self._basis, self._centre, self.directions.lookup,
-              self._static_grid(), self._static_order[0] if walk is None else walk, dynamic,
-              self._instance_grid.trace_arrays(self._prototypes, with_movers), Answers(*res))
+              self._static_grid(), walk, dynamic, self._instance_grid.trace_arrays(self._prototypes, with_movers),
+              Answers(*res))
 
     def cast_rays(self, origins, directions, *window, t_min=0.0, t_max=np.inf) -> RayHits:
         """The nearest hit in [t_min, t_max] of every ray. origins, directions: (N, 3), or

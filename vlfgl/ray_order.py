@@ -136,12 +136,18 @@ def same_rows(bits, k):
     return True
 
 
+def rows_equal(x) -> bool:
+    """Whether x (C-contiguous float64, one row a ray, at least one) has every row equal to its
+    first, bit for bit."""
+    return bool(same_rows(x.reshape(-1).view(np.int64), x.size // len(x)))
+
+
 def shared_columns(d, lo, hi) -> tuple:
     """(d, lo, hi): for each, whether every ray has the same row (a sun's directions, a window
     given as a number), which the sorted trace fills once instead of gathering them ray by ray."""
     if len(d) == 0:
         return False, False, False
-    return tuple(bool(same_rows(x.reshape(-1).view(np.int64), x.size // len(x))) for x in (d, lo, hi))
+    return tuple(rows_equal(x) for x in (d, lo, hi))
 
 
 def fill_shared(shared, d, lo, hi, ray_dir, d_out, lo_out, hi_out, ray_dir_out) -> None:

@@ -165,6 +165,99 @@ def _t_at_entry_depth(e, tile_near, e_scale, q_origin, q_slope, c0, c1):
 
 
 @nb.njit(cache=True, inline="always")
+def _ordered_tile(tiles, words, s_ids, s_tris, tile, i, j, x0, y0, dx, dy, dsd, q_origin, q_slope, c0, c1,
+                  okx, oky, okz, shear, tri_base, t_lo, best_t, best_i, best_u, best_v, any_hit):
+    """Search static tile ``tile`` ((i, j) of its grid) over the ray's window [c0, c1] there
+    for hits closer than best_t: the walk's step in an ordered grid, and the whole of the
+    aligned path's (aligned.py). (x0, y0) + t (dx, dy) is the ray in tile units, q_origin +
+    t q_slope its quantised depth, dsd the sign of its course along the beam. Returns the
+    updated (best_t, best_i, best_u, best_v, found); with any_hit, stops at the first hit in
+    [t_lo, best_t] (its loops end on break: it returns once, at the end, but for a tile its
+    occupancy word rejects)."""
+    kx, ky, kz, sx, sy, sz = shear
+    found = False
+    # the ray's depth window in the tile, as quantised depth (s rises with t when
+    # dsd > 0, falls when dsd < 0)
+    q_enter = q_origin + c0 * q_slope
+    q_exit = q_origin + c1 * q_slope
+    # no entry's depth interval meets the window: skip the tile from its occupancy
+    # word alone (a room's beams hold walls at both ends and air between; an
+    # empty tile has no bit set)
+    if tiles[tile, 1] & occupancy_bins(min(q_enter, q_exit), max(q_enter, q_exit)) == 0:
+        return best_t, best_i, best_u, best_v, found
+    rec = tiles[tile, 0]
+    a = np.int64(rec & TILE_START_MASK)
+    b = np.int64(tiles[tile + 1, 0] & TILE_START_MASK)
+    tile_near = np.float64(np.uint16(rec >> TILE_NEAR_SHIFT))
+    tile_far = np.float64(np.uint16(rec >> TILE_FAR_SHIFT))
+    # the same window on the entries' 8-bit scale over the tile's own depth range;
+    # e_exit shrinks to the best hit as hits are found
+    e_scale = ENTRY_Q_MAX / max(tile_far - tile_near, 1.0)
+    e_enter = (q_enter - tile_near) * e_scale
+    e_exit = (q_exit - tile_near) * e_scale
+    ray_cover = 0xFFFF     # every sub-cell: test every candidate
+    crowded = b - a > COVER_MIN_ENTRIES
+    if dsd > 0.0:
+        # skip entries wholly before the entry depth: running max far < e_enter
+        lo = a
+        hi = b
+        while lo < hi:
+            mid = (lo + hi) >> 1
+            if (words[mid] >> ENTRY_FAR_SHIFT) & ENTRY_Q_MAX < e_enter:
+                lo = mid + 1
+            else:
+                hi = mid
+        if crowded and lo < b:
+            # sorted by near: no candidate starts nearer than entry lo, so the path
+            # before that depth (one entry unit earlier) meets none and stays out of
+            # the ray's cover
+            ca = _t_at_entry_depth(np.float64(words[lo] & ENTRY_Q_MAX) - 1.0, tile_near, e_scale,
+                                   q_origin, q_slope, c0, c1)
+            ray_cover = _path_cover(x0, y0, dx, dy, ca, c1, i, j)
+        for k in range(lo, b):
+            word = words[k]
+            if word & ENTRY_Q_MAX > e_exit:
+                break
+            if (word >> COVER_SHIFT) & ray_cover == 0:
+                continue
+            t, u, v = intersect_sheared_at(okx, oky, okz, kx, ky, kz, sx, sy, sz, s_tris, s_ids[k], t_lo, best_t)
+            if t < np.inf:
+                best_t, best_i, best_u, best_v, found = t, tri_base + s_ids[k], u, v, True
+                if any_hit:
+                    break
+                e_exit = min(e_exit, (q_origin + t * q_slope - tile_near) * e_scale)
+    else:
+        # moving against v: skip entries starting beyond the entry depth, walk back
+        lo = a
+        hi = b
+        while lo < hi:
+            mid = (lo + hi) >> 1
+            if words[mid] & ENTRY_Q_MAX <= e_enter:
+                lo = mid + 1
+            else:
+                hi = mid
+        if crowded and lo > a:
+            # no candidate reaches farther than the running maximum at lo - 1: the
+            # path before (above) that depth meets none
+            ca = _t_at_entry_depth(np.float64((words[lo - 1] >> ENTRY_FAR_SHIFT) & ENTRY_Q_MAX) + 1.0,
+                                   tile_near, e_scale, q_origin, q_slope, c0, c1)
+            ray_cover = _path_cover(x0, y0, dx, dy, ca, c1, i, j)
+        for k in range(lo - 1, a - 1, -1):
+            word = words[k]
+            if (word >> ENTRY_FAR_SHIFT) & ENTRY_Q_MAX < e_exit:
+                break
+            if (word >> COVER_SHIFT) & ray_cover == 0:
+                continue
+            t, u, v = intersect_sheared_at(okx, oky, okz, kx, ky, kz, sx, sy, sz, s_tris, s_ids[k], t_lo, best_t)
+            if t < np.inf:
+                best_t, best_i, best_u, best_v, found = t, tri_base + s_ids[k], u, v, True
+                if any_hit:
+                    break
+                e_exit = max(e_exit, (q_origin + t * q_slope - tile_near) * e_scale)
+    return best_t, best_i, best_u, best_v, found
+
+
+@nb.njit(cache=True, inline="always")
 def _walk(o, d, shear, l, basis, frame, ordered,
           tiles, words, s_ids, s_tris, offsets, counts, stamps, d_ids, d_tris, generation,
           t_lo, best_t, best_i, best_u, best_v, any_hit):
@@ -232,84 +325,13 @@ def _walk(o, d, shear, l, basis, frame, ordered,
             continue
         tile = tile_base + (l * n + j) * n + i
         if ordered:
-            # the ray's depth window in the tile, as quantised depth (s rises with t when
-            # dsd > 0, falls when dsd < 0)
-            q_enter = q_origin + c0 * q_slope
-            q_exit = q_origin + c1 * q_slope
-            # no entry's depth interval meets the window: skip the tile from its occupancy
-            # word alone (a room's beams hold walls at both ends and air between; an
-            # empty tile has no bit set)
-            if tiles[tile, 1] & occupancy_bins(min(q_enter, q_exit), max(q_enter, q_exit)) == 0:
-                continue
-            rec = tiles[tile, 0]
-            a = np.int64(rec & TILE_START_MASK)
-            b = np.int64(tiles[tile + 1, 0] & TILE_START_MASK)
-            tile_near = np.float64(np.uint16(rec >> TILE_NEAR_SHIFT))
-            tile_far = np.float64(np.uint16(rec >> TILE_FAR_SHIFT))
-            # the same window on the entries' 8-bit scale over the tile's own depth range;
-            # e_exit shrinks to the best hit as hits are found
-            e_scale = ENTRY_Q_MAX / max(tile_far - tile_near, 1.0)
-            e_enter = (q_enter - tile_near) * e_scale
-            e_exit = (q_exit - tile_near) * e_scale
-            ray_cover = 0xFFFF     # every sub-cell: test every candidate
-            crowded = b - a > COVER_MIN_ENTRIES
-            if dsd > 0.0:
-                # skip entries wholly before the entry depth: running max far < e_enter
-                lo = a
-                hi = b
-                while lo < hi:
-                    mid = (lo + hi) >> 1
-                    if (words[mid] >> ENTRY_FAR_SHIFT) & ENTRY_Q_MAX < e_enter:
-                        lo = mid + 1
-                    else:
-                        hi = mid
-                if crowded and lo < b:
-                    # sorted by near: no candidate starts nearer than entry lo, so the path
-                    # before that depth (one entry unit earlier) meets none and stays out of
-                    # the ray's cover
-                    ca = _t_at_entry_depth(np.float64(words[lo] & ENTRY_Q_MAX) - 1.0, tile_near, e_scale,
-                                           q_origin, q_slope, c0, c1)
-                    ray_cover = _path_cover(x0, y0, dx, dy, ca, c1, i, j)
-                for k in range(lo, b):
-                    word = words[k]
-                    if word & ENTRY_Q_MAX > e_exit:
-                        break
-                    if (word >> COVER_SHIFT) & ray_cover == 0:
-                        continue
-                    t, u, v = intersect_sheared_at(okx, oky, okz, kx, ky, kz, sx, sy, sz, s_tris, s_ids[k], t_lo, best_t)
-                    if t < np.inf:
-                        best_t, best_i, best_u, best_v, found = t, tri_base + s_ids[k], u, v, True
-                        if any_hit:
-                            return best_t, best_i, best_u, best_v, found
-                        e_exit = min(e_exit, (q_origin + t * q_slope - tile_near) * e_scale)
-            else:
-                # moving against v: skip entries starting beyond the entry depth, walk back
-                lo = a
-                hi = b
-                while lo < hi:
-                    mid = (lo + hi) >> 1
-                    if words[mid] & ENTRY_Q_MAX <= e_enter:
-                        lo = mid + 1
-                    else:
-                        hi = mid
-                if crowded and lo > a:
-                    # no candidate reaches farther than the running maximum at lo - 1: the
-                    # path before (above) that depth meets none
-                    ca = _t_at_entry_depth(np.float64((words[lo - 1] >> ENTRY_FAR_SHIFT) & ENTRY_Q_MAX) + 1.0,
-                                           tile_near, e_scale, q_origin, q_slope, c0, c1)
-                    ray_cover = _path_cover(x0, y0, dx, dy, ca, c1, i, j)
-                for k in range(lo - 1, a - 1, -1):
-                    word = words[k]
-                    if (word >> ENTRY_FAR_SHIFT) & ENTRY_Q_MAX < e_exit:
-                        break
-                    if (word >> COVER_SHIFT) & ray_cover == 0:
-                        continue
-                    t, u, v = intersect_sheared_at(okx, oky, okz, kx, ky, kz, sx, sy, sz, s_tris, s_ids[k], t_lo, best_t)
-                    if t < np.inf:
-                        best_t, best_i, best_u, best_v, found = t, tri_base + s_ids[k], u, v, True
-                        if any_hit:
-                            return best_t, best_i, best_u, best_v, found
-                        e_exit = max(e_exit, (q_origin + t * q_slope - tile_near) * e_scale)
+            best_t, best_i, best_u, best_v, hit = _ordered_tile(
+                tiles, words, s_ids, s_tris, tile, i, j, x0, y0, dx, dy, dsd, q_origin, q_slope, c0, c1,
+                okx, oky, okz, shear, tri_base, t_lo, best_t, best_i, best_u, best_v, any_hit)
+            if hit:
+                found = True
+                if any_hit:
+                    return best_t, best_i, best_u, best_v, found
         else:
             if stamps[tile] != generation:
                 continue          # written by an older generation: stale, never visited again
