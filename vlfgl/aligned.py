@@ -2,18 +2,20 @@
 
 A ray parallel to its stored direction v projects onto v's grid as a point: it stays in the tile
 its origin projects into. A batch whose rays all share one direction (a sun's shadow rays, an
-orthographic view's), stored by the field to rounding, is traced here: the direction's numbers
-(the watertight test's shear, the ray's course in the grid's frame and along the beam, the
-slabs' reciprocals) are worked out once for the batch, and each ray goes from its projected
-origin to its tile's ordered list (traversal._ordered_tile, the walk's own search: binary search
-to the origin's depth, then the entries in depth order with early exit). No DDA, no movers, no
-dynamic grid: the field sends such batches here only while it holds static triangles alone.
+orthographic view's), stored by the field to rounding (is_aligned), is traced here while the
+field holds static triangles alone: the direction's numbers (the watertight test's shear, the
+ray's course in the grid's frame and along the beam, the slabs' reciprocals) are worked out once,
+and each ray goes from its projected origin to its tile's ordered list (traversal._ordered_tile,
+the walk's own search: binary search to the origin's depth, then the entries in depth order with
+early exit). No DDA, no movers, no dynamic grid.
 
 Exact as the walk is, by being the walk's first step to the bit: the same projection, slabs and
 tile, the same window in it. A ray whose window would reach past its tile's borders (an origin
-within rounding of one, or a direction whose rounding drifts it across over a long window) is
-flagged and left for the walk (the field traces the flagged rays through traversal.trace). This
-module knows nothing of OpenGL.
+within rounding of one) is flagged and left to the walk (the field traces the flagged rays
+through traversal.trace). AO rays drawn among the stored directions are aligned too, one
+direction a ray; they walk (a kernel that worked each direction's numbers out again as the
+direction changed measured no faster than the walk: those rays wait on memory). This module
+knows nothing of OpenGL.
 """
 from __future__ import annotations
 
@@ -28,90 +30,128 @@ from .traversal import RAY_BLOCK, WALK_EPS, _box_window, _border_t, _dda_start, 
 
 # A direction counts as aligned with its stored one when its course across the grid's tiles is
 # below this fraction of its course along the beam (a stored direction given back, or scaled,
-# has rounding's share there and no more). Anything larger still traces exactly here, but its
-# rays cross tile borders over long windows and go to the walk.
+# has rounding's share there and no more); the walk takes any other, whose rays would cross
+# tile borders over long windows.
 ALIGNED_SLOPE = 1e-12
 
 
 def is_aligned(d, l: int, basis: np.ndarray) -> bool:
     """Is direction d (3,) parallel to stored direction l, to rounding (ALIGNED_SLOPE)?"""
-    across = np.abs(basis[l, :2] @ d)
-    along = abs(float(basis[l, 2] @ d))
-    return bool(along > 0.0 and across.max() <= ALIGNED_SLOPE * along)
+    return _parallel(d[0], d[1], d[2], l, basis)
 
 
-@nb.njit(parallel=True, cache=True)
-def trace_aligned(origins, d, t_min, t_max, any_hit, l, basis, centre, static, walk, out, left):
-    """Closest hit (any_hit=False) or occlusion for rays origins[r] + t d, d along stored
-    direction l, through the static triangles alone, walked in ``walk``'s grid of l (a
-    traversal.StaticWalk); ``static``: traversal.StaticGrid, ``out``: traversal.Answers.
-    left[r] = True for a ray whose window reaches past its tile (its answers not written:
-    the walk's to give)."""
-    s_box, _, _, _, s_tiles, s_ids, s_words, s_tris = static
-    w_origin, w_inv, w_depth, w_n, w_base = walk
-    out_t, out_tri, out_inst, out_uv, out_normal, out_occluded = out
-    shear = ray_shear(d[0], d[1], d[2])
-    kx, ky, kz = shear[0], shear[1], shear[2]
-    inv_d = (1.0 / d[0] if d[0] != 0.0 else 0.0, 1.0 / d[1] if d[1] != 0.0 else 0.0,
-             1.0 / d[2] if d[2] != 0.0 else 0.0)
-    cx, cy, cz = centre[0], centre[1], centre[2]
-    u0, w0, inv_du, inv_dw, s_lo, s_hi = w_origin[l, 0], w_origin[l, 1], w_inv[l, 0], w_inv[l, 1], w_depth[l, 0], w_depth[l, 1]
-    n = w_n[l]
-    tile_base = w_base[l]
-    n_static = s_tris.shape[0]
-    # the direction's numbers, as _walk works them out for each ray
-    dx = (basis[l, 0, 0] * d[0] + basis[l, 0, 1] * d[1] + basis[l, 0, 2] * d[2]) * inv_du
-    dy = (basis[l, 1, 0] * d[0] + basis[l, 1, 1] * d[1] + basis[l, 1, 2] * d[2]) * inv_dw
-    dsd = basis[l, 2, 0] * d[0] + basis[l, 2, 1] * d[1] + basis[l, 2, 2] * d[2]
+@nb.njit(cache=True)
+def _parallel(d0, d1, d2, l, basis):
+    """is_aligned of the direction (d0, d1, d2)."""
+    along = abs(basis[l, 2, 0] * d0 + basis[l, 2, 1] * d1 + basis[l, 2, 2] * d2)
+    across = max(abs(basis[l, 0, 0] * d0 + basis[l, 0, 1] * d1 + basis[l, 0, 2] * d2),
+                 abs(basis[l, 1, 0] * d0 + basis[l, 1, 1] * d1 + basis[l, 1, 2] * d2))
+    return along > 0.0 and across <= ALIGNED_SLOPE * along
+
+
+@nb.njit(cache=True)
+def _direction_numbers(d0, d1, d2, l, basis, w_origin, w_inv, w_depth, w_n, w_base):
+    """What every ray along (d0, d1, d2), stored direction l, shares on its way to its tile (each
+    as _walk works it out for a ray): whether it is aligned (_parallel), the watertight test's
+    shear, the reciprocals the box slabs take, l's grid in ``walk``'s arrays (u0, w0, tiles per
+    unit, depth range, tiles a side, first tile), the course across the grid and along the
+    beam, the depth's padding, scale and slope, and the DDA's reciprocals and padding."""
+    aligned = _parallel(d0, d1, d2, l, basis)
+    kx, ky, kz, sx, sy, sz = ray_shear(d0, d1, d2)
+    inv_d0 = 1.0 / d0 if d0 != 0.0 else 0.0
+    inv_d1 = 1.0 / d1 if d1 != 0.0 else 0.0
+    inv_d2 = 1.0 / d2 if d2 != 0.0 else 0.0
+    u0, w0, inv_du, inv_dw = w_origin[l, 0], w_origin[l, 1], w_inv[l, 0], w_inv[l, 1]
+    s_lo, s_hi, n, tile_base = w_depth[l, 0], w_depth[l, 1], w_n[l], w_base[l]
+    dx = (basis[l, 0, 0] * d0 + basis[l, 0, 1] * d1 + basis[l, 0, 2] * d2) * inv_du
+    dy = (basis[l, 1, 0] * d0 + basis[l, 1, 1] * d1 + basis[l, 1, 2] * d2) * inv_dw
+    dsd = basis[l, 2, 0] * d0 + basis[l, 2, 1] * d1 + basis[l, 2, 2] * d2
     span = s_hi - s_lo
     pad_s = 1e-9 * span + 1e-300
     qscale = Q_MAX / span if span > 0.0 else 0.0
-    q_slope = dsd * qscale
     inv_dx, inv_dy, pad_t, _, _, _, _ = _dda_start(0.0, 0.0, dx, dy, 0.0, n)
+    return (aligned, (kx, ky, kz, sx, sy, sz), (inv_d0, inv_d1, inv_d2), (u0, w0, inv_du, inv_dw, s_lo, s_hi, n, tile_base),
+            (dx, dy, dsd, pad_s, qscale, dsd * qscale, inv_dx, inv_dy, pad_t))
+
+
+@nb.njit(cache=True, inline="always")
+def _aligned_ray(o, d, t_lo, best_t, any_hit, l, basis, cx, cy, cz, s_box, s_tiles, s_words, s_ids, s_tris,
+                 numbers):
+    """One ray o + t d, t in [t_lo, best_t], along stored direction l, whose direction's numbers
+    are ``numbers`` (_direction_numbers'): (leaves: for the walk; hit, t, triangle, u, v)."""
+    aligned, shear, inv_d, grid, course = numbers
+    u0, w0, inv_du, inv_dw, s_lo, s_hi, n, tile_base = grid
+    dx, dy, dsd, pad_s, qscale, q_slope, inv_dx, inv_dy, pad_t = course
+    best_i = -1
+    best_u = 0.0
+    best_v = 0.0
+    hit = False
+    leaves = not aligned
+    if aligned and s_tris.shape[0] > 0 and _box_window(o, d, inv_d, s_box, t_lo, best_t):
+        x0, y0, s0 = project_point_in(basis, cx, cy, cz, u0, w0, inv_du, inv_dw, l, o)
+        ta, tb = _slab(x0, dx, -WALK_EPS, n + WALK_EPS, t_lo, best_t)
+        ta, tb = _slab(y0, dy, -WALK_EPS, n + WALK_EPS, ta, tb)
+        ta, tb = _slab(s0, dsd, s_lo - pad_s, s_hi + pad_s, ta, tb)
+        if ta <= tb:
+            # the walk's first tile and its window there (t_cur = ta); the walk would step on
+            # only if the ray left that tile before tb
+            i = min(max(int(np.floor(x0 + ta * dx)), 0), n - 1)
+            j = min(max(int(np.floor(y0 + ta * dy)), 0), n - 1)
+            t_x = _border_t(i + (dx > 0.0), x0, dx, inv_dx)
+            t_y = _border_t(j + (dy > 0.0), y0, dy, inv_dy)
+            if min(t_x, t_y) < tb:
+                leaves = True
+            else:
+                c0 = ta
+                c1 = min(min(tb, best_t), min(t_x, t_y) + pad_t)
+                if c0 <= c1:
+                    kx, ky, kz = shear[0], shear[1], shear[2]
+                    best_t, best_i, best_u, best_v, found = _ordered_tile(
+                        s_tiles, s_words, s_ids, s_tris, tile_base + (l * n + j) * n + i, i, j, x0, y0, dx, dy, dsd,
+                        (s0 - s_lo) * qscale, q_slope, c0, c1, o[kx], o[ky], o[kz], shear, 0, t_lo, best_t, best_i,
+                        best_u, best_v, any_hit)
+                    hit = hit or found
+    return leaves, hit, best_t, best_i, best_u, best_v
+
+
+@nb.njit(cache=True, inline="always")
+def _aligned_answer(out_t, out_tri, out_inst, out_uv, out_normal, out_occluded, left, r, any_hit, s_tris, o, d,
+                    leaves, hit, t, i, u, v):
+    """Row r of the answers (nothing but its flag for a ray left to the walk)."""
+    left[r] = leaves
+    if leaves:
+        pass
+    elif any_hit:
+        out_occluded[r] = hit
+    else:
+        nx = ny = nz = 0.0
+        if hit:
+            u, v, nx, ny, nz = world_surface(s_tris, s_tris, s_tris.shape[0], i, o, d, t)
+        _write_answer(out_t, out_tri, out_inst, out_uv, out_normal, r, hit, t, i, -1, u, v, nx, ny, nz)
+
+
+# The kernel takes its rays in blocks of RAY_BLOCK and unpacks its tuples of arrays before the
+# parallel loop, as trace does: a prange straight over the rays lost the stores of the occlusion
+# flags under numba 0.68, and answers written through a tuple unpacked inside the loop came back
+# unwritten.
+@nb.njit(parallel=True, cache=True)
+def trace_aligned(origins, d, t_min, t_max, any_hit, l, basis, centre, static, walk, out, left):
+    """Closest hit (any_hit=False) or occlusion for rays origins[r] + t d, d (3,) along stored
+    direction l, through the static triangles alone, walked in ``walk``'s grid of l (a
+    traversal.StaticWalk); ``static``: traversal.StaticGrid, ``out``: traversal.Answers.
+    left[r] = True for a ray whose window reaches past its tile, and for every ray if d is not
+    along l (is_aligned; their answers not written: the walk's to give). The direction's numbers are worked out once a block (a tuple of them
+    made outside the parallel loop cannot be handed into it)."""
+    s_box, _, _, _, s_tiles, s_ids, s_words, s_tris = static
+    w_origin, w_inv, w_depth, w_n, w_base = walk
+    out_t, out_tri, out_inst, out_uv, out_normal, out_occluded = out
+    cx, cy, cz = centre[0], centre[1], centre[2]
     n_rays = origins.shape[0]
-    # blocks of rays, as trace takes them: a prange straight over the rays, with the inlined
-    # search inside it, lost the stores of the occlusion flags under numba 0.68
     for blk in nb.prange((n_rays + RAY_BLOCK - 1) // RAY_BLOCK):
+        numbers = _direction_numbers(d[0], d[1], d[2], l, basis, w_origin, w_inv, w_depth, w_n, w_base)
         for r in range(blk * RAY_BLOCK, min(n_rays, (blk + 1) * RAY_BLOCK)):
             o = origins[r]
-            t_lo = t_min[r]
-            best_t = t_max[r]
-            best_i = -1
-            best_u = 0.0
-            best_v = 0.0
-            hit = False
-            leaves = False
-            if n_static > 0 and _box_window(o, d, inv_d, s_box, t_lo, best_t):
-                x0, y0, s0 = project_point_in(basis, cx, cy, cz, u0, w0, inv_du, inv_dw, l, o)
-                ta, tb = _slab(x0, dx, -WALK_EPS, n + WALK_EPS, t_lo, best_t)
-                ta, tb = _slab(y0, dy, -WALK_EPS, n + WALK_EPS, ta, tb)
-                ta, tb = _slab(s0, dsd, s_lo - pad_s, s_hi + pad_s, ta, tb)
-                if ta <= tb:
-                    # the walk's first tile and its window there (t_cur = ta); the walk would step
-                    # on only if the ray left that tile before tb
-                    i = min(max(int(np.floor(x0 + ta * dx)), 0), n - 1)
-                    j = min(max(int(np.floor(y0 + ta * dy)), 0), n - 1)
-                    t_x = _border_t(i + (dx > 0.0), x0, dx, inv_dx)
-                    t_y = _border_t(j + (dy > 0.0), y0, dy, inv_dy)
-                    if min(t_x, t_y) < tb:
-                        leaves = True
-                    else:
-                        c0 = ta
-                        c1 = min(min(tb, best_t), min(t_x, t_y) + pad_t)
-                        if c0 <= c1:
-                            best_t, best_i, best_u, best_v, found = _ordered_tile(
-                                s_tiles, s_words, s_ids, s_tris, tile_base + (l * n + j) * n + i, i, j, x0, y0, dx, dy,
-                                dsd, (s0 - s_lo) * qscale, q_slope, c0, c1, o[kx], o[ky], o[kz], shear, 0, t_lo,
-                                best_t, best_i, best_u, best_v, any_hit)
-                            hit = hit or found
-            left[r] = leaves
-            if leaves:
-                pass
-            elif any_hit:
-                out_occluded[r] = hit
-            else:
-                nx = ny = nz = 0.0
-                if hit:
-                    best_u, best_v, nx, ny, nz = world_surface(s_tris, s_tris, n_static, best_i, o, d, best_t)
-                _write_answer(out_t, out_tri, out_inst, out_uv, out_normal, r, hit, best_t, best_i, -1, best_u,
-                              best_v, nx, ny, nz)
+            leaves, hit, t, i, u, v = _aligned_ray(o, d, t_min[r], t_max[r], any_hit, l, basis, cx, cy, cz, s_box,
+                                                   s_tiles, s_words, s_ids, s_tris, numbers)
+            _aligned_answer(out_t, out_tri, out_inst, out_uv, out_normal, out_occluded, left, r, any_hit, s_tris, o, d,
+                            leaves, hit, t, i, u, v)

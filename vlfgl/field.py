@@ -595,22 +595,21 @@ class VisibilityField:
         only the rays that reach past their tiles. same_d: whether every row of d is the same,
         when the caller knows (None: looked at here where it matters)."""
         walk = self._static_order[0] if walk is None else walk
-        if self._aligned_batch(d, ray_dir, same_d):
-            if len(self._aligned_left) < len(d):
-                self._aligned_left = np.empty(len(d), np.bool_)
-            left = self._aligned_left[:len(d)]
-            trace_aligned(o, d[0], lo, hi, any_hit, int(ray_dir[0]), self._basis, self._centre,
-                          self._static_grid(), walk, Answers(*res), left)
-            rows = np.flatnonzero(left)
-            if len(rows) == 0:
-                return
+        if not self._aligned_batch(d, ray_dir, same_d):
+            self._walk_rays(o, d, lo, hi, any_hit, ray_dir, res, with_movers, walk)
+            return
+        if len(self._aligned_left) < len(d):
+            self._aligned_left = np.empty(len(d), np.bool_)
+        left = self._aligned_left[:len(d)]
+        trace_aligned(o, d[0], lo, hi, any_hit, int(ray_dir[0]), self._basis, self._centre, self._static_grid(), walk,
+                      Answers(*res), left)
+        rows = np.flatnonzero(left)
+        if len(rows):
             sub = _answers(0 if any_hit else len(rows), len(rows) if any_hit else 0)
             self._walk_rays(o[rows], d[rows], lo[rows], hi[rows], any_hit, ray_dir[rows], sub, with_movers, walk)
             for column, part in zip(res, sub):
                 if len(part):
                     column[rows] = part
-            return
-        self._walk_rays(o, d, lo, hi, any_hit, ray_dir, res, with_movers, walk)
 
     def _aligned_batch(self, d, ray_dir, same_d) -> bool:
         """Does the batch take the aligned path: static triangles alone in the field, and every
