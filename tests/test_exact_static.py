@@ -599,14 +599,18 @@ def test_aligned_batches_are_exact(backend, name, monkeypatch):
         cam = OrthographicCamera.frame_bounds(np.stack([lo, hi]), v, 40, 30)
         oc, dc = cam.generate_rays()
         assert np.all(ds.nearest(dc.reshape(-1, 3)) == l)
-        for label, o, d in (("scattered", scattered, None), ("borders, own grid", on_borders[0], None),
-                            ("borders, static grid", on_borders[1], None), ("orthographic", oc.reshape(-1, 3), dc.reshape(-1, 3))):
+        cases = (("scattered", scattered, None), ("borders, own grid", on_borders[0], None),
+                 ("borders, static grid", on_borders[1], None),
+                 ("orthographic", oc.reshape(-1, 3), dc.reshape(-1, 3)))
+        for label, o, d in cases:
             d = np.tile(v, (len(o), 1)) if d is None else d
             t = field.cast_rays(o, d).t
             end = np.where(np.isfinite(t), t, 1.0)
+            short = np.where(rng.random(len(o)) < 0.5, end, 0.5 * end)
             for t_min, t_max in ((0.0, np.inf), (1e-6 * diag, np.inf), (0.0, end),
-                                 (rng.uniform(0, 0.5, len(o)) * end, np.where(rng.random(len(o)) < 0.5, end, 0.5 * end))):
-                assert_exact(field, snap, o, d, t_min=t_min, t_max=t_max, label=f"{name} direction {l} x {scale} {label}")
+                                 (rng.uniform(0, 0.5, len(o)) * end, short)):
+                assert_exact(field, snap, o, d, t_min=t_min, t_max=t_max,
+                             label=f"{name} direction {l} x {scale} {label}")
             batches += 1
     assert seen["batches"] >= batches, seen
     assert seen["left"] > 0, "rays on tile borders should be left to the walk"

@@ -70,7 +70,8 @@ def _direction_numbers(d0, d1, d2, l, basis, w_origin, w_inv, w_depth, w_n, w_ba
     pad_s = 1e-9 * span + 1e-300
     qscale = Q_MAX / span if span > 0.0 else 0.0
     inv_dx, inv_dy, pad_t, _, _, _, _ = _dda_start(0.0, 0.0, dx, dy, 0.0, n)
-    return (aligned, (kx, ky, kz, sx, sy, sz), (inv_d0, inv_d1, inv_d2), (u0, w0, inv_du, inv_dw, s_lo, s_hi, n, tile_base),
+    return (aligned, (kx, ky, kz, sx, sy, sz), (inv_d0, inv_d1, inv_d2),
+            (u0, w0, inv_du, inv_dw, s_lo, s_hi, n, tile_base),
             (dx, dy, dsd, pad_s, qscale, dsd * qscale, inv_dx, inv_dy, pad_t))
 
 
@@ -140,8 +141,9 @@ def trace_aligned(origins, d, t_min, t_max, any_hit, l, basis, centre, static, w
     direction l, through the static triangles alone, walked in ``walk``'s grid of l (a
     traversal.StaticWalk); ``static``: traversal.StaticGrid, ``out``: traversal.Answers.
     left[r] = True for a ray whose window reaches past its tile, and for every ray if d is not
-    along l (is_aligned; their answers not written: the walk's to give). The direction's numbers are worked out once a block (a tuple of them
-    made outside the parallel loop cannot be handed into it)."""
+    along l (is_aligned; their answers not written: the walk's to give). The direction's
+    numbers are worked out once a block (a tuple of them made outside the parallel loop cannot
+    be handed into it)."""
     s_box, _, _, _, s_tiles, s_ids, s_words, s_tris = static
     w_origin, w_inv, w_depth, w_n, w_base = walk
     out_t, out_tri, out_inst, out_uv, out_normal, out_occluded = out
