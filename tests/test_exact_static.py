@@ -571,7 +571,7 @@ def test_aligned_batches_are_exact(backend, name, monkeypatch):
     extra grid), an orthographic view's parallel rays (in image order, through the static grid),
     and rays from points on the tile borders of the grid they walk, which rounding may carry
     into the next tile (left to the walk); closest hit and occlusion, windows from 0, from a
-    little above it, ending on the surfaces and short of them."""
+    little above it, from behind the origin, ending on the surfaces and short of them."""
     seen = _aligned_spy(monkeypatch)
     rng = np.random.default_rng(zlib.crc32(name.encode()) + 7)
     scene = _build(name)
@@ -608,7 +608,7 @@ def test_aligned_batches_are_exact(backend, name, monkeypatch):
             end = np.where(np.isfinite(t), t, 1.0)
             short = np.where(rng.random(len(o)) < 0.5, end, 0.5 * end)
             for t_min, t_max in ((0.0, np.inf), (1e-6 * diag, np.inf), (0.0, end),
-                                 (rng.uniform(0, 0.5, len(o)) * end, short)):
+                                 (rng.uniform(0, 0.5, len(o)) * end, short), (-end, short), (-np.inf, 0.0)):
                 assert_exact(field, snap, o, d, t_min=t_min, t_max=t_max,
                              label=f"{name} direction {l} x {scale} {label}")
             batches += 1
