@@ -643,6 +643,24 @@ def test_aligned_path_only_for_one_stored_direction_in_a_static_field(backend, m
     assert seen["batches"] == aligned
 
 
+def test_aligned_kernel_is_exact_along_any_direction(backend, monkeypatch):
+    """The aligned kernel handed batches that lean off their stored direction (the field would
+    walk them): each ray that stays in its tile over its window is answered there, the rest
+    are left to the walk, and every answer is exact."""
+    seen = _aligned_spy(monkeypatch)
+    monkeypatch.setattr(vlfgl.field, "is_aligned", lambda *args: True)
+    rng = np.random.default_rng(43)
+    scene = _build("soup")
+    field = vlfgl.VisibilityField(scene, level=LEVEL, resolution=RES, backend=backend)
+    snap = Snapshot(scene)
+    o = rng.uniform(-1.0, 1.0, (800, 3))
+    for lean in (1e-9, 1e-4, 0.05):
+        d = np.tile(field.directions.vectors[5] + lean * field._basis[5, 0], (len(o), 1))
+        assert_exact(field, snap, o, d, label=f"leaning {lean}")
+        assert_exact(field, snap, o, d, t_max=rng.uniform(0.0, 0.3, len(o)), label=f"leaning {lean}, short")
+    assert seen["batches"] > 0 and seen["left"] > 0, seen
+
+
 def test_image_shaped_batches_answer_in_their_shape(backend):
     """Rays given as (H, W, 3) arrays: the answers come shaped (H, W) (uv (H, W, 2), normal
     (H, W, 3)), equal to the same rays as a flat batch; windows of the rays' shape too."""

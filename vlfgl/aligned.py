@@ -36,27 +36,20 @@ ALIGNED_SLOPE = 1e-12
 
 
 def is_aligned(d, l: int, basis: np.ndarray) -> bool:
-    """Is direction d (3,) parallel to stored direction l, to rounding (ALIGNED_SLOPE)?"""
-    return _parallel(d[0], d[1], d[2], l, basis)
-
-
-@nb.njit(cache=True)
-def _parallel(d0, d1, d2, l, basis):
-    """is_aligned of the direction (d0, d1, d2)."""
-    along = abs(basis[l, 2, 0] * d0 + basis[l, 2, 1] * d1 + basis[l, 2, 2] * d2)
-    across = max(abs(basis[l, 0, 0] * d0 + basis[l, 0, 1] * d1 + basis[l, 0, 2] * d2),
-                 abs(basis[l, 1, 0] * d0 + basis[l, 1, 1] * d1 + basis[l, 1, 2] * d2))
+    """Is direction d (3,) parallel to stored direction l, to rounding (ALIGNED_SLOPE)? (The
+    field's choice of batch; trace_aligned is exact along any direction, leaving the walk every
+    ray that crosses a tile border.)"""
+    across = float(np.abs(basis[l, :2] @ d).max())
+    along = abs(float(basis[l, 2] @ d))
     return along > 0.0 and across <= ALIGNED_SLOPE * along
 
 
 @nb.njit(cache=True)
 def _direction_numbers(d0, d1, d2, l, basis, w_origin, w_inv, w_depth, w_n, w_base):
     """What every ray along (d0, d1, d2), stored direction l, shares on its way to its tile (each
-    as _walk works it out for a ray): whether it is aligned (_parallel), the watertight test's
-    shear, the reciprocals the box slabs take, l's grid in ``walk``'s arrays (u0, w0, tiles per
+    as _walk works it out for a ray): the watertight test's shear, the reciprocals the box slabs take, l's grid in ``walk``'s arrays (u0, w0, tiles per
     unit, depth range, tiles a side, first tile), the course across the grid and along the
     beam, the depth's padding, scale and slope, and the DDA's reciprocals and padding."""
-    aligned = _parallel(d0, d1, d2, l, basis)
     kx, ky, kz, sx, sy, sz = ray_shear(d0, d1, d2)
     inv_d0 = 1.0 / d0 if d0 != 0.0 else 0.0
     inv_d1 = 1.0 / d1 if d1 != 0.0 else 0.0
@@ -70,7 +63,7 @@ def _direction_numbers(d0, d1, d2, l, basis, w_origin, w_inv, w_depth, w_n, w_ba
     pad_s = 1e-9 * span + 1e-300
     qscale = Q_MAX / span if span > 0.0 else 0.0
     inv_dx, inv_dy, pad_t, _, _, _, _ = _dda_start(0.0, 0.0, dx, dy, 0.0, n)
-    return (aligned, (kx, ky, kz, sx, sy, sz), (inv_d0, inv_d1, inv_d2),
+    return ((kx, ky, kz, sx, sy, sz), (inv_d0, inv_d1, inv_d2),
             (u0, w0, inv_du, inv_dw, s_lo, s_hi, n, tile_base),
             (dx, dy, dsd, pad_s, qscale, dsd * qscale, inv_dx, inv_dy, pad_t))
 
@@ -80,15 +73,15 @@ def _aligned_ray(o, d, t_lo, best_t, any_hit, l, basis, cx, cy, cz, s_box, s_til
                  numbers):
     """One ray o + t d, t in [t_lo, best_t], along stored direction l, whose direction's numbers
     are ``numbers`` (_direction_numbers'): (leaves: for the walk; hit, t, triangle, u, v)."""
-    aligned, shear, inv_d, grid, course = numbers
+    shear, inv_d, grid, course = numbers
     u0, w0, inv_du, inv_dw, s_lo, s_hi, n, tile_base = grid
     dx, dy, dsd, pad_s, qscale, q_slope, inv_dx, inv_dy, pad_t = course
     best_i = -1
     best_u = 0.0
     best_v = 0.0
     hit = False
-    leaves = not aligned
-    if aligned and s_tris.shape[0] > 0 and _box_window(o, d, inv_d, s_box, t_lo, best_t):
+    leaves = False
+    if s_tris.shape[0] > 0 and _box_window(o, d, inv_d, s_box, t_lo, best_t):
         x0, y0, s0 = project_point_in(basis, cx, cy, cz, u0, w0, inv_du, inv_dw, l, o)
         ta, tb = _slab(x0, dx, -WALK_EPS, n + WALK_EPS, t_lo, best_t)
         ta, tb = _slab(y0, dy, -WALK_EPS, n + WALK_EPS, ta, tb)
@@ -140,9 +133,8 @@ def trace_aligned(origins, d, t_min, t_max, any_hit, l, basis, centre, static, w
     """Closest hit (any_hit=False) or occlusion for rays origins[r] + t d, d (3,) along stored
     direction l, through the static triangles alone, walked in ``walk``'s grid of l (a
     traversal.StaticWalk); ``static``: traversal.StaticGrid, ``out``: traversal.Answers.
-    left[r] = True for a ray whose window reaches past its tile, and for every ray if d is not
-    along l (is_aligned; their answers not written: the walk's to give). The direction's
-    numbers are worked out once a block (a tuple of them made outside the parallel loop cannot
+    left[r] = True for a ray whose window reaches past its tile (its answers not written: the
+    walk's to give). The direction's numbers are worked out once a block (a tuple of them made outside the parallel loop cannot
     be handed into it)."""
     s_box, _, _, _, s_tiles, s_ids, s_words, s_tris = static
     w_origin, w_inv, w_depth, w_n, w_base = walk

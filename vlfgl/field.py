@@ -607,9 +607,7 @@ class VisibilityField:
         if len(rows):
             sub = _answers(0 if any_hit else len(rows), len(rows) if any_hit else 0)
             self._walk_rays(o[rows], d[rows], lo[rows], hi[rows], any_hit, ray_dir[rows], sub, with_movers, walk)
-            for column, part in zip(res, sub):
-                if len(part):
-                    column[rows] = part
+            scatter_answers(rows, 0, any_hit, sub, res)
 
     def _aligned_batch(self, d, ray_dir, same_d) -> bool:
         """Does the batch take the aligned path: static triangles alone in the field, and every

@@ -26,11 +26,10 @@ import numpy as np
 from .directions import nearest_direction
 from .frames import project_point_in
 from .geometry import intersect_sheared_at, map_point, map_vector, ray_shear
-from .lists import (COVER_SHIFT, ENTRY_FAR_SHIFT, ENTRY_Q_MAX, Q_MAX, TILE_FAR_SHIFT, TILE_NEAR_SHIFT,
-                    TILE_START_MASK, occupancy_bins)
+from .lists import COVER_SHIFT, ENTRY_FAR_SHIFT, ENTRY_Q_MAX, Q_MAX
 from .pencil_cells import world_surface
-from .traversal import (COVER_MIN_ENTRIES, RAY_BLOCK, WALK_EPS, _border_t, _box_window, _dda_start,
-                        _instance_candidates, _mover_surface, _path_cover, _slab, _step_tile, _t_at_entry_depth)
+from .traversal import (RAY_BLOCK, WALK_EPS, _border_t, _box_window, _dda_start, _instance_candidates, _mover_surface,
+                        _slab, _step_tile, _tile_candidates)
 
 # hits a ray's scratch list holds before it is walked again with a larger one
 FIRST_CAPACITY = 64
@@ -123,60 +122,22 @@ def _walk_all(o, d, l, basis, frame, ordered, tiles, words, s_ids, s_tris, offse
             continue
         tile = tile_base + (l * n + j) * n + i
         if ordered:
-            q_enter = q_origin + c0 * q_slope
-            q_exit = q_origin + c1 * q_slope
-            if tiles[tile, 1] & occupancy_bins(min(q_enter, q_exit), max(q_enter, q_exit)) == 0:
-                continue
-            rec = tiles[tile, 0]
-            a = np.int64(rec & TILE_START_MASK)
-            b = np.int64(tiles[tile + 1, 0] & TILE_START_MASK)
-            tile_near = np.float64(np.uint16(rec >> TILE_NEAR_SHIFT))
-            tile_far = np.float64(np.uint16(rec >> TILE_FAR_SHIFT))
-            e_scale = ENTRY_Q_MAX / max(tile_far - tile_near, 1.0)
-            e_enter = (q_enter - tile_near) * e_scale
-            e_exit = (q_exit - tile_near) * e_scale
-            # the entries whose depth range can meet the window, as _walk finds them: sorted by
-            # near depth, each word holding the running maximum of the far ones; in a crowded
-            # tile, only those covering a sub-cell of the ray's path from the first candidate's
-            # depth on
-            ray_cover = 0xFFFF
-            crowded = b - a > COVER_MIN_ENTRIES
+            # the entries whose depth range can meet the window, as _walk finds them
+            # (_tile_candidates), all of them up to the window's end
+            lo, a, b, _, _, e_exit, ray_cover = _tile_candidates(tiles, words, tile, i, j, x0, y0, dx, dy, dsd,
+                                                                 q_origin, q_slope, c0, c1)
             if dsd > 0.0:
-                lo = a
-                hi = b
-                while lo < hi:
-                    mid = (lo + hi) >> 1
-                    if (words[mid] >> ENTRY_FAR_SHIFT) & ENTRY_Q_MAX < e_enter:
-                        lo = mid + 1
-                    else:
-                        hi = mid
                 k0, k1 = lo, b
                 for k in range(lo, b):
                     if words[k] & ENTRY_Q_MAX > e_exit:
                         k1 = k
                         break
-                if crowded and lo < b:
-                    ca = _t_at_entry_depth(np.float64(words[lo] & ENTRY_Q_MAX) - 1.0, tile_near, e_scale,
-                                           q_origin, q_slope, c0, c1)
-                    ray_cover = _path_cover(x0, y0, dx, dy, ca, c1, i, j)
             else:
-                lo = a
-                hi = b
-                while lo < hi:
-                    mid = (lo + hi) >> 1
-                    if words[mid] & ENTRY_Q_MAX <= e_enter:
-                        lo = mid + 1
-                    else:
-                        hi = mid
                 k0, k1 = a, lo
                 for k in range(lo - 1, a - 1, -1):
                     if (words[k] >> ENTRY_FAR_SHIFT) & ENTRY_Q_MAX < e_exit:
                         k0 = k + 1
                         break
-                if crowded and lo > a:
-                    ca = _t_at_entry_depth(np.float64((words[lo - 1] >> ENTRY_FAR_SHIFT) & ENTRY_Q_MAX) + 1.0,
-                                           tile_near, e_scale, q_origin, q_slope, c0, c1)
-                    ray_cover = _path_cover(x0, y0, dx, dy, ca, c1, i, j)
             for k in range(k0, k1):
                 if (words[k] >> COVER_SHIFT) & ray_cover == 0:
                     continue

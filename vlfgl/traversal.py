@@ -165,42 +165,37 @@ def _t_at_entry_depth(e, tile_near, e_scale, q_origin, q_slope, c0, c1):
 
 
 @nb.njit(cache=True, inline="always")
-def _ordered_tile(tiles, words, s_ids, s_tris, tile, i, j, x0, y0, dx, dy, dsd, q_origin, q_slope, c0, c1,
-                  okx, oky, okz, shear, tri_base, t_lo, best_t, best_i, best_u, best_v, any_hit):
-    """Search static tile ``tile`` ((i, j) of its grid) over the ray's window [c0, c1] there
-    for hits closer than best_t: the walk's step in an ordered grid, and the whole of the
-    aligned path's (aligned.py). (x0, y0) + t (dx, dy) is the ray in tile units, q_origin +
-    t q_slope its quantised depth, dsd the sign of its course along the beam. Returns the
-    updated (best_t, best_i, best_u, best_v, found); with any_hit, stops at the first hit in
-    [t_lo, best_t] (its loops end on break: it returns once, at the end, but for a tile its
-    occupancy word rejects)."""
-    kx, ky, kz, sx, sy, sz = shear
-    found = False
-    # the ray's depth window in the tile, as quantised depth (s rises with t when
-    # dsd > 0, falls when dsd < 0)
+def _tile_candidates(tiles, words, tile, i, j, x0, y0, dx, dy, dsd, q_origin, q_slope, c0, c1):
+    """Where the ray's candidates lie among static tile ``tile``'s entries ((i, j) of its grid,
+    the ray's window there [c0, c1]; (x0, y0) + t (dx, dy) the ray in tile units, q_origin +
+    t q_slope its quantised depth, dsd the sign of its course along the beam): (lo, a, b,
+    tile_near, e_scale, e_exit, ray_cover). Moving along v (dsd > 0) the candidates are entries
+    lo.. b - 1 in order, moving against it lo - 1 down to a, each while its depth can still
+    meet the window (e_exit, on the entries' scale: tile_near + e / e_scale), and only those
+    whose cover meets ray_cover. A tile its occupancy word rejects has none (a = b = lo)."""
+    # the ray's depth window in the tile, as quantised depth (s rises with t when dsd > 0,
+    # falls when dsd < 0)
     q_enter = q_origin + c0 * q_slope
     q_exit = q_origin + c1 * q_slope
-    # no entry's depth interval meets the window: skip the tile from its occupancy
-    # word alone (a room's beams hold walls at both ends and air between; an
-    # empty tile has no bit set)
+    ray_cover = 0xFFFF     # every sub-cell: test every candidate
+    # no entry's depth interval meets the window: skip the tile from its occupancy word alone (a
+    # room's beams hold walls at both ends and air between; an empty tile has no bit set)
     if tiles[tile, 1] & occupancy_bins(min(q_enter, q_exit), max(q_enter, q_exit)) == 0:
-        return best_t, best_i, best_u, best_v, found
+        return np.int64(0), np.int64(0), np.int64(0), 0.0, 0.0, 0.0, ray_cover
     rec = tiles[tile, 0]
     a = np.int64(rec & TILE_START_MASK)
     b = np.int64(tiles[tile + 1, 0] & TILE_START_MASK)
     tile_near = np.float64(np.uint16(rec >> TILE_NEAR_SHIFT))
     tile_far = np.float64(np.uint16(rec >> TILE_FAR_SHIFT))
-    # the same window on the entries' 8-bit scale over the tile's own depth range;
-    # e_exit shrinks to the best hit as hits are found
+    # the same window on the entries' 8-bit scale over the tile's own depth range
     e_scale = ENTRY_Q_MAX / max(tile_far - tile_near, 1.0)
     e_enter = (q_enter - tile_near) * e_scale
     e_exit = (q_exit - tile_near) * e_scale
-    ray_cover = 0xFFFF     # every sub-cell: test every candidate
     crowded = b - a > COVER_MIN_ENTRIES
+    lo = a
+    hi = b
     if dsd > 0.0:
         # skip entries wholly before the entry depth: running max far < e_enter
-        lo = a
-        hi = b
         while lo < hi:
             mid = (lo + hi) >> 1
             if (words[mid] >> ENTRY_FAR_SHIFT) & ENTRY_Q_MAX < e_enter:
@@ -208,12 +203,42 @@ def _ordered_tile(tiles, words, s_ids, s_tris, tile, i, j, x0, y0, dx, dy, dsd, 
             else:
                 hi = mid
         if crowded and lo < b:
-            # sorted by near: no candidate starts nearer than entry lo, so the path
-            # before that depth (one entry unit earlier) meets none and stays out of
-            # the ray's cover
-            ca = _t_at_entry_depth(np.float64(words[lo] & ENTRY_Q_MAX) - 1.0, tile_near, e_scale,
-                                   q_origin, q_slope, c0, c1)
+            # sorted by near: no candidate starts nearer than entry lo, so the path before that
+            # depth (one entry unit earlier) meets none and stays out of the ray's cover
+            ca = _t_at_entry_depth(np.float64(words[lo] & ENTRY_Q_MAX) - 1.0, tile_near, e_scale, q_origin, q_slope,
+                                   c0, c1)
             ray_cover = _path_cover(x0, y0, dx, dy, ca, c1, i, j)
+    else:
+        # moving against v: skip entries starting beyond the entry depth, walk back
+        while lo < hi:
+            mid = (lo + hi) >> 1
+            if words[mid] & ENTRY_Q_MAX <= e_enter:
+                lo = mid + 1
+            else:
+                hi = mid
+        if crowded and lo > a:
+            # no candidate reaches farther than the running maximum at lo - 1: the path before
+            # (above) that depth meets none
+            ca = _t_at_entry_depth(np.float64((words[lo - 1] >> ENTRY_FAR_SHIFT) & ENTRY_Q_MAX) + 1.0, tile_near,
+                                   e_scale, q_origin, q_slope, c0, c1)
+            ray_cover = _path_cover(x0, y0, dx, dy, ca, c1, i, j)
+    return lo, a, b, tile_near, e_scale, e_exit, ray_cover
+
+
+@nb.njit(cache=True, inline="always")
+def _ordered_tile(tiles, words, s_ids, s_tris, tile, i, j, x0, y0, dx, dy, dsd, q_origin, q_slope, c0, c1,
+                  okx, oky, okz, shear, tri_base, t_lo, best_t, best_i, best_u, best_v, any_hit):
+    """Search static tile ``tile`` over the ray's window [c0, c1] there for hits closer than
+    best_t (the candidates as _tile_candidates finds them, in depth order): the walk's step in
+    an ordered grid, and the whole of the aligned path's (aligned.py). Returns the updated
+    (best_t, best_i, best_u, best_v, found); with any_hit, stops at the first hit in [t_lo,
+    best_t]. (It returns once, at the end, its loops ending on break: the callers inline it.)"""
+    kx, ky, kz, sx, sy, sz = shear
+    found = False
+    lo, a, b, tile_near, e_scale, e_exit, ray_cover = _tile_candidates(tiles, words, tile, i, j, x0, y0, dx, dy,
+                                                                       dsd, q_origin, q_slope, c0, c1)
+    # e_exit shrinks to the best hit as hits are found
+    if dsd > 0.0:
         for k in range(lo, b):
             word = words[k]
             if word & ENTRY_Q_MAX > e_exit:
@@ -227,21 +252,6 @@ def _ordered_tile(tiles, words, s_ids, s_tris, tile, i, j, x0, y0, dx, dy, dsd, 
                     break
                 e_exit = min(e_exit, (q_origin + t * q_slope - tile_near) * e_scale)
     else:
-        # moving against v: skip entries starting beyond the entry depth, walk back
-        lo = a
-        hi = b
-        while lo < hi:
-            mid = (lo + hi) >> 1
-            if words[mid] & ENTRY_Q_MAX <= e_enter:
-                lo = mid + 1
-            else:
-                hi = mid
-        if crowded and lo > a:
-            # no candidate reaches farther than the running maximum at lo - 1: the
-            # path before (above) that depth meets none
-            ca = _t_at_entry_depth(np.float64((words[lo - 1] >> ENTRY_FAR_SHIFT) & ENTRY_Q_MAX) + 1.0,
-                                   tile_near, e_scale, q_origin, q_slope, c0, c1)
-            ray_cover = _path_cover(x0, y0, dx, dy, ca, c1, i, j)
         for k in range(lo - 1, a - 1, -1):
             word = words[k]
             if (word >> ENTRY_FAR_SHIFT) & ENTRY_Q_MAX < e_exit:
