@@ -13,9 +13,8 @@ Exact as the walk is, by being the walk's first step to the bit: the same projec
 tile, the same window in it. A ray whose window would reach past its tile's borders (an origin
 within rounding of one) is flagged and left to the walk (the field traces the flagged rays
 through traversal.trace). AO rays drawn among the stored directions are aligned too, one
-direction a ray; they walk (a kernel that worked each direction's numbers out again as the
-direction changed measured no faster than the walk: those rays wait on memory). This module
-knows nothing of OpenGL.
+direction a ray; they walk, as they wait on memory rather than on the walk's setup
+(bench/README.md, "The aligned path"). This module knows nothing of OpenGL.
 """
 from __future__ import annotations
 
