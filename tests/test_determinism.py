@@ -202,3 +202,60 @@ def test_dynamic_answers_do_not_depend_on_the_order_of_a_tiles_entries(backend):
         field._dyn_ids = shuffled
         _same(reference, _answers(field, o, d), f"each tile's dynamic ids reordered (trial {trial})")
 
+
+
+@pytest.mark.parametrize("n_threads", [1, 2, 3, 7, 16])
+def test_block_order_deals_every_block_once_in_equal_shares(n_threads):
+    from vlfgl.traversal import SEGMENTS_PER_THREAD, block_order
+
+    for n_blocks in [0, 1, 2, 5, 8 * n_threads - 1, 8 * n_threads, 301, 1200]:
+        order = block_order(n_blocks, n_threads)
+        assert sorted(order.tolist()) == list(range(n_blocks))
+        if n_blocks < SEGMENTS_PER_THREAD * n_threads:
+            continue
+        # the loop's static schedule hands thread t iterations [t n / T, (t + 1) n / T): each
+        # share holds runs from both ends of the batch, and as many blocks as any other, to a run
+        shares = np.array_split(order, n_threads)
+        run = -(-n_blocks // (SEGMENTS_PER_THREAD * n_threads))
+        assert max(map(len, shares)) - min(map(len, shares)) <= run
+        for share in shares[:-1] if n_threads > 1 else ():
+            assert share.min() < n_blocks // 4 and share.max() >= 3 * n_blocks // 4
+
+
+def test_answers_do_not_depend_on_the_number_of_threads():
+    import numba
+
+    from vlfgl.camera import Camera, OrthographicCamera
+
+    scene = _scene()
+    scene.add(tc.icosphere(subdivisions=1, radius=0.3), pose=translate((1.0, 1.2, 0.4)), dynamic=True)
+    field = vlfgl.VisibilityField(scene, level=2, resolution=24, backend="cpu",
+                                  extra_directions=[(0.3, -1.0, 0.2)])
+    static = vlfgl.VisibilityField(_scene(), level=2, resolution=24, backend="cpu",
+                                   extra_directions=[(0.3, -1.0, 0.2)])
+    o, d = _rays(scene)
+    cam = Camera.frame_bounds(scene.bounds(), width=96, height=72)
+    eye, rays = cam.generate_rays()
+    ortho = OrthographicCamera.frame_bounds(scene.bounds(), (-0.3, 1.0, -0.2), 96, 72).generate_rays()
+    sun = np.broadcast_to(np.array([0.3, -1.0, 0.2]) / np.linalg.norm([0.3, -1.0, 0.2]), o.shape)
+    pencil = field.pencil(eye[0])
+
+    def everything():
+        out = [*_answers(field, o, d), *_answers(field, eye, rays), *_answers(static, *ortho),
+               static.occluded(o, sun), field.count_intersections(o, d)]
+        h = pencil.cast_rays(rays)
+        return out + [h.t, h.mesh_id, h.prim_id]
+
+    limit = numba.config.NUMBA_NUM_THREADS
+    before = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        alone = everything()
+        for k in sorted({2, 3, limit} & set(range(2, limit + 1))):
+            numba.set_num_threads(k)
+            for i, (x, y) in enumerate(zip(everything(), alone)):
+                assert np.array_equal(x, y), f"answer {i} differs with {k} threads"
+    finally:
+        numba.set_num_threads(before)
+        field.close()
+        static.close()

@@ -25,7 +25,7 @@ from .frames import project_point_in
 from .geometry import ray_shear
 from .lists import Q_MAX
 from .pencil_cells import world_surface
-from .traversal import RAY_BLOCK, WALK_EPS, _box_window, _border_t, _dda_start, _ordered_tile, _slab, _write_answer
+from .traversal import RAY_BLOCK, WALK_EPS, block_order, _box_window, _border_t, _dda_start, _ordered_tile, _slab, _write_answer
 
 # A direction counts as aligned with its stored one when its course across the grid's tiles is
 # below this fraction of its course along the beam (a stored direction given back, or scaled,
@@ -128,7 +128,7 @@ def _aligned_answer(out_t, out_tri, out_inst, out_uv, out_normal, out_occluded, 
 # flags under numba 0.68, and answers written through a tuple unpacked inside the loop came back
 # unwritten.
 @nb.njit(parallel=True, cache=True)
-def trace_aligned(origins, d, t_min, t_max, any_hit, l, basis, centre, static, walk, out, left):
+def trace_aligned(origins, d, t_min, t_max, any_hit, l, basis, centre, static, walk, out, left, n_threads):
     """Closest hit (any_hit=False) or occlusion for rays origins[r] + t d, d (3,) along stored
     direction l, through the static triangles alone, walked in ``walk``'s grid of l (a
     traversal.StaticWalk); ``static``: traversal.StaticGrid, ``out``: traversal.Answers.
@@ -140,7 +140,10 @@ def trace_aligned(origins, d, t_min, t_max, any_hit, l, basis, centre, static, w
     out_t, out_tri, out_inst, out_uv, out_normal, out_occluded = out
     cx, cy, cz = centre[0], centre[1], centre[2]
     n_rays = origins.shape[0]
-    for blk in nb.prange((n_rays + RAY_BLOCK - 1) // RAY_BLOCK):
+    n_blocks = (n_rays + RAY_BLOCK - 1) // RAY_BLOCK
+    order = block_order(n_blocks, n_threads)
+    for slot in nb.prange(n_blocks):
+        blk = order[slot]
         numbers = _direction_numbers(d[0], d[1], d[2], l, basis, w_origin, w_inv, w_depth, w_n, w_base)
         for r in range(blk * RAY_BLOCK, min(n_rays, (blk + 1) * RAY_BLOCK)):
             o = origins[r]

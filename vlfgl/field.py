@@ -29,6 +29,7 @@ import threading
 import time
 from pathlib import Path
 
+import numba as nb
 import numpy as np
 
 from ._linalg import MAX_POSE_CONDITION, world_to_local
@@ -481,7 +482,7 @@ class VisibilityField:
         trace_movers_from(omap.origin, d, lo, hi, any_hit, self._basis, self.directions.lookup, omap.cells,
                           self._static_near_for(omap), self._pencils_for(omap).arrays,
                           self._instance_grid.trace_arrays(self._prototypes, walk=False), self._static_grid(),
-                          Answers(*res), cut)
+                          Answers(*res), cut, nb.get_num_threads())
         return res, cut
 
     def _pencils_for(self, omap):
@@ -602,7 +603,7 @@ class VisibilityField:
             self._aligned_left = np.empty(len(d), np.bool_)
         left = self._aligned_left[:len(d)]
         trace_aligned(o, d[0], lo, hi, any_hit, int(ray_dir[0]), self._basis, self._centre, self._static_grid(), walk,
-                      Answers(*res), left)
+                      Answers(*res), left, nb.get_num_threads())
         rows = np.flatnonzero(left)
         if len(rows):
             sub = _answers(0 if any_hit else len(rows), len(rows) if any_hit else 0)
@@ -626,7 +627,7 @@ class VisibilityField:
                               self._dyn_ids, self._dyn_stamps, self.generation, self._d_tris)
         trace(o, d, lo, hi, any_hit, ray_dir, self._basis, self._centre, self.directions.lookup,
               self._static_grid(), walk, dynamic, self._instance_grid.trace_arrays(self._prototypes, with_movers),
-              Answers(*res))
+              Answers(*res), nb.get_num_threads())
 
     def cast_rays(self, origins, directions, *window, t_min=0.0, t_max=np.inf) -> RayHits:
         """The nearest hit in [t_min, t_max] of every ray. origins, directions: (N, 3), or
@@ -742,13 +743,13 @@ class VisibilityField:
             k = KEPT_HITS if write else 0
             kept = (np.empty((b - a, k)), np.empty((b - a, k), np.int64), np.empty((b - a, k), np.int64),
                     np.empty((b - a, k, 2)))
-            trace_all(*args, False, c, c, *empty, kept)
+            trace_all(*args, False, c, c, *empty, kept, nb.get_num_threads())
             if write:
                 starts = np.zeros(b - a, np.int64)
                 np.cumsum(c[:-1], out=starts[1:])
                 h = int(c.sum())
                 out = (np.empty(h), np.empty(h, np.int64), np.empty(h, np.int64), np.empty((h, 2)))
-                trace_all(*args, True, c, starts, *out, kept)
+                trace_all(*args, True, c, starts, *out, kept, nb.get_num_threads())
                 parts.append(out)
         if not write:
             return (counts,)

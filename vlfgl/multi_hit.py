@@ -28,7 +28,7 @@ from .frames import project_point_in
 from .geometry import intersect_sheared_at, map_point, map_vector, ray_shear
 from .lists import COVER_SHIFT, ENTRY_FAR_SHIFT, ENTRY_Q_MAX, Q_MAX
 from .pencil_cells import world_surface
-from .traversal import (RAY_BLOCK, WALK_EPS, _border_t, _box_window, _dda_start, _instance_candidates, _mover_surface,
+from .traversal import (RAY_BLOCK, WALK_EPS, block_order, _border_t, _box_window, _dda_start, _instance_candidates, _mover_surface,
                         _slab, _step_tile, _tile_candidates)
 
 # hits a ray's scratch list holds before it is walked again with a larger one
@@ -217,7 +217,7 @@ def _ray_hits(o, d, l, t_lo, t_hi, basis, centre, n, lookup, static, dynamic, in
 
 @nb.njit(parallel=True, cache=True)
 def trace_all(origins, dirs, t_min, t_max, ray_dir, basis, centre, n, lookup, static, dynamic, instances, names,
-              write, counts, starts, out_t, out_mesh, out_prim, out_uv, kept):
+              write, counts, starts, out_t, out_mesh, out_prim, out_uv, kept, n_threads):
     """Every hit in [t_min[r], t_max[r]] of every ray r.
 
     write=False: their number into counts[r]; a ray with at most K hits (K: the second
@@ -232,7 +232,10 @@ def trace_all(origins, dirs, t_min, t_max, ray_dir, basis, centre, n, lookup, st
     reference counts, which the threads share, change once a block, not once a ray (and numba's
     parallel array analysis need not see the inlined walk)."""
     n_rays = origins.shape[0]
-    for blk in nb.prange((n_rays + RAY_BLOCK - 1) // RAY_BLOCK):
+    n_blocks = (n_rays + RAY_BLOCK - 1) // RAY_BLOCK
+    order = block_order(n_blocks, n_threads)
+    for slot in nb.prange(n_blocks):
+        blk = order[slot]
         _trace_block(blk * RAY_BLOCK, min(n_rays, (blk + 1) * RAY_BLOCK), origins, dirs, t_min, t_max, ray_dir,
                      basis, centre, n, lookup, static, dynamic, instances, names, write, counts, starts, out_t,
                      out_mesh, out_prim, out_uv, kept)

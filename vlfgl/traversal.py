@@ -44,6 +44,36 @@ COVER_MIN_ENTRIES = 8
 # (allocated once a block, not once a ray)
 RAY_BLOCK = 256
 
+# A parallel loop over a batch's blocks of rays gives each thread a contiguous share of its
+# iterations (numba's static schedule), and a batch in image or key order puts its costly rays
+# together: the rows of an image that see the model, the cells of a dense mesh. So the loops
+# take their blocks through block_order: the batch cut into SEGMENTS_PER_THREAD runs of
+# neighbouring blocks a thread (a run's rays share the tiles they read), dealt to the threads
+# back and forth (0, 1, .., T - 1, T - 1, .., 0, 0, 1, ..), each thread's runs listed together
+# where its share of the iterations falls. Every block is taken once whatever the schedule: the
+# order is a permutation, only the balance depends on the schedule being static.
+SEGMENTS_PER_THREAD = 8
+
+
+@nb.njit(cache=True)
+def block_order(n_blocks, n_threads):
+    """int64 permutation of range(n_blocks): iteration k of a parallel loop run by n_threads
+    threads (numba.get_num_threads() at the call: read inside a kernel, it would keep numba from
+    caching it) takes block order[k] (see SEGMENTS_PER_THREAD)."""
+    order = np.empty(n_blocks, np.int64)
+    n_seg = min(SEGMENTS_PER_THREAD * n_threads, max(n_blocks, 1))
+    k = 0
+    for t in range(n_threads):
+        for s in range(n_seg):
+            lap, seat = divmod(s, n_threads)
+            if (seat if lap % 2 == 0 else n_threads - 1 - seat) != t:
+                continue
+            for blk in range(s * n_blocks // n_seg, (s + 1) * n_blocks // n_seg):
+                order[k] = blk
+                k += 1
+    return order
+
+
 # The bundles trace and trace_movers_from take (numba reads them as typed tuples, unpacked before
 # the parallel loop: an array read out of a tuple inside it would update its reference count,
 # shared by the threads, once a ray).
@@ -574,7 +604,8 @@ def _write_answer(out_t, out_tri, out_inst, out_uv, out_normal, r, hit, t, i, in
 
 
 @nb.njit(parallel=True, cache=True)
-def trace(origins, dirs, t_min, t_max, any_hit, ray_dir, basis, centre, lookup, static, walk, dynamic, instances, out):
+def trace(origins, dirs, t_min, t_max, any_hit, ray_dir, basis, centre, lookup, static, walk, dynamic, instances, out,
+          n_threads):
     """Closest hit (any_hit=False) or occlusion (any_hit=True) for every ray; ray_dir[r] is ray
     r's stored direction (nearest_many).
 
@@ -598,7 +629,10 @@ def trace(origins, dirs, t_min, t_max, any_hit, ray_dir, basis, centre, lookup, 
     n_static = s_tris.shape[0]
     cx, cy, cz = centre[0], centre[1], centre[2]
     n_rays = origins.shape[0]
-    for blk in nb.prange((n_rays + RAY_BLOCK - 1) // RAY_BLOCK):
+    n_blocks = (n_rays + RAY_BLOCK - 1) // RAY_BLOCK
+    order = block_order(n_blocks, n_threads)
+    for slot in nb.prange(n_blocks):
+        blk = order[slot]
         # scratch of the movers' part, a block's rays in turn: which movers ray r has looked at
         # (seen[m] == r) and its candidates
         seen = np.full(max(n_inst, 1), -1, np.int64)
@@ -700,7 +734,7 @@ def hit_ids(tri, inst, store_mesh, store_prim, d_mesh, d_prim, inst_mesh, out_me
 
 @nb.njit(parallel=True, cache=True)
 def trace_movers_from(origin, dirs, t_min, t_max, any_hit, basis, lookup, cells, near, pencils, instances, static,
-                      out, windows):
+                      out, windows, n_threads):
     """The movers' part of trace for rays that all leave ``origin``, their movers read from the
     origin map's ``cells`` (origin_map.py: resolution, cell starts, counts, mover ids) instead of
     the instance grid's walk: the nearest hit on a mover (or occlusion by one) of every ray,
@@ -723,7 +757,10 @@ def trace_movers_from(origin, dirs, t_min, t_max, any_hit, basis, lookup, cells,
     n_rays = dirs.shape[0]
     n_near = near.shape[0]
     o = (origin[0], origin[1], origin[2])
-    for blk in nb.prange((n_rays + RAY_BLOCK - 1) // RAY_BLOCK):
+    n_blocks = (n_rays + RAY_BLOCK - 1) // RAY_BLOCK
+    order = block_order(n_blocks, n_threads)
+    for slot in nb.prange(n_blocks):
+        blk = order[slot]
         cand_t = np.empty(max(n_inst, 1))
         cand_m = np.empty(max(n_inst, 1), np.int64)
         for r in range(blk * RAY_BLOCK, min(n_rays, (blk + 1) * RAY_BLOCK)):
@@ -793,7 +830,7 @@ def keep_mover_hits(m_t, m_tri, m_inst, m_uv, m_normal, out_t, out_tri, out_inst
 
 @nb.njit(parallel=True, cache=True)
 def trace_pencil(c, dirs, t_min, t_max, any_hit, lists, dynamic, cells, pencils, instances, s_tris, out, inside,
-                 to_points):
+                 to_points, n_threads):
     """Closest hit (or occlusion) of every ray from c through a pencil field (pencil.py): the
     movers its origin-map cell lists (``cells``, as trace_movers_from reads them), each through
     its cell of the movers' pencils (``pencils``), then the pencil's static lists and its
@@ -812,7 +849,10 @@ def trace_pencil(c, dirs, t_min, t_max, any_hit, lists, dynamic, cells, pencils,
     n_inst = inst_sign.shape[0]
     o = (c[0], c[1], c[2])
     n = dirs.shape[0]
-    for blk in nb.prange((n + RAY_BLOCK - 1) // RAY_BLOCK):
+    n_blocks = (n + RAY_BLOCK - 1) // RAY_BLOCK
+    order = block_order(n_blocks, n_threads)
+    for slot in nb.prange(n_blocks):
+        blk = order[slot]
         cand_t = np.empty(max(n_inst, 1))
         cand_m = np.empty(max(n_inst, 1), np.int64)
         for r in range(blk * RAY_BLOCK, min(n, (blk + 1) * RAY_BLOCK)):
