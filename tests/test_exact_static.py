@@ -437,8 +437,8 @@ def test_sorted_batches_fill_the_columns_every_ray_shares(backend, odd, monkeypa
 
     monkeypatch.setattr(vlfgl.field, "SORT_BLOCK", 700)
     seen = []
-    shared_columns = vlfgl.field.shared_columns
-    monkeypatch.setattr(vlfgl.field, "shared_columns", lambda *a: seen.append(shared_columns(*a)) or seen[-1])
+    fill_shared = vlfgl.field.fill_shared
+    monkeypatch.setattr(vlfgl.field, "fill_shared", lambda shared, *a: seen.append(tuple(shared)) or fill_shared(shared, *a))
     field, snap = field_and_snapshot("procedural_torus", backend)
     rng = np.random.default_rng(5)
     tris = snap.tris
@@ -469,20 +469,29 @@ def test_sorted_batches_fill_the_columns_every_ray_shares(backend, odd, monkeypa
     assert np.array_equal(occluded[flip], field.occluded(o[flip], d[flip], t_min=t_min[flip], t_max=t_max[flip]))
 
 
-def test_same_rows_compares_bits():
-    """same_rows: every row equal to the first, bit for bit: 0.0 and -0.0 differ, and a
-    difference in the last value, past any block of the comparison, is found."""
-    from vlfgl.ray_order import SAME_ROWS_BLOCK, same_rows
+def test_the_shared_columns_compare_bits():
+    """RayBatch.chunk_with_shared: every ray's direction, t_min, t_max equal to the first ray's,
+    bit for bit (the validation's own pass): 0.0 and -0.0 differ, and a difference in the last
+    ray, or in any one value, is found; no rays share nothing."""
+    from vlfgl._validate import RayBatch
 
-    for n in (1, 2, 3, SAME_ROWS_BLOCK // 3 + 2, 3 * SAME_ROWS_BLOCK + 5):
-        rows = np.tile([0.5, -0.0, np.inf], (n, 1))
-        assert same_rows(rows.reshape(-1).view(np.int64), 3)
-        for r, c, value in ((n - 1, 2, -np.inf), (n - 1, 1, 0.0), (n // 2, 0, np.nextafter(0.5, 1.0))):
+    for n in (1, 2, 3, 1000, 5003):
+        o = np.zeros((n, 3))
+        d = np.tile([0.5, -0.0, 2.0], (n, 1))
+        lo, hi = np.full(n, -0.0), np.full(n, np.inf)
+        assert RayBatch(o, d, lo, hi).chunk_with_shared(0, n)[4] == (True, True, True)
+        assert RayBatch(o, d, 0.0, np.inf).chunk_with_shared(0, n)[4] == (True, True, True)
+        for r, column, value in ((n - 1, 2, -2.0), (n - 1, 1, 0.0), (n // 2, 0, np.nextafter(0.5, 1.0))):
             if r == 0:
                 continue
-            other = rows.copy()
-            other[r, c] = value
-            assert not same_rows(other.reshape(-1).view(np.int64), 3), (n, r, c)
+            other = d.copy()
+            other[r, column] = value
+            assert RayBatch(o, other, lo, hi).chunk_with_shared(0, n)[4] == (False, True, True), (n, r, column)
+            odd_lo, odd_hi = lo.copy(), hi.copy()
+            odd_lo[r] = 0.0
+            odd_hi[r] = np.nextafter(np.inf, 0.0)
+            assert RayBatch(o, d, odd_lo, odd_hi).chunk_with_shared(0, n)[4] == (True, False, False), (n, r)
+    assert RayBatch(np.zeros((0, 3)), np.zeros((0, 3)), 0.0, 1.0).chunk_with_shared(0, 0)[4] == (False, False, False)
 
 
 @pytest.mark.parametrize("name", ["soup", "room", "far"])

@@ -110,15 +110,22 @@ class RayBatch:
 
     def chunk(self, a: int, b: int):
         """float64 (origins, directions, t_min, t_max) of rows [a, b), validated."""
+        return self.chunk_with_shared(a, b)[:4]
+
+    def chunk_with_shared(self, a: int, b: int):
+        """chunk(a, b) and, found by the same pass, whether every ray of it has the same
+        direction, t_min, t_max (each bit for bit; False for no rays): a sun's rays and an
+        orthographic view's share one direction, and a window given as a number is every ray's."""
         o = np.ascontiguousarray(self._o[a:b], dtype=np.float64)
         d = np.ascontiguousarray(self._d[a:b], dtype=np.float64)
         lo = _window_chunk(self._lo, a, b)
         hi = _window_chunk(self._hi, a, b)
         # one parallel pass flags every bad row; the messages are worked out only when one is
         flags = np.empty(b - a, np.uint8)
-        if _flag_bad_rays(o, d, lo, hi, flags):
+        bad, same_d, same_lo, same_hi = _flag_bad_rays(o, d, lo, hi, flags)
+        if bad:
             _raise_first_bad(o, d, lo, hi, flags, a)
-        return o, d, lo, hi
+        return o, d, lo, hi, (same_d, same_lo, same_hi)
 
 
 BAD_ORIGIN, BAD_DIRECTION, ZERO_DIRECTION, NAN_T_MIN, NAN_T_MAX, EMPTY_WINDOW = 1, 2, 4, 8, 16, 32
@@ -126,9 +133,18 @@ BAD_ORIGIN, BAD_DIRECTION, ZERO_DIRECTION, NAN_T_MIN, NAN_T_MAX, EMPTY_WINDOW = 
 
 @nb.njit(parallel=True, cache=True)
 def _flag_bad_rays(o, d, lo, hi, flags):
-    """flags[r] = the BAD_* bits of ray r; returns whether any ray is bad."""
+    """flags[r] = the BAD_* bits of ray r; returns (whether any ray is bad, whether every row of
+    d, of lo, of hi equals the first bit for bit: False for no rays)."""
     n_bad = 0
-    for r in nb.prange(o.shape[0]):
+    n = o.shape[0]
+    if n == 0:
+        return False, False, False, False
+    d_bits, lo_bits, hi_bits = d.view(np.int64), lo.view(np.int64), hi.view(np.int64)
+    d0, d1, d2, lo0, hi0 = d_bits[0, 0], d_bits[0, 1], d_bits[0, 2], lo_bits[0], hi_bits[0]
+    d_differ = 0
+    lo_differ = 0
+    hi_differ = 0
+    for r in nb.prange(n):
         f = 0
         if not (np.isfinite(o[r, 0]) and np.isfinite(o[r, 1]) and np.isfinite(o[r, 2])):
             f |= BAD_ORIGIN
@@ -144,7 +160,10 @@ def _flag_bad_rays(o, d, lo, hi, flags):
             f |= EMPTY_WINDOW
         flags[r] = f
         n_bad += f != 0
-    return n_bad > 0
+        d_differ += (d_bits[r, 0] != d0) | (d_bits[r, 1] != d1) | (d_bits[r, 2] != d2)
+        lo_differ += lo_bits[r] != lo0
+        hi_differ += hi_bits[r] != hi0
+    return n_bad > 0, d_differ == 0, lo_differ == 0, hi_differ == 0
 
 
 def _raise_first_bad(o, d, lo, hi, flags, offset):
@@ -189,7 +208,7 @@ def rays_from_one_point(directions, t_min, t_max):
     hi = _window_chunk(_window_raw("t_max", t_max, n), 0, n)
     flags = np.empty(n, np.uint8)
     # the directions stand in for the origins in the one pass: their origin bits are dropped
-    if _flag_bad_rays(d, d, lo, hi, flags):
+    if _flag_bad_rays(d, d, lo, hi, flags)[0]:
         flags &= np.uint8(~BAD_ORIGIN & 0xFF)
         if flags.any():
             _raise_first_bad(d, d, lo, hi, flags, 0)

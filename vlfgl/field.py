@@ -44,8 +44,8 @@ from .multi_hit import KEPT_HITS, trace_all
 from .origin_map import OriginMap, shared_origin, static_near
 from .pencil import Pencil
 from .aligned import is_aligned, trace_aligned
-from .ray_order import (counting_order, fill_shared, gather_rays, incoherent, key_cells, origin_cells, rows_equal,
-                        scatter_answers, scattered, shared_columns)
+from .ray_order import (counting_order, fill_shared, gather_rays, incoherent, key_cells, origin_cells, scatter_answers,
+                        scattered)
 from .scene import MOVERS, Scene
 from .tiling import BACKENDS, make_tiler
 from .traversal import (Answers, DynamicGrid, StaticGrid, StaticWalk, hit_ids, keep_mover_hits, trace,
@@ -433,15 +433,21 @@ class VisibilityField:
         ds = self.directions
         for a in range(0, n, RAY_CHUNK):
             b = min(n, a + RAY_CHUNK)
-            o, d, lo, hi = rays.chunk(a, b)
+            o, d, lo, hi, shared = rays.chunk_with_shared(a, b)
             omap = self._origin_map_for(o)
             movers = None
             if omap is not None:
                 # rays from one point: their movers first, through the origin map, then the
                 # scene's grids with each window cut at the ray's mover hit
                 movers, hi = self._trace_movers_from(omap, d, lo, hi, any_hit)
+                shared = (shared[0], shared[1], False)
             ray_dir = np.empty(b - a, np.int64)
-            nearest_many(d, *ds.lookup, ray_dir)
+            if shared[0]:
+                # one direction: one look-up
+                nearest_many(d[:1], *ds.lookup, ray_dir[:1])
+                ray_dir[1:] = ray_dir[0]
+            else:
+                nearest_many(d, *ds.lookup, ray_dir)
             with_movers = movers is None
             # rays that change direction or jump between origin cells often (AO and bounce rays,
             # shadow rays from points scattered over the surfaces) read the lists of a new tile
@@ -453,11 +459,11 @@ class VisibilityField:
             # batch reads each tile for several rays running, and coarser tiles keep more of them
             # in cache)
             if incoherent(ray_dir):
-                self._trace_sorted(o, d, lo, hi, any_hit, ray_dir, out, a, with_movers, self._static_order)
+                self._trace_sorted(o, d, lo, hi, any_hit, ray_dir, out, a, with_movers, self._static_order, shared)
             elif scattered(o, ray_dir, self._basis, self._centre, self._extra_order[0], self._extra_order[1][0]):
-                self._trace_sorted(o, d, lo, hi, any_hit, ray_dir, out, a, with_movers, self._extra_order)
+                self._trace_sorted(o, d, lo, hi, any_hit, ray_dir, out, a, with_movers, self._extra_order, shared)
             else:
-                self._trace(o, d, lo, hi, any_hit, ray_dir, _rows(out, a, b, any_hit), with_movers)
+                self._trace(o, d, lo, hi, any_hit, ray_dir, _rows(out, a, b, any_hit), with_movers, None, shared[0])
             if movers is not None:
                 rows = _rows(out, a, b, any_hit)
                 if any_hit:
@@ -544,20 +550,20 @@ class VisibilityField:
             self._origin_map = cache = (grid.corners, omap)
         return cache[1]
 
-    def _trace_sorted(self, o, d, lo, hi, any_hit, ray_dir, out, a, with_movers, grids):
+    def _trace_sorted(self, o, d, lo, hi, any_hit, ray_dir, out, a, with_movers, grids, shared):
         """Trace a chunk (rows a.. of ``out``) in direction and origin-cell order (see
         ray_order.py), its static triangles walked through the grids ``grids`` names
         (_static_order or _extra_order: the StaticWalk, and key_cells' cells over it),
         SORT_BLOCK rays at a time gathered into buffers reused block after block, the answers
         put back after each block (gathering a whole chunk into fresh arrays would cost more in
-        page faults than the gather itself). The columns every ray shares (a sun's direction, a
-        window given as a number) are filled once, not gathered."""
+        page faults than the gather itself). The columns every ray shares (``shared``: whether
+        every ray has one direction, t_min, t_max, as RayBatch.chunk_with_shared finds them: a
+        sun's direction, a window given as a number) are filled once, not gathered."""
         walk, (cells, n_keys) = grids
         m = len(ray_dir)
         keys, order, bufs, block_out = self._sort_buffers(m, any_hit)
         origin_cells(o, ray_dir, self._basis, self._centre, walk, cells, keys)
         counting_order(keys, n_keys, order)
-        shared = shared_columns(d, lo, hi)
         fill_shared(shared, d, lo, hi, ray_dir, *bufs[1:])
         for s in range(0, m, SORT_BLOCK):
             idx = order[s:s + SORT_BLOCK]
@@ -589,12 +595,12 @@ class VisibilityField:
         sf, store = self._static_frames, self._prototypes
         return StaticGrid(self._s_box, sf.origin, sf.inv_size, sf.depth, store.tiles, store.ids, store.words, store.tris)
 
-    def _trace(self, o, d, lo, hi, any_hit, ray_dir, res, with_movers=True, walk=None, same_d=None):
+    def _trace(self, o, d, lo, hi, any_hit, ray_dir, res, with_movers, walk, same_d):
         """trace over rays in the order given, the static triangles walked through ``walk``
         (a StaticWalk; None: the static grid alone). A batch along one stored direction, in a
         field of static triangles alone, takes the aligned path (aligned.py) and leaves the walk
-        only the rays that reach past their tiles. same_d: whether every row of d is the same,
-        when the caller knows (None: looked at here where it matters)."""
+        only the rays that reach past their tiles. same_d: whether every row of d is the same
+        (RayBatch.chunk_with_shared)."""
         walk = self._static_order[0] if walk is None else walk
         if not self._aligned_batch(d, ray_dir, same_d):
             self._walk_rays(o, d, lo, hi, any_hit, ray_dir, res, with_movers, walk)
@@ -617,7 +623,7 @@ class VisibilityField:
             return False
         if not is_aligned(d[0], int(ray_dir[0]), self._basis):
             return False
-        return bool(same_d) if same_d is not None else rows_equal(d)
+        return bool(same_d)
 
     def _walk_rays(self, o, d, lo, hi, any_hit, ray_dir, res, with_movers, walk):
         """traversal.trace over the rays in the order given (``walk``: the StaticWalk of the

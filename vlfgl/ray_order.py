@@ -26,7 +26,6 @@ ORDER_CELL = 2      # tiles a side of an origin cell
 ORDER_CELLS_MAX = 56      # cells a side at most (see key_cells)
 FINE_CELLS_MAX = 256      # the same on an extra direction's own finer grid
 SCATTER_SAMPLES = 1024    # pairs of consecutive rays scattered() looks at
-SAME_ROWS_BLOCK = 4096    # values same_rows compares between its checks
 
 
 @nb.njit(cache=True)
@@ -120,40 +119,10 @@ def counting_order(keys, n_keys, order):
         start[keys[r]] += 1
 
 
-@nb.njit(cache=True)
-def same_rows(bits, k):
-    """Whether every row of k values in ``bits`` (an integer view of a C-contiguous array,
-    flattened) equals the first, bit for bit (0.0 and -0.0 differ). Each row is compared with
-    the one before it, a block at a time without a branch (vectorised), stopping after the first
-    block where one differs."""
-    n = bits.shape[0]
-    for a in range(k, n, SAME_ROWS_BLOCK):
-        diff = 0
-        for i in range(a, min(n, a + SAME_ROWS_BLOCK)):
-            diff |= bits[i] ^ bits[i - k]
-        if diff != 0:
-            return False
-    return True
-
-
-def rows_equal(x) -> bool:
-    """Whether x (C-contiguous float64, one row a ray, at least one) has every row equal to its
-    first, bit for bit."""
-    return bool(same_rows(x.reshape(-1).view(np.int64), x.size // len(x)))
-
-
-def shared_columns(d, lo, hi) -> tuple:
-    """(d, lo, hi): for each, whether every ray has the same row (a sun's directions, a window
-    given as a number), which the sorted trace fills once instead of gathering them ray by ray."""
-    if len(d) == 0:
-        return False, False, False
-    return tuple(rows_equal(x) for x in (d, lo, hi))
-
-
 def fill_shared(shared, d, lo, hi, ray_dir, d_out, lo_out, hi_out, ray_dir_out) -> None:
     """The gather's buffers of the columns ``shared`` says every ray has in common, filled with
     that row (the gather leaves them alone)."""
-    same_d, same_lo, same_hi = shared     # all False for no rays (shared_columns)
+    same_d, same_lo, same_hi = shared     # all False for no rays (RayBatch.chunk_with_shared)
     if same_d:
         d_out[:] = d[0]
         ray_dir_out[:] = ray_dir[0]
@@ -167,7 +136,7 @@ def fill_shared(shared, d, lo, hi, ray_dir, d_out, lo_out, hi_out, ray_dir_out) 
 def gather_rays(order, o, d, lo, hi, ray_dir, o_out, d_out, lo_out, hi_out, ray_dir_out, shared):
     """Row k of each output = row order[k] of its input: the rays laid out in the order they
     are traced (reading them through ``order`` inside the trace, one cache miss per array per
-    ray, cost as much as the order saved). The columns ``shared`` (shared_columns) names are
+    ray, cost as much as the order saved). The columns ``shared`` (RayBatch.chunk_with_shared) names are
     skipped, their buffers filled beforehand (fill_shared): each array read through the order
     costs a cache miss a ray, which a column every ray shares need not."""
     same_d, same_lo, same_hi = shared
