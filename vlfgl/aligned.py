@@ -25,7 +25,8 @@ from .frames import project_point_in
 from .geometry import ray_shear
 from .lists import Q_MAX
 from .pencil_cells import world_surface
-from .traversal import RAY_BLOCK, WALK_EPS, block_order, _box_window, _border_t, _dda_start, _ordered_tile, _slab, _write_answer
+from .traversal import (RAY_BLOCK, WALK_EPS, block_order, _box_window, _border_t, _dda_start, _ordered_tile, _slab,
+                        _write_answer)
 
 # A direction counts as aligned with its stored one when its course across the grid's tiles is
 # below this fraction of its course along the beam (a stored direction given back, or scaled,
@@ -46,9 +47,10 @@ def is_aligned(d, l: int, basis: np.ndarray) -> bool:
 @nb.njit(cache=True)
 def _direction_numbers(d0, d1, d2, l, basis, w_origin, w_inv, w_depth, w_n, w_base):
     """What every ray along (d0, d1, d2), stored direction l, shares on its way to its tile (each
-    as _walk works it out for a ray): the watertight test's shear, the reciprocals the box slabs take, l's grid in ``walk``'s arrays (u0, w0, tiles per
-    unit, depth range, tiles a side, first tile), the course across the grid and along the
-    beam, the depth's padding, scale and slope, and the DDA's reciprocals and padding."""
+    as _walk works it out for a ray): the watertight test's shear, the reciprocals the box
+    slabs take, l's grid in ``walk``'s arrays (u0, w0, tiles per unit, depth range, tiles a
+    side, first tile), the course across the grid and along the beam, the depth's padding,
+    scale and slope, and the DDA's reciprocals and padding."""
     kx, ky, kz, sx, sy, sz = ray_shear(d0, d1, d2)
     inv_d0 = 1.0 / d0 if d0 != 0.0 else 0.0
     inv_d1 = 1.0 / d1 if d1 != 0.0 else 0.0
@@ -133,8 +135,9 @@ def trace_aligned(origins, d, t_min, t_max, any_hit, l, basis, centre, static, w
     direction l, through the static triangles alone, walked in ``walk``'s grid of l (a
     traversal.StaticWalk); ``static``: traversal.StaticGrid, ``out``: traversal.Answers.
     left[r] = True for a ray whose window reaches past its tile (its answers not written: the
-    walk's to give). The direction's numbers are worked out once a block (a tuple of them made outside the parallel loop cannot
-    be handed into it)."""
+    walk's to give). The direction's numbers are worked out once a block (a tuple of them made
+    outside the parallel loop cannot be handed into it); the blocks are dealt to n_threads
+    threads by traversal.block_order."""
     s_box, _, _, _, s_tiles, s_ids, s_words, s_tris = static
     w_origin, w_inv, w_depth, w_n, w_base = walk
     out_t, out_tri, out_inst, out_uv, out_normal, out_occluded = out

@@ -28,8 +28,8 @@ from .frames import project_point_in
 from .geometry import intersect_sheared_at, map_point, map_vector, ray_shear
 from .lists import COVER_SHIFT, ENTRY_FAR_SHIFT, ENTRY_Q_MAX, Q_MAX
 from .pencil_cells import world_surface
-from .traversal import (RAY_BLOCK, WALK_EPS, block_order, _border_t, _box_window, _dda_start, _instance_candidates, _mover_surface,
-                        _slab, _step_tile, _tile_candidates)
+from .traversal import (RAY_BLOCK, WALK_EPS, block_order, _border_t, _box_window, _dda_start, _instance_candidates,
+                        _mover_surface, _slab, _step_tile, _tile_candidates)
 
 # hits a ray's scratch list holds before it is walked again with a larger one
 FIRST_CAPACITY = 64
@@ -230,7 +230,8 @@ def trace_all(origins, dirs, t_min, t_max, ray_dir, basis, centre, n, lookup, st
 
     The parallel loop runs over blocks of RAY_BLOCK rays, each a plain call: its arguments'
     reference counts, which the threads share, change once a block, not once a ray (and numba's
-    parallel array analysis need not see the inlined walk)."""
+    parallel array analysis need not see the inlined walk), dealt to n_threads threads by
+    traversal.block_order."""
     n_rays = origins.shape[0]
     n_blocks = (n_rays + RAY_BLOCK - 1) // RAY_BLOCK
     order = block_order(n_blocks, n_threads)

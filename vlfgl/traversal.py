@@ -60,6 +60,7 @@ def block_order(n_blocks, n_threads):
     """int64 permutation of range(n_blocks): iteration k of a parallel loop run by n_threads
     threads (numba.get_num_threads() at the call: read inside a kernel, it would keep numba from
     caching it) takes block order[k] (see SEGMENTS_PER_THREAD)."""
+    n_threads = max(n_threads, 1)
     order = np.empty(n_blocks, np.int64)
     n_seg = min(SEGMENTS_PER_THREAD * n_threads, max(n_blocks, 1))
     k = 0
@@ -617,7 +618,8 @@ def trace(origins, dirs, t_min, t_max, any_hit, ray_dir, basis, centre, lookup, 
     own, then the dynamic ones). ``static``: a StaticGrid, ``dynamic``: a DynamicGrid,
     ``instances``: instances.InstanceGrid.trace_arrays, ``out``: Answers. The static
     triangles are walked through ``walk`` (StaticWalk): an extra direction's rays through its
-    own finer grid, the same triangles ordered the same way in smaller tiles."""
+    own finer grid, the same triangles ordered the same way in smaller tiles. n_threads: the
+    threads the loop runs on (numba.get_num_threads()), dealt its blocks by block_order."""
     s_box, _, _, _, s_tiles, s_ids, s_words, s_tris = static
     w_origin, w_inv, w_depth, w_n, w_base = walk
     d_box, d_n, d_origin, d_inv, d_depth, d_offsets, d_counts, d_ids, d_stamps, generation, d_tris = dynamic
@@ -745,7 +747,8 @@ def trace_movers_from(origin, dirs, t_min, t_max, any_hit, basis, lookup, cells,
     where they find nothing (a world triangle at the same t wins, as in trace).
 
     A mover with a pencil around the origin (``pencils``: mover_pencils.MoverPencils.arrays) is
-    searched through its cell of the pencil, the others by the walk of their own field."""
+    searched through its cell of the pencil, the others by the walk of their own field.
+    n_threads: as trace takes it."""
     _, _, _, _, s_tiles, s_ids, s_words, s_tris = static
     out_t, out_tri, out_inst, out_uv, out_normal, out_occluded = out
     (_, _, _, _, _, _, _, _, _, _, inst_inv, inst_sign, inst_proto, p_frame, p_n, p_tile_base, p_centre,
@@ -839,7 +842,8 @@ def trace_pencil(c, dirs, t_min, t_max, any_hit, lists, dynamic, cells, pencils,
     the field's walk: outside a camera pencil's window, or meeting the box of a mover that has
     no pencil around c (c inside or beside its box). to_points: ``dirs`` holds points, and ray r
     runs from c towards dirs[r], its direction dirs[r] - c (the subtraction a caller would make,
-    made here: a fresh array of directions costs more than the search)."""
+    made here: a fresh array of directions costs more than the search). n_threads: as trace
+    takes it."""
     faces, win, nx, ny, cube, s_start, s_tri, s_depth, s_q = lists
     d_start, d_count, d_stamp, generation, d_tri, d_depth, d_q, d_tris, n_store = dynamic
     res, c_start, c_count, c_ids = cells
