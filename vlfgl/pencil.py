@@ -632,8 +632,7 @@ class Pencil:
         else:
             cells, pencils = _NO_CELLS, _NO_PENCILS
         trace_pencil(self._centre, d, lo, hi, any_hit, lists, dynamic, cells, pencils,
-                     f._instance_grid.trace_arrays(store, walk=False), store.tris, Answers(*out), inside, to_points,
-                     nb.get_num_threads())
+                     f._instance_grid.trace_arrays(store, walk=False), store.tris, Answers(*out), inside, to_points)
         rest = np.flatnonzero(~inside)
         if len(rest):
             # outside a camera pencil's window, or at a mover without a pencil: the field's walk

@@ -833,7 +833,7 @@ def keep_mover_hits(m_t, m_tri, m_inst, m_uv, m_normal, out_t, out_tri, out_inst
 
 @nb.njit(parallel=True, cache=True)
 def trace_pencil(c, dirs, t_min, t_max, any_hit, lists, dynamic, cells, pencils, instances, s_tris, out, inside,
-                 to_points, n_threads):
+                 to_points):
     """Closest hit (or occlusion) of every ray from c through a pencil field (pencil.py): the
     movers its origin-map cell lists (``cells``, as trace_movers_from reads them), each through
     its cell of the movers' pencils (``pencils``), then the pencil's static lists and its
@@ -842,8 +842,10 @@ def trace_pencil(c, dirs, t_min, t_max, any_hit, lists, dynamic, cells, pencils,
     the field's walk: outside a camera pencil's window, or meeting the box of a mover that has
     no pencil around c (c inside or beside its box). to_points: ``dirs`` holds points, and ray r
     runs from c towards dirs[r], its direction dirs[r] - c (the subtraction a caller would make,
-    made here: a fresh array of directions costs more than the search). n_threads: as trace
-    takes it."""
+    made here: a fresh array of directions costs more than the search). Its blocks go to the
+    threads in contiguous shares, not by block_order: a pencil's rays cost about the same each
+    wherever they look, and the deal measured slower here (bench/README.md, "The threads'
+    shares")."""
     faces, win, nx, ny, cube, s_start, s_tri, s_depth, s_q = lists
     d_start, d_count, d_stamp, generation, d_tri, d_depth, d_q, d_tris, n_store = dynamic
     res, c_start, c_count, c_ids = cells
@@ -853,10 +855,7 @@ def trace_pencil(c, dirs, t_min, t_max, any_hit, lists, dynamic, cells, pencils,
     n_inst = inst_sign.shape[0]
     o = (c[0], c[1], c[2])
     n = dirs.shape[0]
-    n_blocks = (n + RAY_BLOCK - 1) // RAY_BLOCK
-    order = block_order(n_blocks, n_threads)
-    for slot in nb.prange(n_blocks):
-        blk = order[slot]
+    for blk in nb.prange((n + RAY_BLOCK - 1) // RAY_BLOCK):
         cand_t = np.empty(max(n_inst, 1))
         cand_m = np.empty(max(n_inst, 1), np.int64)
         for r in range(blk * RAY_BLOCK, min(n, (blk + 1) * RAY_BLOCK)):
