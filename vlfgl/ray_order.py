@@ -124,7 +124,9 @@ def fill_shared(shared, d, lo, hi, ray_dir, d_out, lo_out, hi_out, ray_dir_out) 
     that row (the gather leaves them alone)."""
     same_d, same_lo, same_hi = shared     # all False for no rays (RayBatch.chunk_with_shared)
     if same_d:
-        d_out[:] = d[0]
+        # column by column: numpy broadcasts a 3-value row over the rows several times slower
+        for c in range(d_out.shape[1]):
+            d_out[:, c] = d[0, c]
         ray_dir_out[:] = ray_dir[0]
     if same_lo:
         lo_out[:] = lo[0]
