@@ -218,7 +218,7 @@ def test_block_order_deals_every_block_once_in_equal_shares(n_threads):
         shares = np.array_split(order, n_threads)
         run = -(-n_blocks // (SEGMENTS_PER_THREAD * n_threads))
         assert max(map(len, shares)) - min(map(len, shares)) <= run
-        for share in shares[:-1] if n_threads > 1 else ():
+        for share in shares if n_threads > 1 else ():
             assert share.min() < n_blocks // 4 and share.max() >= 3 * n_blocks // 4
 
 
@@ -247,6 +247,8 @@ def test_answers_do_not_depend_on_the_number_of_threads():
         return out + [h.t, h.mesh_id, h.prim_id]
 
     limit = numba.config.NUMBA_NUM_THREADS
+    if limit < 2:
+        pytest.skip("numba runs one thread here: nothing to compare")
     before = numba.get_num_threads()
     try:
         numba.set_num_threads(1)

@@ -463,7 +463,8 @@ class VisibilityField:
             elif scattered(o, ray_dir, self._basis, self._centre, self._extra_order[0], self._extra_order[1][0]):
                 self._trace_sorted(o, d, lo, hi, any_hit, ray_dir, out, a, with_movers, self._extra_order, shared)
             else:
-                self._trace(o, d, lo, hi, any_hit, ray_dir, _rows(out, a, b, any_hit), with_movers, None, shared[0])
+                self._trace(o, d, lo, hi, any_hit, ray_dir, _rows(out, a, b, any_hit), with_movers,
+                            self._static_order[0], shared[0])
             if movers is not None:
                 rows = _rows(out, a, b, any_hit)
                 if any_hit:
@@ -597,11 +598,10 @@ class VisibilityField:
 
     def _trace(self, o, d, lo, hi, any_hit, ray_dir, res, with_movers, walk, same_d):
         """trace over rays in the order given, the static triangles walked through ``walk``
-        (a StaticWalk; None: the static grid alone). A batch along one stored direction, in a
+        (a StaticWalk: the static grid's, or an extra direction's own). A batch along one stored direction, in a
         field of static triangles alone, takes the aligned path (aligned.py) and leaves the walk
         only the rays that reach past their tiles. same_d: whether every row of d is the same
         (RayBatch.chunk_with_shared)."""
-        walk = self._static_order[0] if walk is None else walk
         if not self._aligned_batch(d, ray_dir, same_d):
             self._walk_rays(o, d, lo, hi, any_hit, ray_dir, res, with_movers, walk)
             return
@@ -618,12 +618,10 @@ class VisibilityField:
 
     def _aligned_batch(self, d, ray_dir, same_d) -> bool:
         """Does the batch take the aligned path: static triangles alone in the field, and every
-        ray along one direction that a stored direction matches to rounding?"""
-        if len(d) == 0 or len(self._d_tris) or len(self._instance_grid.mesh) or ray_dir[0] != ray_dir[-1]:
-            return False
-        if not is_aligned(d[0], int(ray_dir[0]), self._basis):
-            return False
-        return bool(same_d)
+        ray along one direction (same_d: False for no rays) that a stored direction matches to
+        rounding?"""
+        return (bool(same_d) and not len(self._d_tris) and not len(self._instance_grid.mesh)
+                and is_aligned(d[0], int(ray_dir[0]), self._basis))
 
     def _walk_rays(self, o, d, lo, hi, any_hit, ray_dir, res, with_movers, walk):
         """traversal.trace over the rays in the order given (``walk``: the StaticWalk of the

@@ -268,7 +268,8 @@ def _ordered_tile(tiles, words, s_ids, s_tris, tile, i, j, x0, y0, dx, dy, dsd, 
     found = False
     lo, a, b, tile_near, e_scale, e_exit, ray_cover = _tile_candidates(tiles, words, tile, i, j, x0, y0, dx, dy,
                                                                        dsd, q_origin, q_slope, c0, c1)
-    # e_exit shrinks to the best hit as hits are found
+    # e_exit shrinks to the best hit as hits are found. One loop for each course along the
+    # beam: a single loop would test the course at every entry
     if dsd > 0.0:
         for k in range(lo, b):
             word = words[k]
