@@ -164,6 +164,35 @@ def test_movers_far_outside_the_static_box_and_back(backend, movers):
         assert np.all(~np.isfinite(h.t)), f"mesh {mid} is still hit at its old far place {p}"
 
 
+def test_origins_far_from_the_scene_are_exact(backend, movers):
+    """Rays from 1e3 and 1e5 scene sizes away (inside the bound docs/api.md gives for exactness)
+    towards the static scene and towards two instances of one geometry and a second mover,
+    posed off their rest: exact in either movers mode."""
+    scene = vlfgl.Scene()
+    _static_part(scene)
+    ico = tc.icosphere(subdivisions=2, radius=0.4)
+    a = scene.add(ico, dynamic=True, name="a")
+    b = scene.add_instance(a, name="b")
+    c = scene.add(tc.capsule(height=0.8, radius=0.25, count=(8, 8)), dynamic=True, name="c")
+    ids = (a, b, c)
+    field = vlfgl.VisibilityField(scene, level=LEVEL, resolution=RES, backend=backend, movers=movers)
+    rng = np.random.default_rng(131)
+    for mid, where in zip(ids, ((1.0, 1.0, 0.5), (2.0, 0.5, 0.5), (0.5, 2.0, 0.5))):
+        scene.set_pose(mid, pose(rng.normal(size=3), rng.uniform(0, 6), where, scale=rng.uniform(0.5, 2.0, 3)))
+    field.update()
+    snap = Snapshot(scene)
+    lo, hi = scene.bounds()
+    size = float(np.linalg.norm(np.subtract(hi, lo)))
+    targets = [rng.uniform(lo, hi, (600, 3))]
+    for mid in ids:
+        pts = scene.mesh(mid).world_triangles().reshape(-1, 3)
+        targets.append(pts[rng.integers(0, len(pts), 200)])
+    targets = np.concatenate(targets)
+    for far in (1e3, 1e5):
+        d = random_directions(rng, len(targets))
+        assert_exact(field, snap, targets - far * size * d, d, label=f"{far:g} sizes away")
+
+
 # -- 3. overlapping and nested movers ------------------------------------------------------------
 def test_overlapping_and_nested_movers(backend, movers):
     """Two instances of one icosphere interpenetrating (centres 0.6 radius apart), and a small

@@ -625,6 +625,35 @@ def test_aligned_batches_are_exact(backend, name, monkeypatch):
     assert seen["left"] > 0, "rays on tile borders should be left to the walk"
 
 
+@pytest.mark.parametrize("name", ["soup", "far_tiny"])
+def test_origins_far_from_the_scene_are_exact(backend, name, monkeypatch):
+    """Rays from 1e3 and 1e5 scene sizes away (inside the bound docs/api.md gives for exactness:
+    the origin's rounding in the grid's tile units far inside the lists' margin) towards points
+    of the scene: random directions (the walk), subdivision directions and the sun's (the
+    aligned path, one batch a direction), closest hit and occlusion."""
+    seen = _aligned_spy(monkeypatch)
+    rng = np.random.default_rng(zlib.crc32(name.encode()) + 11)
+    scene = _build(name)
+    snap = Snapshot(scene)
+    tris = snap.tris
+    sun = np.array([0.3, -1.0, 0.2])
+    field = vlfgl.VisibilityField(scene, level=LEVEL, resolution=RES, backend=backend, extra_directions=[sun])
+    ds = field.directions
+    lo, hi = tris.reshape(-1, 3).min(axis=0), tris.reshape(-1, 3).max(axis=0)
+    size = float(np.linalg.norm(hi - lo))
+    k = rng.integers(0, len(tris), 800)
+    targets = np.concatenate([np.einsum("ij,ijk->ik", rng.dirichlet([1.0, 1.0, 1.0], 800), tris[k]),
+                              rng.uniform(lo, hi, (400, 3))])
+    along = [ds.vectors[int(ds.extra_ids[0])], -ds.vectors[5], ds.vectors[17]]
+    for far in (1e3, 1e5):
+        d = random_directions(rng, len(targets))
+        assert_exact(field, snap, targets - far * size * d, d, label=f"{name}: {far:g} sizes away, random")
+        for v in along:
+            d = np.tile(v, (len(targets), 1))
+            assert_exact(field, snap, targets - far * size * d, d, label=f"{name}: {far:g} sizes away along {v}")
+    assert seen["batches"] >= 2 * len(along)
+
+
 def test_aligned_path_only_for_one_stored_direction_in_a_static_field(backend, monkeypatch):
     """Batches the aligned path does not take: a direction leaning off the stored one by more
     than rounding, rays whose directions differ, and any batch while the field holds moving
