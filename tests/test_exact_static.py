@@ -546,6 +546,18 @@ def test_rays_along_extra_directions_are_exact(backend, name):
     assert_exact(field, snap, oc, dc, t_min=t_min, t_max=t_max, label=f"{name} orthographic")
 
 
+def _field_with_sun(name, backend, seed):
+    """(rng, snapshot, field, lo, hi, diagonal) of scene ``name`` in a field that stores a sun's
+    direction besides the subdivision's (rng seeded from the name and ``seed``)."""
+    rng = np.random.default_rng(zlib.crc32(name.encode()) + seed)
+    scene = _build(name)
+    snap = Snapshot(scene)
+    field = vlfgl.VisibilityField(scene, level=LEVEL, resolution=RES, backend=backend,
+                                  extra_directions=[np.array([0.3, -1.0, 0.2])])
+    lo, hi = snap.tris.reshape(-1, 3).min(axis=0), snap.tris.reshape(-1, 3).max(axis=0)
+    return rng, snap, field, lo, hi, float(np.linalg.norm(hi - lo))
+
+
 def _aligned_spy(monkeypatch):
     """Counts of the aligned path's batches and of the rays it left to the walk."""
     seen = {"batches": 0, "left": 0}
@@ -582,15 +594,9 @@ def test_aligned_batches_are_exact(backend, name, monkeypatch):
     into the next tile (left to the walk); closest hit and occlusion, windows from 0, from a
     little above it, from behind the origin, ending on the surfaces and short of them."""
     seen = _aligned_spy(monkeypatch)
-    rng = np.random.default_rng(zlib.crc32(name.encode()) + 7)
-    scene = _build(name)
-    snap = Snapshot(scene)
+    rng, snap, field, lo, hi, diag = _field_with_sun(name, backend, 7)
     tris = snap.tris
-    sun = np.array([0.3, -1.0, 0.2])
-    field = vlfgl.VisibilityField(scene, level=LEVEL, resolution=RES, backend=backend, extra_directions=[sun])
     ds, basis, centre = field.directions, field._basis, field._centre
-    lo, hi = tris.reshape(-1, 3).min(axis=0), tris.reshape(-1, 3).max(axis=0)
-    diag = float(np.linalg.norm(hi - lo))
     k = rng.integers(0, len(tris), 600)
     on = np.einsum("ij,ijk->ik", rng.dirichlet([1.0, 1.0, 1.0], 600), tris[k])
     scattered = np.concatenate([on, rng.uniform(lo - 0.2 * diag, hi + 0.2 * diag, (300, 3))])
@@ -632,15 +638,9 @@ def test_origins_far_from_the_scene_are_exact(backend, name, monkeypatch):
     of the scene: random directions (the walk), subdivision directions and the sun's (the
     aligned path, one batch a direction), closest hit and occlusion."""
     seen = _aligned_spy(monkeypatch)
-    rng = np.random.default_rng(zlib.crc32(name.encode()) + 11)
-    scene = _build(name)
-    snap = Snapshot(scene)
+    rng, snap, field, lo, hi, size = _field_with_sun(name, backend, 11)
     tris = snap.tris
-    sun = np.array([0.3, -1.0, 0.2])
-    field = vlfgl.VisibilityField(scene, level=LEVEL, resolution=RES, backend=backend, extra_directions=[sun])
     ds = field.directions
-    lo, hi = tris.reshape(-1, 3).min(axis=0), tris.reshape(-1, 3).max(axis=0)
-    size = float(np.linalg.norm(hi - lo))
     k = rng.integers(0, len(tris), 800)
     targets = np.concatenate([np.einsum("ij,ijk->ik", rng.dirichlet([1.0, 1.0, 1.0], 800), tris[k]),
                               rng.uniform(lo, hi, (400, 3))])
