@@ -29,7 +29,7 @@ from .geometry import intersect_sheared_at, map_point, map_vector, ray_shear
 from .lists import COVER_SHIFT, ENTRY_FAR_SHIFT, ENTRY_Q_MAX, Q_MAX
 from .pencil_cells import world_surface
 from .traversal import (RAY_BLOCK, WALK_EPS, block_order, _border_t, _box_window, _dda_start, _instance_candidates,
-                        _mover_surface, _slab, _step_tile, _tile_candidates)
+                        _mover_surface, _next_tile, _slab, _tile_candidates)
 
 # hits a ray's scratch list holds before it is walked again with a larger one
 FIRST_CAPACITY = 64
@@ -107,13 +107,9 @@ def _walk_all(o, d, l, basis, frame, ordered, tiles, words, s_ids, s_tris, offse
     t_y = np.inf
     for step in range(2 * n + 2):
         if step > 0:
-            t_next = min(t_x, t_y)
-            if t_next >= tb:
+            on, i, j, t_cur = _next_tile(t_x, t_y, i, j, step_i, step_j, n, tb, np.inf, pad_t)
+            if not on:
                 break
-            i, j = _step_tile(t_x, t_y, i, j, step_i, step_j)
-            if i < 0 or i >= n or j < 0 or j >= n:
-                break
-            t_cur = t_next
         t_x = _border_t(i + (dx > 0.0), x0, dx, inv_dx)
         t_y = _border_t(j + (dy > 0.0), y0, dy, inv_dy)
         c0 = max(ta, t_cur - pad_t)

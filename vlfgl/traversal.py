@@ -133,12 +133,19 @@ def _border_t(border, p0, dp, inv_dp):
 
 
 @nb.njit(cache=True)
-def _step_tile(t_x, t_y, i, j, step_i, step_j):
-    """The DDA's next tile: across the column border if the ray reaches it first (t_x), else
-    across the row border."""
+def _next_tile(t_x, t_y, i, j, step_i, step_j, n, tb, best_t, pad_t):
+    """The DDA's step on from tile (i, j): across the column border if the ray reaches it first
+    (t_x), else across the row border. Returns (on, i, j, t_next), t_next where it crosses; on is
+    False where the walk ends there instead: at or past the window's end tb, more than pad_t
+    past the best hit so far best_t (inf for a walk that keeps none), or off the n x n grid."""
+    t_next = min(t_x, t_y)
+    if t_next >= tb or t_next - pad_t > best_t:
+        return False, i, j, t_next
     if t_x <= t_y:
-        return i + step_i, j
-    return i, j + step_j
+        i += step_i
+    else:
+        j += step_j
+    return i >= 0 and i < n and j >= 0 and j < n, i, j, t_next
 
 
 @nb.njit(cache=True, inline="always")
@@ -351,13 +358,9 @@ def _walk(o, d, shear, l, basis, frame, ordered,
     for step in range(2 * n + 2):
         if step > 0:
             # on to the next tile: across the nearer of the column and row borders
-            t_next = min(t_x, t_y)
-            if t_next >= tb or t_next - pad_t > best_t:
+            on, i, j, t_cur = _next_tile(t_x, t_y, i, j, step_i, step_j, n, tb, best_t, pad_t)
+            if not on:
                 break
-            i, j = _step_tile(t_x, t_y, i, j, step_i, step_j)
-            if i < 0 or i >= n or j < 0 or j >= n:
-                break
-            t_cur = t_next
         # where the ray leaves column i and row j (never, moving parallel to them)
         t_x = _border_t(i + (dx > 0.0), x0, dx, inv_dx)
         t_y = _border_t(j + (dy > 0.0), y0, dy, inv_dy)
@@ -468,13 +471,9 @@ def _instance_candidates(o, d, l, basis, frame, offsets, counts, ids, stamps, ge
     t_y = np.inf
     for step in range(2 * n + 2):
         if step > 0:
-            t_next = min(t_x, t_y)
-            if t_next >= tb:
+            on, i, j, t_cur = _next_tile(t_x, t_y, i, j, step_i, step_j, n, tb, np.inf, pad_t)
+            if not on:
                 break
-            i, j = _step_tile(t_x, t_y, i, j, step_i, step_j)
-            if i < 0 or i >= n or j < 0 or j >= n:
-                break
-            t_cur = t_next
         t_x = _border_t(i + (dx > 0.0), x0, dx, inv_dx)
         t_y = _border_t(j + (dy > 0.0), y0, dy, inv_dy)
         tile = (l * n + j) * n + i
