@@ -81,6 +81,18 @@ def _static_part(scene):
     scene.add(tc.box(extents=(10.0, 10.0, 0.2)), pose=translate((1.5, 1.5, -1.5)), name="floor")
 
 
+def _static_scene_with_three_movers():
+    """(scene, (a, b, c)): _static_part's scene with two instances of one icosphere (a, and b
+    of a) and a capsule (c), at (1, 1, 0.5), (2, 0.5, 0.5) and (0.5, 2, 0.5)."""
+    scene = vlfgl.Scene()
+    _static_part(scene)
+    a = scene.add(tc.icosphere(subdivisions=2, radius=0.4), dynamic=True, pose=translate((1.0, 1.0, 0.5)), name="a")
+    b = scene.add_instance(a, pose=translate((2.0, 0.5, 0.5)), name="b")
+    c = scene.add(tc.capsule(height=0.8, radius=0.25, count=(8, 8)), dynamic=True,
+                  pose=translate((0.5, 2.0, 0.5)), name="c")
+    return scene, (a, b, c)
+
+
 def _brute_hits(snap, o, d, movers, t_min=0.0, t_max=np.inf):
     return brute(snap, o, d, t_min=t_min, t_max=t_max, movers=movers)
 
@@ -123,14 +135,8 @@ def test_movers_far_outside_the_static_box_and_back(backend, movers):
     directions, rotated and scaled), come back inside the static box, go far again: exact after
     every update, also for rays from the static scene towards the far movers and from the far
     movers back towards the static scene; the place a mover left is empty."""
-    scene = vlfgl.Scene()
-    _static_part(scene)
-    ico = tc.icosphere(subdivisions=2, radius=0.4)
-    a = scene.add(ico, dynamic=True, pose=translate((1.0, 1.0, 0.5)), name="a")
-    b = scene.add_instance(a, pose=translate((2.0, 0.5, 0.5)), name="b")
-    c = scene.add(tc.capsule(height=0.8, radius=0.25, count=(8, 8)), dynamic=True,
-                  pose=translate((0.5, 2.0, 0.5)), name="c")
-    ids = (a, b, c)
+    scene, ids = _static_scene_with_three_movers()
+    a, b, c = ids
     field = vlfgl.VisibilityField(scene, level=LEVEL, resolution=RES, backend=backend, movers=movers)
     size = float(np.linalg.norm(np.subtract(*scene.bounds())))
     rng = np.random.default_rng(102)
@@ -168,13 +174,7 @@ def test_origins_far_from_the_scene_are_exact(backend, movers):
     """Rays from 1e3 and 1e5 scene sizes away (inside the bound docs/api.md gives for exactness)
     towards the static scene and towards two instances of one geometry and a second mover,
     posed off their rest: exact in either movers mode."""
-    scene = vlfgl.Scene()
-    _static_part(scene)
-    ico = tc.icosphere(subdivisions=2, radius=0.4)
-    a = scene.add(ico, dynamic=True, name="a")
-    b = scene.add_instance(a, name="b")
-    c = scene.add(tc.capsule(height=0.8, radius=0.25, count=(8, 8)), dynamic=True, name="c")
-    ids = (a, b, c)
+    scene, ids = _static_scene_with_three_movers()
     field = vlfgl.VisibilityField(scene, level=LEVEL, resolution=RES, backend=backend, movers=movers)
     rng = np.random.default_rng(131)
     for mid, where in zip(ids, ((1.0, 1.0, 0.5), (2.0, 0.5, 0.5), (0.5, 2.0, 0.5))):
