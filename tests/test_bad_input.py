@@ -185,6 +185,39 @@ def test_bad_windows(field):
     _raises(lambda: field.cast_rays(o, d, t_min=np.inf, t_max=1.0), "t_min", "t_max")
 
 
+def test_the_rays_check_and_the_row_flags_agree():
+    """The pass every query makes (_check_rays, on the floats' bits) and the flags its messages
+    come from (_flag_bad_rays) judge each batch alike: bad values planted at random, among them
+    -0.0 and denormal directions, infinite windows and equal ends."""
+    from vlfgl._validate import _check_rays, _flag_bad_rays
+
+    rng = np.random.default_rng(11)
+    values = [np.nan, np.inf, -np.inf, 0.0, -0.0, 5e-324, -2.0, 7.0]
+    shared = rng.normal(size=3)
+    for trial in range(400):
+        m = int(rng.integers(1, 40))
+        o = rng.normal(size=(m, 3))
+        d = np.tile(shared, (m, 1)) if trial % 2 else rng.normal(size=(m, 3))
+        lo, hi = np.zeros(m), np.full(m, np.inf)
+        for _ in range(int(rng.integers(0, 3))):
+            r, what, v = int(rng.integers(m)), int(rng.integers(6)), values[int(rng.integers(len(values)))]
+            if what == 0:
+                o[r, rng.integers(3)] = v
+            elif what == 1:
+                d[r, rng.integers(3)] = v
+            elif what == 2:
+                d[r] = [v, -0.0, 0.0] if rng.random() < 0.5 else v
+            elif what == 3:
+                lo[r] = v
+            elif what == 4:
+                hi[r] = v
+            else:
+                lo[r], hi[r] = v, v
+        flags = np.empty(m, np.uint8)
+        assert _check_rays(o, d, lo, hi) == _flag_bad_rays(o, d, lo, hi, flags), trial
+    assert _check_rays(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0), np.zeros(0)) == (False,) * 4
+
+
 def test_bruteforce_validates_like_the_field(scene):
     from vlfgl.bruteforce import cast_rays_bruteforce
 

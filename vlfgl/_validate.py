@@ -120,20 +120,55 @@ class RayBatch:
         d = np.ascontiguousarray(self._d[a:b], dtype=np.float64)
         lo = _window_chunk(self._lo, a, b)
         hi = _window_chunk(self._hi, a, b)
-        # one parallel pass flags every bad row; the messages are worked out only when one is
-        flags = np.empty(b - a, np.uint8)
-        bad, same_d, same_lo, same_hi = _flag_bad_rays(o, d, lo, hi, flags)
+        # one parallel pass finds whether any row is bad; only then are the rows flagged, and
+        # the message worked out
+        bad, same_d, same_lo, same_hi = _check_rays(o, d, lo, hi)
         if bad:
+            flags = np.empty(b - a, np.uint8)
+            _flag_bad_rays(o, d, lo, hi, flags)
             _raise_first_bad(o, d, lo, hi, flags, a)
         return o, d, lo, hi, (same_d, same_lo, same_hi)
 
 
 BAD_ORIGIN, BAD_DIRECTION, ZERO_DIRECTION, NAN_T_MIN, NAN_T_MAX, EMPTY_WINDOW = 1, 2, 4, 8, 16, 32
+_EXPONENT = np.int64(0x7FF0000000000000)     # a float64's exponent bits: all set for inf and NaN alone
+_MAGNITUDE = np.int64(0x7FFFFFFFFFFFFFFF)    # every bit but the sign: 0 for +0.0 and -0.0 alone
+
+
+@nb.njit(parallel=True, cache=True)
+def _check_rays(o, d, lo, hi):
+    """(whether any ray is bad, as _flag_bad_rays would flag it; whether every row of d, of lo,
+    of hi equals the first bit for bit: False for no rays). _flag_bad_rays' tests on the floats'
+    bits, without a branch or a flag a ray: the pass every query makes over its rays, where
+    _flag_bad_rays is left the rows' flags of a batch known to hold a bad one."""
+    n = o.shape[0]
+    if n == 0:
+        return False, False, False, False
+    o_bits, d_bits, lo_bits, hi_bits = o.view(np.int64), d.view(np.int64), lo.view(np.int64), hi.view(np.int64)
+    d0, d1, d2, lo0, hi0 = d_bits[0, 0], d_bits[0, 1], d_bits[0, 2], lo_bits[0], hi_bits[0]
+    n_bad = 0
+    d_differ = 0
+    lo_differ = 0
+    hi_differ = 0
+    for r in nb.prange(n):
+        a0, a1, a2 = o_bits[r, 0], o_bits[r, 1], o_bits[r, 2]
+        b0, b1, b2 = d_bits[r, 0], d_bits[r, 1], d_bits[r, 2]
+        not_finite = (((a0 & _EXPONENT) == _EXPONENT) | ((a1 & _EXPONENT) == _EXPONENT)
+                      | ((a2 & _EXPONENT) == _EXPONENT) | ((b0 & _EXPONENT) == _EXPONENT)
+                      | ((b1 & _EXPONENT) == _EXPONENT) | ((b2 & _EXPONENT) == _EXPONENT))
+        zero = ((b0 | b1 | b2) & _MAGNITUDE) == 0
+        # a NaN at either end fails the comparison as t_min > t_max does
+        bad_window = not (lo[r] <= hi[r])
+        n_bad += not_finite | zero | bad_window
+        d_differ += (b0 != d0) | (b1 != d1) | (b2 != d2)
+        lo_differ += lo_bits[r] != lo0
+        hi_differ += hi_bits[r] != hi0
+    return n_bad > 0, d_differ == 0, lo_differ == 0, hi_differ == 0
 
 
 @nb.njit(parallel=True, cache=True)
 def _flag_bad_rays(o, d, lo, hi, flags):
-    """flags[r] = the BAD_* bits of ray r; returns (whether any ray is bad, whether every row of
+    """flags[r] = the BAD_* bits of ray r (the rows behind _check_rays' verdict); returns (whether any ray is bad, whether every row of
     d, of lo, of hi equals the first bit for bit: False for no rays)."""
     n_bad = 0
     n = o.shape[0]
@@ -206,9 +241,10 @@ def rays_from_one_point(directions, t_min, t_max):
     n = d.shape[0]
     lo = _window_chunk(_window_raw("t_min", t_min, n), 0, n)
     hi = _window_chunk(_window_raw("t_max", t_max, n), 0, n)
-    flags = np.empty(n, np.uint8)
     # the directions stand in for the origins in the one pass: their origin bits are dropped
-    if _flag_bad_rays(d, d, lo, hi, flags)[0]:
+    if _check_rays(d, d, lo, hi)[0]:
+        flags = np.empty(n, np.uint8)
+        _flag_bad_rays(d, d, lo, hi, flags)
         flags &= np.uint8(~BAD_ORIGIN & 0xFF)
         if flags.any():
             _raise_first_bad(d, d, lo, hi, flags, 0)
