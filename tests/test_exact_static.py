@@ -715,3 +715,72 @@ def test_image_shaped_batches_answer_in_their_shape(backend):
     occ = field.occluded(o.reshape(2, 3, 7, 3), d.reshape(2, 3, 7, 3), t_max=2.0)
     assert occ.shape == (2, 3, 7) and np.array_equal(occ.ravel(), field.occluded(o, d, t_max=2.0))
     assert "shape (6, 7)" in repr(img) and f"{int(np.isfinite(flat.t).sum())} hit" in repr(img)
+
+
+def _hierarchy_spy(monkeypatch):
+    """Counts the batches vlfgl.field traces through the static triangles' hierarchy."""
+    import vlfgl.field
+
+    calls = []
+    real = vlfgl.field.trace_bvh
+
+    def spy(origins, *args):
+        calls.append(len(origins))
+        return real(origins, *args)
+
+    monkeypatch.setattr(vlfgl.field, "trace_bvh", spy)
+    return calls
+
+
+@pytest.mark.parametrize("name", ["soup", "procedural_torus", "room", "plane", "needles", "far", "tiny",
+                                  "single", "teapot.stl"])
+def test_scattered_rays_through_the_hierarchy_are_exact(name, backend, monkeypatch):
+    """Every standard ray case, shuffled into one batch that hops between directions (as AO and
+    bounce rays do), goes through the static triangles' hierarchy (bvh.py) and agrees with
+    brute force: closest hits, occlusion, windows from below 0 and cut short; the grazing rays
+    and the rays through edges and vertices among them."""
+    calls = _hierarchy_spy(monkeypatch)
+    field, snap = field_and_snapshot(name, backend)
+    rng = np.random.default_rng(zlib.crc32(name.encode()) + 7)
+    cases = standard_ray_cases(snap.tris, field.directions, rng, 1200)
+    o = np.concatenate([c[0] for c in cases.values()])
+    d = np.concatenate([c[1] for c in cases.values()])
+    shuffle = rng.permutation(len(o))
+    o, d = o[shuffle], d[shuffle]
+    size = float(np.linalg.norm(np.ptp(snap.tris.reshape(-1, 3), axis=0))) or 1.0
+    t_min = np.where(rng.random(len(o)) < 0.2, -rng.uniform(0, 0.5 * size, len(o)), 0.0)
+    t_max = np.where(rng.random(len(o)) < 0.5, rng.uniform(0.05, 2.0, len(o)) * size, np.inf)
+    for lo, hi in ((0.0, np.inf), (t_min, t_max)):
+        calls.clear()
+        assert_exact(field, snap, o, d, t_min=lo, t_max=hi, label=f"{name}/hierarchy", check_geometry=False)
+        assert sum(calls) >= 2 * len(o), "the batch did not go through the hierarchy"
+    assert field.stats()["bvh_bytes"] > 0
+
+
+def test_the_hierarchy_holds_every_triangle_once_inside_nested_boxes():
+    """bvh.StaticBVH: each triangle in one leaf, every leaf's triangles inside its box, every
+    child's box inside its parent's, no path longer than the traversal's stack; also for
+    triangles whose centres coincide (no plane separates them) and for sizes that grow
+    geometrically (the surface area heuristic splits one triangle off at a time)."""
+    from vlfgl.bvh import LEAF_SIZE, STACK_DEPTH, StaticBVH
+
+    rng = np.random.default_rng(5)
+    same_centre = np.repeat(rng.normal(size=(1, 3, 3)), 300, axis=0) * rng.uniform(0.5, 2.0, (300, 1, 1))
+    growing = np.stack([np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], float) * 1.3 ** k + [1.3 ** k, 0, 0]
+                        for k in range(200)])
+    for tris in (soup(500, 3)[0][soup(500, 3)[1]], same_centre, growing, np.zeros((0, 3, 3))):
+        tris = np.ascontiguousarray(tris, dtype=np.float64)
+        box, child, start, count, leaf_tris, order = StaticBVH(tris).arrays
+        assert np.array_equal(np.sort(order), np.arange(len(tris)))
+        assert np.array_equal(leaf_tris, tris[order])
+        leaves = np.flatnonzero(child < 0)
+        assert count[leaves].sum() == len(tris) and count.max(initial=0) <= LEAF_SIZE
+        for leaf in leaves:
+            corners = leaf_tris[start[leaf]:start[leaf] + count[leaf]].reshape(-1, 3)
+            assert np.all(corners >= box[leaf, 0]) and np.all(corners <= box[leaf, 1])
+        depth = np.zeros(len(box), np.int64)
+        for node in np.flatnonzero(child >= 0):
+            for c in (child[node], child[node] + 1):
+                assert np.all(box[c, 0] >= box[node, 0]) and np.all(box[c, 1] <= box[node, 1])
+                depth[c] = depth[node] + 1
+        assert depth.max(initial=0) < STACK_DEPTH

@@ -44,8 +44,9 @@ from .multi_hit import KEPT_HITS, trace_all
 from .origin_map import OriginMap, shared_origin, static_near
 from .pencil import Pencil
 from .aligned import is_aligned, trace_aligned
-from .ray_order import (counting_order, fill_shared, gather_rays, incoherent, key_cells, origin_cells, scatter_answers,
-                        scattered)
+from .bvh import StaticBVH, trace_bvh
+from .ray_order import (MORTON_KEYS, counting_order, fill_shared, gather_rays, incoherent, key_cells, origin_cells,
+                        origin_morton_keys, scatter_answers, scattered)
 from .scene import MOVERS, Scene
 from .tiling import BACKENDS, make_tiler
 from .traversal import (Answers, DynamicGrid, StaticGrid, StaticWalk, hit_ids, keep_mover_hits, trace,
@@ -135,11 +136,12 @@ class VisibilityField:
                         "dynamic_tile_seconds": 0.0, "update_pose_seconds": 0.0,
                         "update_prototype_seconds": 0.0, "update_instance_place_seconds": 0.0,
                         "update_retile_seconds": 0.0, "origin_map_seconds": 0.0,
-                        "static_near_seconds": 0.0, "pencils_seconds": 0.0,
+                        "static_near_seconds": 0.0, "pencils_seconds": 0.0, "bvh_seconds": 0.0,
                         "pencil_build_seconds": 0.0}
         self._origin_map = None     # (the movers' corners it was made for, OriginMap)
         self._mover_scratch = {}    # any_hit -> (answers, windows) of _trace_movers_from
         self._sort_scratch = {}     # _trace_sorted's buffers (_sort_buffers)
+        self._bvh = None            # bvh.StaticBVH of the static triangles, made at its first batch (_static_bvh)
         self._aligned_left = np.zeros(0, np.bool_)     # the aligned path's flags (_trace)
         # held by every cast_rays / occluded: a query fills the scratch above and the caches
         # below (origin maps, their static bounds, the movers' pencils), and numba runs its
@@ -199,6 +201,7 @@ class VisibilityField:
         tris, mesh_of, prim_of = tris[order], mesh_of[order], prim_of[order]
         self._s_tris, self._s_mesh, self._s_prim = tris, mesh_of, prim_of
         self._s_box = world_box(tris)
+        self._bvh = None
         frames = GridFrames.fit(self._basis, self._centre, tris.reshape(-1, 3), self.resolution, self._scale)
         t1 = time.perf_counter()
         # a progress bar for long builds (None: when there are millions of triangle-directions)
@@ -458,7 +461,9 @@ class VisibilityField:
             # a chance, and one leaning off it would cross more of the finer tiles; a coherent
             # batch reads each tile for several rays running, and coarser tiles keep more of them
             # in cache)
-            if incoherent(ray_dir):
+            if incoherent(ray_dir) and self._static_alone():
+                self._trace_sorted(o, d, lo, hi, any_hit, ray_dir, out, a, with_movers, None, shared)
+            elif incoherent(ray_dir):
                 self._trace_sorted(o, d, lo, hi, any_hit, ray_dir, out, a, with_movers, self._static_order, shared)
             elif scattered(o, ray_dir, self._basis, self._centre, self._extra_order[0], self._extra_order[1][0]):
                 self._trace_sorted(o, d, lo, hi, any_hit, ray_dir, out, a, with_movers, self._extra_order, shared)
@@ -554,17 +559,23 @@ class VisibilityField:
     def _trace_sorted(self, o, d, lo, hi, any_hit, ray_dir, out, a, with_movers, grids, shared):
         """Trace a chunk (rows a.. of ``out``) in direction and origin-cell order (see
         ray_order.py), its static triangles walked through the grids ``grids`` names
-        (_static_order or _extra_order: the StaticWalk, and key_cells' cells over it),
-        SORT_BLOCK rays at a time gathered into buffers reused block after block, the answers
+        (_static_order or _extra_order: the StaticWalk, and key_cells' cells over it), or, for
+        grids=None (a field of static triangles alone), in the Morton order of the origins
+        through the static triangles' hierarchy (bvh.py), SORT_BLOCK rays at a time gathered into buffers reused block after block, the answers
         put back after each block (gathering a whole chunk into fresh arrays would cost more in
         page faults than the gather itself). The columns every ray shares (``shared``: whether
         every ray has one direction, t_min, t_max, as RayBatch.chunk_with_shared finds them: a
         sun's direction, a window given as a number) are filled once, not gathered."""
-        walk, (cells, n_keys) = grids
         m = len(ray_dir)
         keys, order, bufs, block_out = self._sort_buffers(m, any_hit)
-        origin_cells(o, ray_dir, self._basis, self._centre, walk, cells, keys)
-        counting_order(keys, n_keys, order)
+        if grids is None:
+            bvh = self._static_bvh()
+            origin_morton_keys(o, keys)
+            counting_order(keys, MORTON_KEYS, order)
+        else:
+            walk, (cells, n_keys) = grids
+            origin_cells(o, ray_dir, self._basis, self._centre, walk, cells, keys)
+            counting_order(keys, n_keys, order)
         fill_shared(shared, d, lo, hi, ray_dir, *bufs[1:])
         for s in range(0, m, SORT_BLOCK):
             idx = order[s:s + SORT_BLOCK]
@@ -572,7 +583,10 @@ class VisibilityField:
             view = [x[:k] for x in bufs]
             gather_rays(idx, o, d, lo, hi, ray_dir, *view, shared)
             res = _rows(block_out, 0, k, any_hit)
-            self._trace(*view[:4], any_hit, view[4], res, with_movers, walk, shared[0])
+            if grids is None:
+                trace_bvh(*view[:4], any_hit, bvh.arrays, self._s_tris, Answers(*res), nb.get_num_threads())
+            else:
+                self._trace(*view[:4], any_hit, view[4], res, with_movers, walk, shared[0])
             scatter_answers(idx, a, any_hit, res, out)
 
     def _sort_buffers(self, m: int, any_hit: bool):
@@ -591,6 +605,20 @@ class VisibilityField:
         if answers is None or len(answers[5 if any_hit else 0]) < size:
             answers = scratch[any_hit] = _answers(0 if any_hit else size, size if any_hit else 0)
         return scratch["keys"][:m], scratch["order"][:m], scratch["rays"], answers
+
+    def _static_alone(self) -> bool:
+        """Does the field hold static triangles alone (no movers, no re-tiled meshes)? Then an
+        incoherent batch goes through the static triangles' hierarchy (bvh.py)."""
+        return not len(self._d_tris) and not len(self._instance_grid.mesh)
+
+    def _static_bvh(self) -> StaticBVH:
+        """The static triangles' hierarchy, made at the first batch that takes it (kept while
+        the static triangles stay)."""
+        if self._bvh is None:
+            t0 = time.perf_counter()
+            self._bvh = StaticBVH(self._s_tris)
+            self._timing["bvh_seconds"] = time.perf_counter() - t0
+        return self._bvh
 
     def _static_grid(self) -> StaticGrid:
         sf, store = self._static_frames, self._prototypes
@@ -812,6 +840,7 @@ class VisibilityField:
         dyn_bytes = (self._dyn_stamps.nbytes + self._dyn_offsets.nbytes + self._dyn_counts.nbytes
                      + self._dyn_ids.nbytes)
         tri_bytes = self._s_tris.nbytes + self._d_tris.nbytes
+        bvh_bytes = self._bvh.nbytes if self._bvh is not None else 0
         L = len(self.directions)
         n_static = len(self._s_tris)
         static_entries = int(len(self._s_ids))
@@ -835,7 +864,9 @@ class VisibilityField:
             "dynamic_entries": int(len(self._dyn_ids)),
             "entries_per_triangle_direction": static_entries / max(1, n_static * L),
             "bytes_per_entry": 8,
-            "bytes": int(static_bytes + dyn_bytes + tri_bytes + self._prototypes.nbytes + grid.nbytes),
+            "bytes": int(static_bytes + dyn_bytes + tri_bytes + self._prototypes.nbytes + grid.nbytes + bvh_bytes),
+            # the static triangles' hierarchy (bvh.py), made at the first incoherent batch
+            "bvh_bytes": bvh_bytes,
             "generation": self.generation,
             "movers": self.movers,
             # the two levels of rigid movers: their geometries' own fields, and the posed boxes

@@ -87,6 +87,37 @@ def origin_cells(origins, ray_dir, basis, centre, walk, cells, out_key):
         out_key[r] = _ray_key(origins[r], ray_dir[r], basis, centre, walk, cells)
 
 
+# bits an axis of origin_morton_keys: 2^18 cells over the batch's origins, few enough for one
+# counting pass, and cells small enough that a cell's rays share the hierarchy's lower nodes
+MORTON_BITS = 6
+MORTON_KEYS = 1 << (3 * MORTON_BITS)
+
+
+@nb.njit(parallel=True, cache=True)
+def origin_morton_keys(origins, out_key):
+    """Sort key of every ray for a trace through a hierarchy of boxes (bvh.py): the Morton code
+    of the cell (MORTON_BITS an axis, over the box of the batch's origins) its origin lies in,
+    so that rays whose origins lie near one another are traced together."""
+    side = (1 << MORTON_BITS) - 1
+    n = origins.shape[0]
+    lo = np.empty(3)
+    scale = np.empty(3)
+    for k in range(3):
+        a = origins[:, k].min() if n else 0.0
+        b = origins[:, k].max() if n else 0.0
+        lo[k] = a
+        # (a huge extent, b - a = inf, scales by 0: every ray in one cell, an order like any)
+        scale[k] = side / (b - a) if 0.0 < b - a < np.inf else 0.0
+    for r in nb.prange(n):
+        key = 0
+        for k in range(3):
+            f = (origins[r, k] - lo[k]) * scale[k]
+            q = min(side, int(f)) if f > 0.0 else 0
+            for bit in range(MORTON_BITS):
+                key |= ((q >> bit) & 1) << (3 * bit + k)
+        out_key[r] = key
+
+
 @nb.njit(cache=True)
 def scattered(origins, ray_dir, basis, centre, walk, cells):
     """Do the origins of a batch jump between cells: does more than INCOHERENT_FRACTION of

@@ -276,7 +276,9 @@ def _ordered_tile(tiles, words, s_ids, s_tris, tile, i, j, x0, y0, dx, dy, dsd, 
     lo, a, b, tile_near, e_scale, e_exit, ray_cover = _tile_candidates(tiles, words, tile, i, j, x0, y0, dx, dy,
                                                                        dsd, q_origin, q_slope, c0, c1)
     # e_exit shrinks to the best hit as hits are found. One loop for each course along the
-    # beam: a single loop would test the course at every entry
+    # beam: a single loop would test the course at every entry. A hit at the best t so far (a
+    # hit has t <= best_t, the window's end) wins only with a lower triangle index: a tie goes
+    # to the lowest index, as in brute force and bvh.trace_bvh, whatever path a ray takes
     if dsd > 0.0:
         for k in range(lo, b):
             word = words[k]
@@ -285,7 +287,7 @@ def _ordered_tile(tiles, words, s_ids, s_tris, tile, i, j, x0, y0, dx, dy, dsd, 
             if (word >> COVER_SHIFT) & ray_cover == 0:
                 continue
             t, u, v = intersect_sheared_at(okx, oky, okz, kx, ky, kz, sx, sy, sz, s_tris, s_ids[k], t_lo, best_t)
-            if t < np.inf:
+            if t < np.inf and (t < best_t or best_i < 0 or tri_base + s_ids[k] < best_i):
                 best_t, best_i, best_u, best_v, found = t, tri_base + s_ids[k], u, v, True
                 if any_hit:
                     break
@@ -298,7 +300,7 @@ def _ordered_tile(tiles, words, s_ids, s_tris, tile, i, j, x0, y0, dx, dy, dsd, 
             if (word >> COVER_SHIFT) & ray_cover == 0:
                 continue
             t, u, v = intersect_sheared_at(okx, oky, okz, kx, ky, kz, sx, sy, sz, s_tris, s_ids[k], t_lo, best_t)
-            if t < np.inf:
+            if t < np.inf and (t < best_t or best_i < 0 or tri_base + s_ids[k] < best_i):
                 best_t, best_i, best_u, best_v, found = t, tri_base + s_ids[k], u, v, True
                 if any_hit:
                     break
