@@ -45,8 +45,8 @@ from .origin_map import OriginMap, shared_origin, static_near
 from .pencil import Pencil
 from .aligned import is_aligned, trace_aligned
 from .bvh import StaticBVH, trace_bvh
-from .ray_order import (MORTON_KEYS, counting_order, fill_shared, gather_rays, incoherent, key_cells, origin_cells,
-                        origin_morton_keys, scatter_answers, scattered)
+from .ray_order import (MORTON_KEYS, counting_order, fill_shared, gather_rays, incoherent, incoherent_sampled,
+                        key_cells, origin_cells, origin_morton_keys, scatter_answers, scattered)
 from .scene import MOVERS, Scene
 from .tiling import BACKENDS, make_tiler
 from .traversal import (Answers, DynamicGrid, StaticGrid, StaticWalk, hit_ids, keep_mover_hits, trace,
@@ -444,6 +444,13 @@ class VisibilityField:
                 # scene's grids with each window cut at the ray's mover hit
                 movers, hi = self._trace_movers_from(omap, d, lo, hi, any_hit)
                 shared = (shared[0], shared[1], False)
+            with_movers = movers is None
+            if not shared[0] and self._static_alone() and incoherent_sampled(d, ds.lookup):
+                # through the static triangles' hierarchy, which needs no ray's stored direction
+                # (a column of zeros stands in for them in the sort's gather)
+                self._trace_sorted(o, d, lo, hi, any_hit, np.zeros(b - a, np.int64), out, a, with_movers, None,
+                                   shared)
+                continue
             ray_dir = np.empty(b - a, np.int64)
             if shared[0]:
                 # one direction: one look-up
@@ -451,7 +458,6 @@ class VisibilityField:
                 ray_dir[1:] = ray_dir[0]
             else:
                 nearest_many(d, *ds.lookup, ray_dir)
-            with_movers = movers is None
             # rays that change direction or jump between origin cells often (AO and bounce rays,
             # shadow rays from points scattered over the surfaces) read the lists of a new tile
             # nearly every ray, and are traced in key order; camera rays, and rays from the hits
@@ -461,9 +467,7 @@ class VisibilityField:
             # a chance, and one leaning off it would cross more of the finer tiles; a coherent
             # batch reads each tile for several rays running, and coarser tiles keep more of them
             # in cache)
-            if incoherent(ray_dir) and self._static_alone():
-                self._trace_sorted(o, d, lo, hi, any_hit, ray_dir, out, a, with_movers, None, shared)
-            elif incoherent(ray_dir):
+            if incoherent(ray_dir):
                 self._trace_sorted(o, d, lo, hi, any_hit, ray_dir, out, a, with_movers, self._static_order, shared)
             elif scattered(o, ray_dir, self._basis, self._centre, self._extra_order[0], self._extra_order[1][0]):
                 self._trace_sorted(o, d, lo, hi, any_hit, ray_dir, out, a, with_movers, self._extra_order, shared)

@@ -37,6 +37,30 @@ def incoherent(ray_dir):
     return changes > INCOHERENT_FRACTION * ray_dir.shape[0]
 
 
+def sampled_pairs(n: int) -> np.ndarray:
+    """Rows (r - 1, r) of up to SCATTER_SAMPLES pairs of consecutive rays spread over a batch of
+    n, flattened (the pairs scattered() samples too)."""
+    pairs = min(SCATTER_SAMPLES, n - 1)
+    if pairs <= 0:
+        return np.zeros(0, np.int64)
+    r = 1 + (np.arange(pairs, dtype=np.int64) * (n - 1)) // pairs
+    return np.stack([r - 1, r], axis=1).ravel()
+
+
+def incoherent_sampled(d, lookup) -> bool:
+    """incoherent() of a batch judged from the stored directions of sampled_pairs' rays alone
+    (directions.nearest_many over ``lookup``): the hierarchy's batches need no ray's stored
+    direction, and looking every one up costs more than the choice is worth."""
+    from .directions import nearest_many
+
+    rows = sampled_pairs(len(d))
+    if len(rows) == 0:
+        return False
+    found = np.empty(len(rows), np.int64)
+    nearest_many(np.ascontiguousarray(d[rows]), *lookup, found)
+    return bool(np.count_nonzero(found[0::2] != found[1::2]) > INCOHERENT_FRACTION * (len(rows) // 2))
+
+
 @nb.njit(cache=True, inline="always")
 def _cell_of(x, m, cell):
     """Cell 0..m-1 of grid coordinate x (cell 1 starts at 0) in cells of ``cell`` tiles, clamped
