@@ -168,8 +168,9 @@ def _check_rays(o, d, lo, hi):
 
 @nb.njit(parallel=True, cache=True)
 def _flag_bad_rays(o, d, lo, hi, flags):
-    """flags[r] = the BAD_* bits of ray r (the rows behind _check_rays' verdict); returns (whether any ray is bad, whether every row of
-    d, of lo, of hi equals the first bit for bit: False for no rays)."""
+    """flags[r] = the BAD_* bits of ray r (the rows behind _check_rays' verdict); returns
+    (whether any ray is bad, whether every row of d, of lo, of hi equals the first bit for bit:
+    False for no rays)."""
     n_bad = 0
     n = o.shape[0]
     if n == 0:

@@ -565,9 +565,10 @@ class VisibilityField:
         ray_order.py), its static triangles walked through the grids ``grids`` names
         (_static_order or _extra_order: the StaticWalk, and key_cells' cells over it), or, for
         grids=None (a field of static triangles alone), in the Morton order of the origins
-        through the static triangles' hierarchy (bvh.py), SORT_BLOCK rays at a time gathered into buffers reused block after block, the answers
-        put back after each block (gathering a whole chunk into fresh arrays would cost more in
-        page faults than the gather itself). The columns every ray shares (``shared``: whether
+        through the static triangles' hierarchy (bvh.py); SORT_BLOCK rays at a time gathered
+        into buffers reused block after block, the answers put back after each block
+        (gathering a whole chunk into fresh arrays would cost more in page faults than the
+        gather itself). The columns every ray shares (``shared``: whether
         every ray has one direction, t_min, t_max, as RayBatch.chunk_with_shared finds them: a
         sun's direction, a window given as a number) are filled once, not gathered."""
         m = len(ray_dir)

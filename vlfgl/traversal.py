@@ -530,11 +530,16 @@ def _visit_instances(o, d, k0, k1, basis, grid, cell_offsets, cell_items, vector
         frame = (p_frame[row, 0], p_frame[row, 1], p_frame[row, 2], p_frame[row, 3], p_frame[row, 4],
                  p_frame[row, 5], p_n[p], 0, p_tile_base[p], p_centre[p, 0], p_centre[p, 1], p_centre[p, 2])
         prev_t, prev_i, prev_u, prev_v = best_t, best_i, best_u, best_v
-        # an ordered walk reads no dynamic list: the static arrays stand in for them
+        # an ordered walk reads no dynamic list: the static arrays stand in for them. It starts
+        # from no triangle (best_i -1), so that a hit at the best t so far counts as found
+        # whatever its index: a tie across grids and instances goes by the rule below, not by
+        # the triangle indices the walk compares within one field
         best_t, best_i, best_u, best_v, found = _walk(
             lo_o, lo_d, ray_shear(lo_d[0], lo_d[1], lo_d[2]), lw, basis, frame, True,
             s_tiles, s_words, s_ids, s_tris, cand_m, s_ids, cand_m, s_ids, s_tris, 0,
-            t_lo, best_t, best_i, best_u, best_v, any_hit)
+            t_lo, best_t, -1, best_u, best_v, any_hit)
+        if not found:
+            best_i = prev_i
         if found:
             hit = True
             if best_t == prev_t and prev_i >= 0 and (best_inst < 0 or best_inst < m):
