@@ -205,13 +205,14 @@ def _node_entry(box, node, o0, o1, o2, d0, d1, d2, inv0, inv1, inv2, ta, tb, fro
 
 
 @nb.njit(parallel=True, cache=True)
-def trace_bvh(origins, dirs, t_min, t_max, any_hit, bvh, s_tris, out, n_threads):
+def trace_bvh(origins, dirs, t_min, t_max, any_hit, bvh, out, n_threads):
     """Closest hit (any_hit=False) or occlusion for rays origins[r] + t dirs[r], t in [t_min[r],
-    t_max[r]], through StaticBVH ``bvh``'s arrays over the triangles s_tris (its hits named by
-    their indices there); ``out``: traversal.Answers. At an inner node both children's boxes
-    are tested, the nearer one met is entered and the other kept; a kept node is entered later
-    without testing its box again (the window may have shortened since: a ray may read a little
-    more than it must, never less)."""
+    t_max[r]], through StaticBVH ``bvh``'s arrays (its hits named by their indices in the
+    triangles it was made from; uv and normal from the leaf's copy, the same numbers);
+    ``out``: traversal.Answers. At an inner node both children's boxes are tested, the nearer
+    one met is entered and the other kept; a kept node is entered later without testing its
+    box again (the window may have shortened since: a ray may read a little more than it must,
+    never less)."""
     box, child, start, count, leaf_tris, leaf_ids = bvh
     out_t, out_tri, out_inst, out_uv, out_normal, out_occluded = out
     n_rays = origins.shape[0]
@@ -232,6 +233,7 @@ def trace_bvh(origins, dirs, t_min, t_max, any_hit, bvh, s_tris, out, n_threads)
             from_zero = t_lo >= 0.0
             best_t = t_max[r]
             best_i = -1
+            best_e = -1             # its slot in leaf order: the copy just tested, in cache
             best_u = 0.0
             best_v = 0.0
             sp = 0
@@ -247,7 +249,7 @@ def trace_bvh(origins, dirs, t_min, t_max, any_hit, bvh, s_tris, out, n_threads)
                                                        best_t)
                         # (a hit has t <= best_t, the window's end: a tie goes to the lower index)
                         if t < np.inf and (t < best_t or best_i < 0 or leaf_ids[e] < best_i):
-                            best_t, best_i, best_u, best_v = t, leaf_ids[e], u, v
+                            best_t, best_i, best_e, best_u, best_v = t, leaf_ids[e], e, u, v
                             if any_hit:
                                 break
                     if any_hit and best_i >= 0:
@@ -277,6 +279,7 @@ def trace_bvh(origins, dirs, t_min, t_max, any_hit, bvh, s_tris, out, n_threads)
                 if hit:
                     o = origins[r]
                     d = dirs[r]
-                    best_u, best_v, nx, ny, nz = world_surface(s_tris, s_tris, s_tris.shape[0], best_i, o, d, best_t)
+                    best_u, best_v, nx, ny, nz = world_surface(leaf_tris, leaf_tris, leaf_tris.shape[0], best_e, o, d,
+                                                               best_t)
                 _write_answer(out_t, out_tri, out_inst, out_uv, out_normal, r, hit, best_t, best_i, -1, best_u,
                               best_v, nx, ny, nz)

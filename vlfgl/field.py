@@ -589,7 +589,7 @@ class VisibilityField:
             gather_rays(idx, o, d, lo, hi, ray_dir, *view, shared)
             res = _rows(block_out, 0, k, any_hit)
             if grids is None:
-                trace_bvh(*view[:4], any_hit, bvh.arrays, self._s_tris, Answers(*res), nb.get_num_threads())
+                trace_bvh(*view[:4], any_hit, bvh.arrays, Answers(*res), nb.get_num_threads())
             else:
                 self._trace(*view[:4], any_hit, view[4], res, with_movers, walk, shared[0])
             scatter_answers(idx, a, any_hit, res, out)
