@@ -14,6 +14,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
+from .directions import nearest_many
 from .frames import project_point_in
 from .traversal import copy_answer
 
@@ -51,8 +52,6 @@ def incoherent_sampled(d, lookup) -> bool:
     """incoherent() of a batch judged from the stored directions of sampled_pairs' rays alone
     (directions.nearest_many over ``lookup``): the hierarchy's batches need no ray's stored
     direction, and looking every one up costs more than the choice is worth."""
-    from .directions import nearest_many
-
     rows = sampled_pairs(len(d))
     if len(rows) == 0:
         return False

@@ -540,7 +540,7 @@ def _visit_instances(o, d, k0, k1, basis, grid, cell_offsets, cell_items, vector
             t_lo, best_t, -1, best_u, best_v, any_hit)
         if not found:
             best_i = prev_i
-        if found:
+        else:
             hit = True
             if best_t == prev_t and prev_i >= 0 and (best_inst < 0 or best_inst < m):
                 # a tie with what an earlier grid or a lower instance found: theirs stands, as
