@@ -757,12 +757,41 @@ def test_scattered_rays_through_the_hierarchy_are_exact(name, backend, monkeypat
     assert field.stats()["bvh_bytes"] > 0
 
 
+def test_rays_on_the_hierarchy_boxes_planes_are_exact(monkeypatch):
+    """Rays with zero (+0 and -0) and subnormal direction components from origins exactly on
+    the planes of the hierarchy's boxes (where 0 times an infinite reciprocal is a NaN bound,
+    and a subnormal's reciprocal overflows), in a batch that hops between directions: exact
+    against brute force, closest hits and occlusion."""
+    calls = _hierarchy_spy(monkeypatch)
+    field, snap = field_and_snapshot("soup", "cpu")
+    rng = np.random.default_rng(23)
+    o0 = snap.tris.reshape(-1, 3)
+    n = 1500
+    lo, hi = o0.min(axis=0), o0.max(axis=0)
+    o = rng.uniform(lo, hi, (n, 3))
+    d = rng.normal(size=(n, 3))
+    field.occluded(o[:8], d[:8])                 # the hierarchy is made at the first such batch
+    box = field._static_bvh().arrays[0]
+    for r in range(n):
+        k = int(rng.integers(3))
+        node, side, c = int(rng.integers(len(box))), int(rng.integers(2)), int(rng.integers(box.shape[3]))
+        if np.isfinite(box[node, side, k, c]):
+            o[r, k] = box[node, side, k, c]
+        d[r, k] = (0.0, -0.0, 5e-324, -5e-324)[int(rng.integers(4))]
+        if rng.random() < 0.3:
+            d[r, (k + 1) % 3] = (0.0, -0.0)[int(rng.integers(2))]
+    calls.clear()
+    assert_exact(field, snap, o, d, label="soup/hierarchy planes", check_geometry=False)
+    assert sum(calls) >= 2 * n, "the batch did not go through the hierarchy"
+
+
 def test_the_hierarchy_holds_every_triangle_once_inside_nested_boxes():
-    """bvh.StaticBVH: each triangle in one leaf, every leaf's triangles inside its box, every
-    child's box inside its parent's, no path longer than the traversal's stack; also for
+    """bvh.StaticBVH: each triangle in one leaf, every leaf's triangles inside its slot's box,
+    every node's children's boxes inside its own slot's box in its parent, every node reached
+    once, unused slots empty boxes, the stack a ray may fill within the traversal's; also for
     triangles whose centres coincide (no plane separates them) and for sizes that grow
     geometrically (the surface area heuristic splits one triangle off at a time)."""
-    from vlfgl.bvh import LEAF_SIZE, STACK_DEPTH, StaticBVH
+    from vlfgl.bvh import LEAF_BITS, LEAF_SIZE, STACK_DEPTH, WIDTH, StaticBVH
 
     rng = np.random.default_rng(5)
     same_centre = np.repeat(rng.normal(size=(1, 3, 3)), 300, axis=0) * rng.uniform(0.5, 2.0, (300, 1, 1))
@@ -770,17 +799,34 @@ def test_the_hierarchy_holds_every_triangle_once_inside_nested_boxes():
                         for k in range(200)])
     for tris in (soup(500, 3)[0][soup(500, 3)[1]], same_centre, growing, np.zeros((0, 3, 3))):
         tris = np.ascontiguousarray(tris, dtype=np.float64)
-        box, child, start, count, leaf_tris, order = StaticBVH(tris).arrays
+        box, link, leaf_tris, order = StaticBVH(tris).arrays
+        assert box.shape == (len(link), 2, 3, WIDTH) and link.shape == (len(link), WIDTH)
         assert np.array_equal(np.sort(order), np.arange(len(tris)))
         assert np.array_equal(leaf_tris, tris[order])
-        leaves = np.flatnonzero(child < 0)
-        assert count[leaves].sum() == len(tris) and count.max(initial=0) <= LEAF_SIZE
-        for leaf in leaves:
-            corners = leaf_tris[start[leaf]:start[leaf] + count[leaf]].reshape(-1, 3)
-            assert np.all(corners >= box[leaf, 0]) and np.all(corners <= box[leaf, 1])
-        depth = np.zeros(len(box), np.int64)
-        for node in np.flatnonzero(child >= 0):
-            for c in (child[node], child[node] + 1):
-                assert np.all(box[c, 0] >= box[node, 0]) and np.all(box[c, 1] <= box[node, 1])
-                depth[c] = depth[node] + 1
-        assert depth.max(initial=0) < STACK_DEPTH
+        held = np.zeros(len(tris), np.int64)
+        reached = np.zeros(len(link), np.int64)
+        todo = [(0, None, 0)]                   # (node, its slot's box in the parent, the stack below it)
+        deepest = 0
+        while todo:
+            node, outer, kept = todo.pop()
+            reached[node] += 1
+            used = np.flatnonzero(link[node] != -1)
+            deepest = max(deepest, kept + len(used) - 1)
+            for c in range(WIDTH):
+                lo, hi = box[node, 0, :, c], box[node, 1, :, c]
+                if link[node, c] == -1:         # an unused slot: no ray enters an empty box
+                    assert np.all(lo == np.inf) and np.all(hi == -np.inf)
+                    continue
+                if outer is not None:
+                    assert np.all(lo >= outer[0]) and np.all(hi <= outer[1])
+                if link[node, c] >= 0:
+                    todo.append((link[node, c], (lo, hi), kept + len(used) - 1))
+                    continue
+                code = -1 - link[node, c]
+                first, count = code >> LEAF_BITS, code & ((1 << LEAF_BITS) - 1)
+                assert 1 <= count <= LEAF_SIZE
+                held[first:first + count] += 1
+                corners = leaf_tris[first:first + count].reshape(-1, 3)
+                assert np.all(corners >= lo) and np.all(corners <= hi)
+        assert np.all(held == 1) and np.all(reached == 1)
+        assert deepest <= (WIDTH - 1) * STACK_DEPTH

@@ -9,11 +9,16 @@ their origins share its lower ones too (bench/README.md, "A plain BVH on the sam
 field takes such batches (ray_order.incoherent) through this hierarchy while it holds static
 triangles alone, sorted by the Morton cells of their origins (ray_order.origin_morton_keys).
 
+Built as a binary tree by the binned surface area heuristic, then collapsed to WIDTH children a
+node (as Embree's BVH8 is): a ray tests a node's children's boxes in one loop that LLVM's loop
+vectorizer turns into vector instructions, and climbs about a third as many levels.
+
 Exact as the walk is: the same watertight test (geometry.intersect_sheared_at) on every
 triangle whose node boxes the ray meets; every box holds its triangles' corners exactly and is
 padded by the field's own box margin (traversal.BOX_PAD), and a box test that rounds in doubt
-(a NaN from a subnormal direction) keeps the box, as traversal._box_window does. A tie in t goes
-to the lowest triangle index, as in brute force. This module knows nothing of OpenGL.
+(a NaN from a zero or subnormal direction component) keeps the box, as traversal._box_window
+does. A tie in t goes to the lowest triangle index, as in brute force, whatever order the
+children are visited in. This module knows nothing of OpenGL.
 """
 from __future__ import annotations
 
@@ -24,11 +29,16 @@ from .geometry import intersect_sheared_at, ray_shear
 from .pencil_cells import world_surface
 from .traversal import BOX_PAD, RAY_BLOCK, T_SLACK, _write_answer, block_order
 
-LEAF_SIZE = 4          # at most this many triangles a leaf
+LEAF_SIZE = 8          # at most this many triangles a leaf
+LEAF_BITS = 4          # a leaf's link holds its count in this many low bits (LEAF_SIZE < 2**LEAF_BITS)
+LEAF_MASK = (1 << LEAF_BITS) - 1
+WIDTH = 8              # children a node of the collapsed tree
 SAH_BINS = 12          # candidate split planes an axis, binned by the triangles' box centres
-# Below this depth a node is split by the surface area heuristic; from it on, at the median of
-# its triangles: each of those halves them, so no path is longer than SAH_DEPTH + log2(n) and
-# the traversal's stack (one sibling a level) always fits in STACK_DEPTH.
+# Below this depth a node of the binary tree is split by the surface area heuristic; from it
+# on, at the median of its triangles: each of those halves them, so no path is longer than
+# SAH_DEPTH + log2(n) < STACK_DEPTH. A node of the collapsed tree stands for one or more binary
+# levels and a ray keeps at most WIDTH - 1 of its children for later, so the traversal's stack
+# never holds more than (WIDTH - 1) STACK_DEPTH nodes.
 SAH_DEPTH = 48
 STACK_DEPTH = 96
 
@@ -155,10 +165,66 @@ def _build(tris, pad):
     return box[:n_nodes].copy(), child[:n_nodes].copy(), start[:n_nodes].copy(), count[:n_nodes].copy(), order
 
 
+@nb.njit(cache=True)
+def _half_area_of(box, k):
+    return _half_area(box[k, 0, 0], box[k, 0, 1], box[k, 0, 2], box[k, 1, 0], box[k, 1, 1], box[k, 1, 2])
+
+
+@nb.njit(cache=True)
+def _collapse(box, child, start, count):
+    """The binary tree of _build as one of WIDTH children a node: (boxes (m, 2, 3, WIDTH), lo /
+    hi, axis, child: each child's box a row of WIDTH numbers, the layout the vectorized test
+    reads; links (m, WIDTH): a child node's index, or for a leaf -1 - (start << LEAF_BITS | count)).
+    A node takes its binary node's two children and opens the largest of its inner children
+    until it has WIDTH or only leaves; unused slots hold an empty box (lo inf, hi -inf), which
+    every ray misses, and the link of a leaf of no triangles."""
+    m2 = child.shape[0]
+    wide_box = np.empty((m2, 2, 3, WIDTH))
+    link = np.full((m2, WIDTH), -1, np.int64)
+    todo = np.empty((m2, 2), np.int64)              # (binary node, its wide node)
+    kids = np.empty(WIDTH, np.int64)
+    todo[0, 0], todo[0, 1] = 0, 0
+    n_todo, n_wide = 1, 1
+    while n_todo > 0:
+        n_todo -= 1
+        node2, node = todo[n_todo, 0], todo[n_todo, 1]
+        if child[node2] < 0:                        # a root that is a leaf
+            kids[0], n_kids = node2, 1
+        else:
+            kids[0], kids[1], n_kids = child[node2], child[node2] + 1, 2
+        while n_kids < WIDTH:
+            pick, largest = -1, -1.0
+            for j in range(n_kids):
+                if child[kids[j]] >= 0 and _half_area_of(box, kids[j]) > largest:
+                    pick, largest = j, _half_area_of(box, kids[j])
+            if pick < 0:
+                break
+            opened = kids[pick]
+            kids[pick], kids[n_kids] = child[opened], child[opened] + 1
+            n_kids += 1
+        for c in range(WIDTH):
+            if c >= n_kids:
+                wide_box[node, 0, :, c] = np.inf
+                wide_box[node, 1, :, c] = -np.inf
+                continue
+            k = kids[c]
+            for a in range(3):
+                wide_box[node, 0, a, c] = box[k, 0, a]
+                wide_box[node, 1, a, c] = box[k, 1, a]
+            if child[k] < 0:
+                link[node, c] = -1 - ((start[k] << LEAF_BITS) | count[k])
+            else:
+                link[node, c] = n_wide
+                todo[n_todo, 0], todo[n_todo, 1] = k, n_wide
+                n_todo += 1
+                n_wide += 1
+    return wide_box[:n_wide].copy(), link[:n_wide].copy()
+
+
 class StaticBVH:
-    """The hierarchy over triangles ``tris`` (n, 3, 3); ``arrays``: what trace_bvh takes (node
-    boxes, first children, leaf starts and counts, the triangles in leaf order and their
-    indices in ``tris``)."""
+    """The hierarchy over triangles ``tris`` (n, 3, 3); ``arrays``: what trace_bvh takes (the
+    collapsed tree's boxes and links, as _collapse makes them, the triangles in leaf order and
+    their indices in ``tris``)."""
 
     def __init__(self, tris: np.ndarray):
         tris = np.ascontiguousarray(tris, dtype=np.float64)
@@ -166,42 +232,17 @@ class StaticBVH:
         pad = (BOX_PAD * (float(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0))) + float(np.abs(pts).max()))
                + 1e-300) if len(tris) else 0.0
         box, child, start, count, order = _build(tris, pad)
-        self.arrays = (box, child, start, count, np.ascontiguousarray(tris[order]), order)
+        wide_box, link = _collapse(box, child, start, count)
+        self.arrays = (wide_box, link, np.ascontiguousarray(tris[order]), order)
         self.nbytes = int(sum(a.nbytes for a in self.arrays))
 
 
 @nb.njit(cache=True, inline="always")
-def _axis_clip(p, dk, inv, lo, hi, ta, tb):
-    """[ta, tb] clipped to the slab lo <= p + t dk <= hi (empty, as (1, 0), when dk is 0 and p
-    lies outside it). A NaN (0 times the infinite reciprocal of a subnormal dk) fails both
-    comparisons and drops its bound: in doubt, the slab is kept."""
-    if dk == 0.0:
-        if p < lo or p > hi:
-            return 1.0, 0.0
-        return ta, tb
-    t0 = (lo - p) * inv
-    t1 = (hi - p) * inv
-    if t0 > t1:
-        t0, t1 = t1, t0
-    if t0 > ta:
-        ta = t0
-    if t1 < tb:
-        tb = t1
-    return ta, tb
-
-
-@nb.njit(cache=True, inline="always")
-def _node_entry(box, node, o0, o1, o2, d0, d1, d2, inv0, inv1, inv2, ta, tb, from_zero):
-    """Where the ray enters node's box over [ta, tb] (inf: it misses it), by the direction's
-    reciprocals, with traversal._box_window's T_SLACK margin. from_zero: ta >= 0, so that the
-    margin's T_SLACK max(|ta|, |tb|) may be T_SLACK ta (where |tb| is the larger, tb < -ta and
-    both reject)."""
-    ta, tb = _axis_clip(o0, d0, inv0, box[node, 0, 0], box[node, 1, 0], ta, tb)
-    ta, tb = _axis_clip(o1, d1, inv1, box[node, 0, 1], box[node, 1, 1], ta, tb)
-    ta, tb = _axis_clip(o2, d2, inv2, box[node, 0, 2], box[node, 1, 2], ta, tb)
-    if ta > tb + T_SLACK * (ta if from_zero else max(abs(ta), abs(tb))):
-        return np.inf
-    return ta
+def _reciprocal(dk):
+    """1 / dk, and +-inf (the zero's sign) for a zero component: the slab test below then finds
+    the far side's bound at -inf or +inf (origin outside or inside the slab), or a NaN for an
+    origin on its plane, dropped."""
+    return 1.0 / dk if dk != 0.0 else np.copysign(np.inf, dk)
 
 
 @nb.njit(parallel=True, cache=True)
@@ -209,26 +250,39 @@ def trace_bvh(origins, dirs, t_min, t_max, any_hit, bvh, out, n_threads):
     """Closest hit (any_hit=False) or occlusion for rays origins[r] + t dirs[r], t in [t_min[r],
     t_max[r]], through StaticBVH ``bvh``'s arrays (its hits named by their indices in the
     triangles it was made from; uv and normal from the leaf's copy, the same numbers);
-    ``out``: traversal.Answers. At an inner node both children's boxes are tested, the nearer
-    one met is entered and the other kept; a kept node is entered later without testing its
-    box again (the window may have shortened since: a ray may read a little more than it must,
-    never less)."""
-    box, child, start, count, leaf_tris, leaf_ids = bvh
+    ``out``: traversal.Answers.
+
+    At a node every child's box is tested, as traversal._box_window tests the field's: the
+    slabs' near and far sides picked by the signs of the direction's reciprocals, a NaN bound
+    (0 times an infinite reciprocal) dropped, and the box missed only when its window is empty
+    by more than T_SLACK of its size or it is entered at +inf (the unused slots). A closest-hit
+    ray enters the nearest child it meets and keeps the others, farthest deepest, for later; an
+    occlusion ray keeps them in slot order (it stops at any hit, and ordering them costs more
+    than it finds sooner). A kept child is entered later without testing its box again (the
+    window may have shortened since: a ray may read a little more than it must, never less)."""
+    wide_box, link, leaf_tris, leaf_ids = bvh
     out_t, out_tri, out_inst, out_uv, out_normal, out_occluded = out
     n_rays = origins.shape[0]
     n_blocks = (n_rays + RAY_BLOCK - 1) // RAY_BLOCK
     order = block_order(n_blocks, n_threads)
+    # The children's loop runs to a bound read at run time: with the constant WIDTH LLVM unrolls
+    # it, and numba leaves the SLP vectorizer off, so it would stay scalar; a counted loop is
+    # one the loop vectorizer takes.
+    width = wide_box.shape[3]
     for slot in nb.prange(n_blocks):
         blk = order[slot]
-        stack = np.empty(STACK_DEPTH, np.int64)
+        stack = np.empty((WIDTH - 1) * STACK_DEPTH, np.int64)
+        entry = np.empty(WIDTH)
+        met = np.empty(WIDTH, np.int64)
         for r in range(blk * RAY_BLOCK, min(n_rays, (blk + 1) * RAY_BLOCK)):
             o0, o1, o2 = origins[r, 0], origins[r, 1], origins[r, 2]
             d0, d1, d2 = dirs[r, 0], dirs[r, 1], dirs[r, 2]
             kx, ky, kz, sx, sy, sz = ray_shear(d0, d1, d2)
             okx, oky, okz = origins[r, kx], origins[r, ky], origins[r, kz]
-            inv0 = 1.0 / d0 if d0 != 0.0 else 0.0
-            inv1 = 1.0 / d1 if d1 != 0.0 else 0.0
-            inv2 = 1.0 / d2 if d2 != 0.0 else 0.0
+            inv0, inv1, inv2 = _reciprocal(d0), _reciprocal(d1), _reciprocal(d2)
+            near0 = 1 if inv0 < 0.0 else 0          # the slab's side a ray meets first: lo (0) or hi (1)
+            near1 = 1 if inv1 < 0.0 else 0
+            near2 = 1 if inv2 < 0.0 else 0
             t_lo = t_min[r]
             from_zero = t_lo >= 0.0
             best_t = t_max[r]
@@ -237,14 +291,52 @@ def trace_bvh(origins, dirs, t_min, t_max, any_hit, bvh, out, n_threads):
             best_u = 0.0
             best_v = 0.0
             sp = 0
-            node = 0
-            if leaf_ids.shape[0] == 0 or _node_entry(box, 0, o0, o1, o2, d0, d1, d2, inv0, inv1, inv2, t_lo,
-                                                     best_t, from_zero) == np.inf:
-                node = -1
-            while node >= 0:
-                first = child[node]
-                if first < 0:
-                    for e in range(start[node], start[node] + count[node]):
+            node = 0 if leaf_ids.shape[0] > 0 else -1
+            while True:
+                if node >= 0:
+                    for c in range(width):
+                        ta, tb = t_lo, best_t
+                        tn = (wide_box[node, near0, 0, c] - o0) * inv0
+                        tf = (wide_box[node, 1 - near0, 0, c] - o0) * inv0
+                        if tn > ta:
+                            ta = tn
+                        if tf < tb:
+                            tb = tf
+                        tn = (wide_box[node, near1, 1, c] - o1) * inv1
+                        tf = (wide_box[node, 1 - near1, 1, c] - o1) * inv1
+                        if tn > ta:
+                            ta = tn
+                        if tf < tb:
+                            tb = tf
+                        tn = (wide_box[node, near2, 2, c] - o2) * inv2
+                        tf = (wide_box[node, 1 - near2, 2, c] - o2) * inv2
+                        if tn > ta:
+                            ta = tn
+                        if tf < tb:
+                            tb = tf
+                        # the margin T_SLACK max(|ta|, |tb|), as T_SLACK ta when ta >= 0 (where |tb|
+                        # is the larger, tb < -ta and the window is empty either way)
+                        # (a box entered at +inf, as an unused slot's, is missed by this entry too)
+                        entry[c] = np.inf if ta > tb + T_SLACK * (ta if from_zero else max(abs(ta), abs(tb))) else ta
+                    n_met = 0
+                    for c in range(WIDTH):
+                        if entry[c] < np.inf:
+                            j = n_met
+                            while j > 0 and not any_hit and entry[met[j - 1]] > entry[c]:
+                                met[j] = met[j - 1]
+                                j -= 1
+                            met[j] = c
+                            n_met += 1
+                    if n_met > 0:
+                        for j in range(n_met - 1, 0, -1):
+                            stack[sp] = link[node, met[j]]
+                            sp += 1
+                        node = link[node, met[0]]
+                        continue
+                else:
+                    code = -1 - node
+                    first = code >> LEAF_BITS
+                    for e in range(first, first + (code & LEAF_MASK)):
                         t, u, v = intersect_sheared_at(okx, oky, okz, kx, ky, kz, sx, sy, sz, leaf_tris, e, t_lo,
                                                        best_t)
                         # (a hit has t <= best_t, the window's end: a tie goes to the lower index)
@@ -254,23 +346,10 @@ def trace_bvh(origins, dirs, t_min, t_max, any_hit, bvh, out, n_threads):
                                 break
                     if any_hit and best_i >= 0:
                         break
-                    sp -= 1
-                    node = stack[sp] if sp >= 0 else -1
-                    continue
-                e1 = _node_entry(box, first, o0, o1, o2, d0, d1, d2, inv0, inv1, inv2, t_lo, best_t, from_zero)
-                e2 = _node_entry(box, first + 1, o0, o1, o2, d0, d1, d2, inv0, inv1, inv2, t_lo, best_t, from_zero)
-                if e1 < np.inf and e2 < np.inf:
-                    near, far = (first, first + 1) if e1 <= e2 else (first + 1, first)
-                    stack[sp] = far
-                    sp += 1
-                    node = near
-                elif e1 < np.inf:
-                    node = first
-                elif e2 < np.inf:
-                    node = first + 1
-                else:
-                    sp -= 1
-                    node = stack[sp] if sp >= 0 else -1
+                if sp == 0:
+                    break
+                sp -= 1
+                node = stack[sp]
             hit = best_i >= 0
             if any_hit:
                 out_occluded[r] = hit
