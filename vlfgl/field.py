@@ -68,6 +68,7 @@ CONTAINS_DIRECTIONS /= np.linalg.norm(CONTAINS_DIRECTIONS, axis=1)[:, None]
 COINCIDENT_REL = 2.0 ** -36
 RAY_CHUNK = 1 << 20          # rays per traversal call: bounds the temporaries of huge batches
 _NO_BOUND = np.zeros(0)      # trace_movers_from's `near` when the scene's grids get no bound
+_NO_DIRECTIONS = np.zeros(0, np.int64)   # _trace_sorted's ray_dir for the hierarchy, which needs none
 STATIC_NEAR_KEPT = 4         # points (a camera, its point lights) whose static bound a field keeps
 # a chunk of rays from one point gets its movers from an origin map (origin_map.py) when it has
 # at least this many rays: fewer walk the instance grid rather than pay for the map's cells
@@ -447,9 +448,7 @@ class VisibilityField:
             with_movers = movers is None
             if not shared[0] and self._static_alone() and incoherent_sampled(d, ds.lookup):
                 # through the static triangles' hierarchy, which needs no ray's stored direction
-                # (a column of zeros stands in for them in the sort's gather)
-                self._trace_sorted(o, d, lo, hi, any_hit, np.zeros(b - a, np.int64), out, a, with_movers, None,
-                                   shared)
+                self._trace_sorted(o, d, lo, hi, any_hit, _NO_DIRECTIONS, out, a, with_movers, None, shared)
                 continue
             ray_dir = np.empty(b - a, np.int64)
             if shared[0]:
@@ -565,13 +564,14 @@ class VisibilityField:
         ray_order.py), its static triangles walked through the grids ``grids`` names
         (_static_order or _extra_order: the StaticWalk, and key_cells' cells over it), or, for
         grids=None (a field of static triangles alone), in the Morton order of the origins
-        through the static triangles' hierarchy (bvh.py); SORT_BLOCK rays at a time gathered
+        through the static triangles' hierarchy (bvh.py; ray_dir then empty: it needs no stored
+        directions); SORT_BLOCK rays at a time gathered
         into buffers reused block after block, the answers put back after each block
         (gathering a whole chunk into fresh arrays would cost more in page faults than the
         gather itself). The columns every ray shares (``shared``: whether
         every ray has one direction, t_min, t_max, as RayBatch.chunk_with_shared finds them: a
         sun's direction, a window given as a number) are filled once, not gathered."""
-        m = len(ray_dir)
+        m = len(o)
         keys, order, bufs, block_out = self._sort_buffers(m, any_hit)
         if grids is None:
             bvh = self._static_bvh()

@@ -181,7 +181,8 @@ def fill_shared(shared, d, lo, hi, ray_dir, d_out, lo_out, hi_out, ray_dir_out) 
         # column by column: numpy broadcasts a 3-value row over the rows several times slower
         for c in range(d_out.shape[1]):
             d_out[:, c] = d[0, c]
-        ray_dir_out[:] = ray_dir[0]
+        if len(ray_dir):
+            ray_dir_out[:] = ray_dir[0]
     if same_lo:
         lo_out[:] = lo[0]
     if same_hi:
@@ -194,8 +195,10 @@ def gather_rays(order, o, d, lo, hi, ray_dir, o_out, d_out, lo_out, hi_out, ray_
     are traced (reading them through ``order`` inside the trace, one cache miss per array per
     ray, cost as much as the order saved). The columns ``shared`` (RayBatch.chunk_with_shared) names are
     skipped, their buffers filled beforehand (fill_shared): each array read through the order
-    costs a cache miss a ray, which a column every ray shares need not."""
+    costs a cache miss a ray, which a column every ray shares need not. An empty ``ray_dir``:
+    the trace needs no stored directions (the static triangles' hierarchy), none gathered."""
     same_d, same_lo, same_hi = shared
+    with_dir = ray_dir.shape[0] > 0
     for k in nb.prange(order.shape[0]):
         r = order[k]
         for c in range(3):
@@ -203,7 +206,8 @@ def gather_rays(order, o, d, lo, hi, ray_dir, o_out, d_out, lo_out, hi_out, ray_
         if not same_d:
             for c in range(3):
                 d_out[k, c] = d[r, c]
-            ray_dir_out[k] = ray_dir[r]
+            if with_dir:
+                ray_dir_out[k] = ray_dir[r]
         if not same_lo:
             lo_out[k] = lo[r]
         if not same_hi:
