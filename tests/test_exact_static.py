@@ -426,16 +426,22 @@ def test_incoherent_batches_are_traced_by_direction_with_the_same_answers(backen
     assert_exact(field, snap, o, d, t_max=t_max, label="incoherent batch")
 
 
+@pytest.mark.parametrize("route", ["hierarchy", "walk"])
 @pytest.mark.parametrize("odd", [None, "direction", "t_min", "t_max"])
-def test_sorted_batches_fill_the_columns_every_ray_shares(backend, odd, monkeypatch):
+def test_sorted_batches_fill_the_columns_every_ray_shares(backend, odd, route, monkeypatch):
     """A sun's shadow rays from points scattered over the surfaces share their direction and
     their window (given as numbers): traced sorted, those columns are filled once instead of
     gathered. With one ray, the last (past the first block), differing from the rest in one of
     them, that column is gathered ray by ray (and so with every 97th). Exact against brute force either way, and the
-    same answers as the rays traced in any order."""
+    same answers as the rays traced in any order. The sun is not a stored direction: in a field
+    of static triangles alone the rays go through the static triangles' hierarchy; with the
+    field taken as holding movers (route "walk"), through the sorted walk."""
     import vlfgl.field
 
     monkeypatch.setattr(vlfgl.field, "SORT_BLOCK", 700)
+    calls = _hierarchy_spy(monkeypatch)
+    if route == "walk":
+        monkeypatch.setattr(vlfgl.field.VisibilityField, "_static_alone", lambda self: False)
     seen = []
     fill_shared = vlfgl.field.fill_shared
     monkeypatch.setattr(vlfgl.field, "fill_shared", lambda shared, *a: seen.append(tuple(shared)) or fill_shared(shared, *a))
@@ -459,6 +465,7 @@ def test_sorted_batches_fill_the_columns_every_ray_shares(backend, odd, monkeypa
     assert_exact(field, snap, o, d, t_min=t_min, t_max=t_max, label=f"sun, odd {odd}")
     assert seen, "scattered rays along one direction are traced sorted"
     assert all(s == tuple(c != odd for c in ("direction", "t_min", "t_max")) for s in seen)
+    assert (sum(calls) >= len(o)) == (route == "hierarchy"), calls
     flip = rng.permutation(len(o))
     a = field.cast_rays(o, d, t_min=t_min, t_max=t_max)
     b = field.cast_rays(o[flip], d[flip], t_min=t_min[flip], t_max=t_max[flip])

@@ -469,7 +469,13 @@ class VisibilityField:
             if incoherent(ray_dir):
                 self._trace_sorted(o, d, lo, hi, any_hit, ray_dir, out, a, with_movers, self._static_order, shared)
             elif scattered(o, ray_dir, self._basis, self._centre, self._extra_order[0], self._extra_order[1][0]):
-                self._trace_sorted(o, d, lo, hi, any_hit, ray_dir, out, a, with_movers, self._extra_order, shared)
+                if self._static_alone() and not self._aligned_batch(d, ray_dir, shared[0]):
+                    # from points everywhere along directions no stored one matches (a sun the
+                    # field does not store): each ray crosses tiles that no ray before it read,
+                    # and the hierarchy's upper nodes serve every ray
+                    self._trace_sorted(o, d, lo, hi, any_hit, _NO_DIRECTIONS, out, a, with_movers, None, shared)
+                else:
+                    self._trace_sorted(o, d, lo, hi, any_hit, ray_dir, out, a, with_movers, self._extra_order, shared)
             else:
                 self._trace(o, d, lo, hi, any_hit, ray_dir, _rows(out, a, b, any_hit), with_movers,
                             self._static_order[0], shared[0])
