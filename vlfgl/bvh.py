@@ -315,8 +315,8 @@ def trace_bvh(origins, dirs, t_min, t_max, any_hit, bvh, out, n_threads):
                         if tf < tb:
                             tb = tf
                         # the margin T_SLACK max(|ta|, |tb|), as T_SLACK ta when ta >= 0 (where |tb|
-                        # is the larger, tb < -ta and the window is empty either way)
-                        # (a box entered at +inf, as an unused slot's, is missed by this entry too)
+                        # is the larger, tb < -ta and the window is empty either way); a box
+                        # entered at +inf (an unused slot's) gets entry inf, a miss, either way
                         entry[c] = np.inf if ta > tb + T_SLACK * (ta if from_zero else max(abs(ta), abs(tb))) else ta
                     n_met = 0
                     for c in range(WIDTH):
