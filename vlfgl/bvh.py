@@ -257,8 +257,8 @@ def trace_bvh(origins, dirs, t_min, t_max, any_hit, bvh, out, n_threads):
     (0 times an infinite reciprocal) dropped, and the box missed only when its window is empty
     by more than T_SLACK of its size or it is entered at +inf (the unused slots). A closest-hit
     ray enters the nearest child it meets and keeps the others, farthest deepest, for later; an
-    occlusion ray keeps them in slot order (it stops at any hit, and ordering them costs more
-    than it finds sooner). A kept child is entered later without testing its box again (the
+    occlusion ray takes the leaves among them first, then the inner nodes in slot order (it
+    stops at any hit, and ordering them by distance costs more than it finds sooner). A kept child is entered later without testing its box again (the
     window may have shortened since: a ray may read a little more than it must, never less)."""
     wide_box, link, leaf_tris, leaf_ids = bvh
     out_t, out_tri, out_inst, out_uv, out_normal, out_occluded = out
@@ -319,14 +319,28 @@ def trace_bvh(origins, dirs, t_min, t_max, any_hit, bvh, out, n_threads):
                         # entered at +inf (an unused slot's) gets entry inf, a miss, either way
                         entry[c] = np.inf if ta > tb + T_SLACK * (ta if from_zero else max(abs(ta), abs(tb))) else ta
                     n_met = 0
-                    for c in range(WIDTH):
-                        if entry[c] < np.inf:
-                            j = n_met
-                            while j > 0 and not any_hit and entry[met[j - 1]] > entry[c]:
-                                met[j] = met[j - 1]
-                                j -= 1
-                            met[j] = c
-                            n_met += 1
+                    if any_hit:
+                        # leaves first (each swapped in front of the inner nodes met so far): an
+                        # occluder within reach is found before the ray descends any further
+                        n_leaf = 0
+                        for c in range(WIDTH):
+                            if entry[c] < np.inf:
+                                if link[node, c] < 0:
+                                    met[n_met] = met[n_leaf]
+                                    met[n_leaf] = c
+                                    n_leaf += 1
+                                else:
+                                    met[n_met] = c
+                                n_met += 1
+                    else:
+                        for c in range(WIDTH):
+                            if entry[c] < np.inf:
+                                j = n_met
+                                while j > 0 and entry[met[j - 1]] > entry[c]:
+                                    met[j] = met[j - 1]
+                                    j -= 1
+                                met[j] = c
+                                n_met += 1
                     if n_met > 0:
                         for j in range(n_met - 1, 0, -1):
                             stack[sp] = link[node, met[j]]
