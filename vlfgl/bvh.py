@@ -245,6 +245,19 @@ def _reciprocal(dk):
     return 1.0 / dk if dk != 0.0 else np.copysign(np.inf, dk)
 
 
+@nb.njit(cache=True, inline="always")
+def _slab(near, far, p, inv, ta, tb):
+    """[ta, tb] clipped to one axis's slab, its side met first at ``near`` and the other at
+    ``far``; a NaN bound (0 times an infinite reciprocal) fails both comparisons and is dropped."""
+    tn = (near - p) * inv
+    tf = (far - p) * inv
+    if tn > ta:
+        ta = tn
+    if tf < tb:
+        tb = tf
+    return ta, tb
+
+
 @nb.njit(parallel=True, cache=True)
 def trace_bvh(origins, dirs, t_min, t_max, any_hit, bvh, out, n_threads):
     """Closest hit (any_hit=False) or occlusion for rays origins[r] + t dirs[r], t in [t_min[r],
@@ -295,25 +308,10 @@ def trace_bvh(origins, dirs, t_min, t_max, any_hit, bvh, out, n_threads):
             while True:
                 if node >= 0:
                     for c in range(width):
-                        ta, tb = t_lo, best_t
-                        tn = (wide_box[node, near0, 0, c] - o0) * inv0
-                        tf = (wide_box[node, 1 - near0, 0, c] - o0) * inv0
-                        if tn > ta:
-                            ta = tn
-                        if tf < tb:
-                            tb = tf
-                        tn = (wide_box[node, near1, 1, c] - o1) * inv1
-                        tf = (wide_box[node, 1 - near1, 1, c] - o1) * inv1
-                        if tn > ta:
-                            ta = tn
-                        if tf < tb:
-                            tb = tf
-                        tn = (wide_box[node, near2, 2, c] - o2) * inv2
-                        tf = (wide_box[node, 1 - near2, 2, c] - o2) * inv2
-                        if tn > ta:
-                            ta = tn
-                        if tf < tb:
-                            tb = tf
+                        ta, tb = _slab(wide_box[node, near0, 0, c], wide_box[node, 1 - near0, 0, c], o0, inv0,
+                                       t_lo, best_t)
+                        ta, tb = _slab(wide_box[node, near1, 1, c], wide_box[node, 1 - near1, 1, c], o1, inv1, ta, tb)
+                        ta, tb = _slab(wide_box[node, near2, 2, c], wide_box[node, 1 - near2, 2, c], o2, inv2, ta, tb)
                         # the margin T_SLACK max(|ta|, |tb|), as T_SLACK ta when ta >= 0 (where |tb|
                         # is the larger, tb < -ta and the window is empty either way); a box
                         # entered at +inf (an unused slot's) gets entry inf, a miss, either way
