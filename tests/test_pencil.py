@@ -288,3 +288,24 @@ def test_render_keeps_no_reference_cycle_on_the_field():
         gc.enable()
     with pytest.raises(ValueError, match="VisibilityField is gone"):
         pencil.cast_rays([[0.0, 0.0, -1.0]])
+
+
+def test_answers_stay_the_callers_after_the_next_query(backend):
+    """The field names its hits in the arrays the trace wrote for that query alone, and a pencil
+    (whose triangle and instance answers are scratch kept from call to call) in fresh ones: a
+    query's RayHits share no memory with the next query's, and the next query leaves them as
+    they were."""
+    scene = _scene()
+    field = vlfgl.VisibilityField(scene, level=LEVEL, resolution=RES, backend=backend)
+    centre = np.array([0.5, 0.45, 0.55])
+    pencil = field.pencil(centre, resolution=24)
+    rng = np.random.default_rng(8)
+    keys = ("t", "mesh_id", "prim_id", "uv", "normal")
+    for query in (lambda d: field.cast_rays(np.broadcast_to(centre, d.shape), d), pencil.cast_rays):
+        first = query(rng.normal(size=(500, 3)))
+        kept = {k: getattr(first, k).copy() for k in keys}
+        assert np.any(first.mesh_id >= 0)
+        second = query(rng.normal(size=(500, 3)))
+        for k in keys:
+            assert not np.shares_memory(getattr(first, k), getattr(second, k)), k
+            assert np.array_equal(getattr(first, k), kept[k]), k

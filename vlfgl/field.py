@@ -679,13 +679,16 @@ class VisibilityField:
         them; given by position, as (t_min, t_max), they still work, with a DeprecationWarning)."""
         t_min, t_max = positional_window("cast_rays", window, ("t_min", "t_max"), t_min, t_max)
         origins, directions, t_min, t_max, shape = flat_batch(origins, directions, t_min, t_max)
-        return self._hits(*self._run(origins, directions, t_min, t_max, False)[:5], shape)
+        return self._hits(*self._run(origins, directions, t_min, t_max, False)[:5], shape, in_place=True)
 
-    def _hits(self, t, tri, inst, uv, normal, shape) -> RayHits:
+    def _hits(self, t, tri, inst, uv, normal, shape, in_place: bool = False) -> RayHits:
         """RayHits of a trace's answers (triangles and instances named as scene mesh and face),
-        shaped ``shape`` (None: flat)."""
-        mesh_id = np.empty(len(t), np.int64)
-        prim_id = np.empty(len(t), np.int64)
+        shaped ``shape`` (None: flat). in_place: the names overwrite ``inst`` and ``tri`` (each
+        ray's are read before its own are written), for answers made for this query alone: no
+        fresh pages to fault in. Answers kept from call to call (a pencil's scratch) need fresh
+        arrays, or the next query would rewrite what the caller holds."""
+        mesh_id = inst if in_place else np.empty(len(t), np.int64)
+        prim_id = tri if in_place else np.empty(len(t), np.int64)
         store = self._prototypes
         hit_ids(tri, inst, store.mesh, store.prim, self._d_mesh, self._d_prim, self._instance_grid.mesh,
                 mesh_id, prim_id)

@@ -726,7 +726,8 @@ def trace(origins, dirs, t_min, t_max, any_hit, ray_dir, basis, centre, lookup, 
 def hit_ids(tri, inst, store_mesh, store_prim, d_mesh, d_prim, inst_mesh, out_mesh, out_prim):
     """Scene mesh id and face index of each hit (-1, -1 where tri < 0). ``tri`` indexes the
     stored triangles (static and the movers' own geometries: store_*), then the dynamic ones
-    (d_*); a mover's hit names its instance's mesh and the face of its geometry."""
+    (d_*); a mover's hit names its instance's mesh and the face of its geometry. out_mesh and
+    out_prim may be inst and tri themselves: each ray's are read before its own are written."""
     n_store = store_mesh.shape[0]
     for r in nb.prange(tri.shape[0]):
         k = tri[r]
