@@ -772,9 +772,9 @@ def test_rays_on_the_hierarchy_boxes_planes_are_exact(monkeypatch):
     calls = _hierarchy_spy(monkeypatch)
     field, snap = field_and_snapshot("soup", "cpu")
     rng = np.random.default_rng(23)
-    o0 = snap.tris.reshape(-1, 3)
+    corners = snap.tris.reshape(-1, 3)
     n = 1500
-    lo, hi = o0.min(axis=0), o0.max(axis=0)
+    lo, hi = corners.min(axis=0), corners.max(axis=0)
     o = rng.uniform(lo, hi, (n, 3))
     d = rng.normal(size=(n, 3))
     field.occluded(o[:8], d[:8])                 # the hierarchy is made at the first such batch
