@@ -5,13 +5,15 @@ The visibility field serves rays that share their directions or their origins: a
 stored direction searches one tile, and a camera's rays read each tile for many rays running.
 A ray from a point of its own in a direction of its own reads a new direction's lists at its
 origin, cold, nearly every ray; a BVH's upper nodes are shared by every ray, and rays sorted by
-their origins share its lower ones too (bench/README.md, "A plain BVH on the same rays"). So the
-field takes such batches (ray_order.incoherent) through this hierarchy while it holds static
-triangles alone, sorted by the Morton cells of their origins (ray_order.origin_morton_keys).
+their origins share its lower ones too (bench/README.md, "A plain BVH on the same rays"). So,
+while it holds static triangles alone, the field takes such batches (ray_order.incoherent_sampled),
+and batches from scattered origins along directions it does not store, through this hierarchy,
+sorted by the Morton cells of their origins (ray_order.origin_morton_keys).
 
 Built as a binary tree by the binned surface area heuristic, then collapsed to WIDTH children a
 node (as Embree's BVH8 is): a ray tests a node's children's boxes in one loop that LLVM's loop
-vectorizer turns into vector instructions, and climbs about a third as many levels.
+vectorizer turns into vector instructions, and visits fewer nodes (bench/README.md, "The
+hierarchy, eight children a node").
 
 Exact as the walk is: the same watertight test (geometry.intersect_sheared_at) on every
 triangle whose node boxes the ray meets; every box holds its triangles' corners exactly and is
@@ -195,8 +197,10 @@ def _collapse(box, child, start, count):
         while n_kids < WIDTH:
             pick, largest = -1, -1.0
             for j in range(n_kids):
-                if child[kids[j]] >= 0 and _half_area_of(box, kids[j]) > largest:
-                    pick, largest = j, _half_area_of(box, kids[j])
+                if child[kids[j]] >= 0:
+                    area = _half_area_of(box, kids[j])
+                    if area > largest:
+                        pick, largest = j, area
             if pick < 0:
                 break
             opened = kids[pick]

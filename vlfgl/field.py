@@ -659,8 +659,7 @@ class VisibilityField:
         """Does the batch take the aligned path: static triangles alone in the field, and every
         ray along one direction (same_d: False for no rays) that a stored direction matches to
         rounding?"""
-        return (bool(same_d) and not len(self._d_tris) and not len(self._instance_grid.mesh)
-                and is_aligned(d[0], int(ray_dir[0]), self._basis))
+        return bool(same_d) and self._static_alone() and is_aligned(d[0], int(ray_dir[0]), self._basis)
 
     def _walk_rays(self, o, d, lo, hi, any_hit, ray_dir, res, with_movers, walk):
         """traversal.trace over the rays in the order given (``walk``: the StaticWalk of the
