@@ -573,7 +573,7 @@ def _aligned_spy(monkeypatch):
     def spy(*args):
         real(*args)
         seen["batches"] += 1
-        seen["left"] += int(np.count_nonzero(args[-1]))
+        seen["left"] += int(np.count_nonzero(args[-2]))      # (..., out, left, n_threads)
 
     monkeypatch.setattr(vlfgl.field, "trace_aligned", spy)
     return seen

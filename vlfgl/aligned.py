@@ -110,9 +110,10 @@ def _aligned_ray(o, d, t_lo, best_t, any_hit, l, basis, cx, cy, cz, s_box, s_til
 
 
 @nb.njit(cache=True, inline="always")
-def _aligned_answer(out_t, out_tri, out_inst, out_uv, out_normal, out_occluded, left, r, any_hit, s_tris, o, d,
-                    leaves, hit, t, i, u, v):
-    """Row r of the answers (nothing but its flag for a ray left to the walk)."""
+def _aligned_answer(out_t, out_tri, out_inst, out_uv, out_normal, out_occluded, left, r, any_hit, s_tris, mesh_of,
+                    prim_of, o, d, leaves, hit, t, i, u, v):
+    """Row r of the answers (nothing but its flag for a ray left to the walk); a hit named by
+    mesh_of and prim_of when they are given (see trace_aligned)."""
     left[r] = leaves
     if leaves:
         pass
@@ -120,9 +121,12 @@ def _aligned_answer(out_t, out_tri, out_inst, out_uv, out_normal, out_occluded, 
         out_occluded[r] = hit
     else:
         nx = ny = nz = 0.0
+        tri, inst = i, -1
         if hit:
             u, v, nx, ny, nz = world_surface(s_tris, s_tris, s_tris.shape[0], i, o, d, t)
-        _write_answer(out_t, out_tri, out_inst, out_uv, out_normal, r, hit, t, i, -1, u, v, nx, ny, nz)
+            if mesh_of.shape[0] > 0:
+                tri, inst = prim_of[i], mesh_of[i]
+        _write_answer(out_t, out_tri, out_inst, out_uv, out_normal, r, hit, t, tri, inst, u, v, nx, ny, nz)
 
 
 # The kernel takes its rays in blocks of RAY_BLOCK and unpacks its tuples of arrays before the
@@ -130,17 +134,21 @@ def _aligned_answer(out_t, out_tri, out_inst, out_uv, out_normal, out_occluded, 
 # flags under numba 0.68, and answers written through a tuple unpacked inside the loop came back
 # unwritten.
 @nb.njit(parallel=True, cache=True)
-def trace_aligned(origins, d, t_min, t_max, any_hit, l, basis, centre, static, walk, out, left, n_threads):
+def trace_aligned(origins, d, t_min, t_max, any_hit, l, basis, centre, static, walk, names, out, left, n_threads):
     """Closest hit (any_hit=False) or occlusion for rays origins[r] + t d, d (3,) along stored
     direction l, through the static triangles alone, walked in ``walk``'s grid of l (a
     traversal.StaticWalk); ``static``: traversal.StaticGrid, ``out``: traversal.Answers.
-    left[r] = True for a ray whose window reaches past its tile (its answers not written: the
+    ``names``: (mesh_of, prim_of), the scene's mesh and face of every static triangle, and a
+    hit is written as its mesh (in out's instance column) and face (in its triangle column),
+    as traversal.hit_ids would name it after; two empty arrays: the static triangle's index
+    and instance -1. left[r] = True for a ray whose window reaches past its tile (its answers not written: the
     walk's to give). The direction's numbers are worked out once a block (a tuple of them made
     outside the parallel loop cannot be handed into it); the blocks are dealt to n_threads
     threads by traversal.block_order."""
     s_box, _, _, _, s_tiles, s_ids, s_words, s_tris = static
     w_origin, w_inv, w_depth, w_n, w_base = walk
     out_t, out_tri, out_inst, out_uv, out_normal, out_occluded = out
+    mesh_of, prim_of = names
     cx, cy, cz = centre[0], centre[1], centre[2]
     n_rays = origins.shape[0]
     n_blocks = (n_rays + RAY_BLOCK - 1) // RAY_BLOCK
@@ -152,5 +160,5 @@ def trace_aligned(origins, d, t_min, t_max, any_hit, l, basis, centre, static, w
             o = origins[r]
             leaves, hit, t, i, u, v = _aligned_ray(o, d, t_min[r], t_max[r], any_hit, l, basis, cx, cy, cz, s_box,
                                                    s_tiles, s_words, s_ids, s_tris, numbers)
-            _aligned_answer(out_t, out_tri, out_inst, out_uv, out_normal, out_occluded, left, r, any_hit, s_tris, o, d,
-                            leaves, hit, t, i, u, v)
+            _aligned_answer(out_t, out_tri, out_inst, out_uv, out_normal, out_occluded, left, r, any_hit, s_tris,
+                            mesh_of, prim_of, o, d, leaves, hit, t, i, u, v)

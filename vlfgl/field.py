@@ -69,6 +69,7 @@ COINCIDENT_REL = 2.0 ** -36
 RAY_CHUNK = 1 << 20          # rays per traversal call: bounds the temporaries of huge batches
 _NO_BOUND = np.zeros(0)      # trace_movers_from's `near` when the scene's grids get no bound
 _NO_DIRECTIONS = np.zeros(0, np.int64)   # _trace_sorted's ray_dir for the hierarchy, which needs none
+_NO_NAMES = (np.zeros(0, np.int64), np.zeros(0, np.int64))   # trace_aligned, trace_bvh: hits as found
 STATIC_NEAR_KEPT = 4         # points (a camera, its point lights) whose static bound a field keeps
 # a chunk of rays from one point gets its movers from an origin map (origin_map.py) when it has
 # at least this many rays: fewer walk the instance grid rather than pay for the map's cells
@@ -423,11 +424,15 @@ class VisibilityField:
         self._refresh_dynamic(instanced)
 
     # -- queries ------------------------------------------------------------------------------
-    def _run(self, origins, directions, t_min, t_max, any_hit: bool):
+    def _run(self, origins, directions, t_min, t_max, any_hit: bool, named: bool = False):
+        """The answers of a query (as _answers holds them). named: the hits come named, each
+        row's mesh in the instance column and its face in the triangle column (as _hits names
+        them), by the kernels that can write the names as they answer; otherwise as the trace
+        finds them (triangle and instance: what _hits takes)."""
         with self._query_lock:
-            return self._run_locked(origins, directions, t_min, t_max, any_hit)
+            return self._run_locked(origins, directions, t_min, t_max, any_hit, named)
 
-    def _run_locked(self, origins, directions, t_min, t_max, any_hit: bool):
+    def _run_locked(self, origins, directions, t_min, t_max, any_hit: bool, named: bool):
         rays = RayBatch(origins, directions, t_min, t_max)
         n = rays.n
         # only the answers the query returns are allocated (the trace writes either the hit
@@ -446,9 +451,12 @@ class VisibilityField:
                 movers, hi = self._trace_movers_from(omap, d, lo, hi, any_hit)
                 shared = (shared[0], shared[1], False)
             with_movers = movers is None
+            # the movers' answers join the chunk's after its trace, as found: then it is named
+            # once they have (the static routes that name their hits hold no movers anyway)
+            name = named and not any_hit and with_movers
             if not shared[0] and self._static_alone() and incoherent_sampled(d, ds.lookup):
                 # through the static triangles' hierarchy, which needs no ray's stored direction
-                self._trace_sorted(o, d, lo, hi, any_hit, _NO_DIRECTIONS, out, a, with_movers, None, shared)
+                self._trace_sorted(o, d, lo, hi, any_hit, _NO_DIRECTIONS, out, a, with_movers, None, shared, name)
                 continue
             ray_dir = np.empty(b - a, np.int64)
             if shared[0]:
@@ -467,24 +475,28 @@ class VisibilityField:
             # batch reads each tile for several rays running, and coarser tiles keep more of them
             # in cache)
             if incoherent(ray_dir):
-                self._trace_sorted(o, d, lo, hi, any_hit, ray_dir, out, a, with_movers, self._static_order, shared)
+                self._trace_sorted(o, d, lo, hi, any_hit, ray_dir, out, a, with_movers, self._static_order, shared,
+                                   name)
             elif scattered(o, ray_dir, self._basis, self._centre, self._extra_order[0], self._extra_order[1][0]):
                 if self._static_alone() and not self._aligned_batch(d, ray_dir, shared[0]):
                     # from points everywhere along directions no stored one matches (a sun the
                     # field does not store): each ray crosses tiles that no ray before it read,
                     # and the hierarchy's upper nodes serve every ray
-                    self._trace_sorted(o, d, lo, hi, any_hit, _NO_DIRECTIONS, out, a, with_movers, None, shared)
+                    self._trace_sorted(o, d, lo, hi, any_hit, _NO_DIRECTIONS, out, a, with_movers, None, shared, name)
                 else:
-                    self._trace_sorted(o, d, lo, hi, any_hit, ray_dir, out, a, with_movers, self._extra_order, shared)
+                    self._trace_sorted(o, d, lo, hi, any_hit, ray_dir, out, a, with_movers, self._extra_order, shared,
+                                       name)
             else:
                 self._trace(o, d, lo, hi, any_hit, ray_dir, _rows(out, a, b, any_hit), with_movers,
-                            self._static_order[0], shared[0])
+                            self._static_order[0], shared[0], name)
             if movers is not None:
                 rows = _rows(out, a, b, any_hit)
                 if any_hit:
                     np.logical_or(rows[5], movers[5], out=rows[5])
                 else:
                     keep_mover_hits(*movers[:5], *rows[:5])
+                    if named:
+                        self._name_hits(rows)
         return out
 
     def _trace_movers_from(self, omap, d, lo, hi, any_hit):
@@ -565,7 +577,7 @@ class VisibilityField:
             self._origin_map = cache = (grid.corners, omap)
         return cache[1]
 
-    def _trace_sorted(self, o, d, lo, hi, any_hit, ray_dir, out, a, with_movers, grids, shared):
+    def _trace_sorted(self, o, d, lo, hi, any_hit, ray_dir, out, a, with_movers, grids, shared, name):
         """Trace a chunk (rows a.. of ``out``) in direction and origin-cell order (see
         ray_order.py), its static triangles walked through the grids ``grids`` names
         (_static_order or _extra_order: the StaticWalk, and key_cells' cells over it), or, for
@@ -576,7 +588,8 @@ class VisibilityField:
         (gathering a whole chunk into fresh arrays would cost more in page faults than the
         gather itself). The columns every ray shares (``shared``: whether
         every ray has one direction, t_min, t_max, as RayBatch.chunk_with_shared finds them: a
-        sun's direction, a window given as a number) are filled once, not gathered."""
+        sun's direction, a window given as a number) are filled once, not gathered. name: the
+        hits are put back named (_run's ``named``), each block's while it is in cache."""
         m = len(o)
         keys, order, bufs, block_out = self._sort_buffers(m, any_hit)
         if grids is None:
@@ -595,9 +608,10 @@ class VisibilityField:
             gather_rays(idx, o, d, lo, hi, ray_dir, *view, shared)
             res = _rows(block_out, 0, k, any_hit)
             if grids is None:
-                trace_bvh(*view[:4], any_hit, bvh.arrays, Answers(*res), nb.get_num_threads())
+                trace_bvh(*view[:4], any_hit, bvh.arrays, self._static_names(name), Answers(*res),
+                          nb.get_num_threads())
             else:
-                self._trace(*view[:4], any_hit, view[4], res, with_movers, walk, shared[0])
+                self._trace(*view[:4], any_hit, view[4], res, with_movers, walk, shared[0], name)
             scatter_answers(idx, a, any_hit, res, out)
 
     def _sort_buffers(self, m: int, any_hit: bool):
@@ -635,25 +649,43 @@ class VisibilityField:
         sf, store = self._static_frames, self._prototypes
         return StaticGrid(self._s_box, sf.origin, sf.inv_size, sf.depth, store.tiles, store.ids, store.words, store.tris)
 
-    def _trace(self, o, d, lo, hi, any_hit, ray_dir, res, with_movers, walk, same_d):
+    def _trace(self, o, d, lo, hi, any_hit, ray_dir, res, with_movers, walk, same_d, name):
         """trace over rays in the order given, the static triangles walked through ``walk``
         (a StaticWalk: the static grid's, or an extra direction's own). A batch along one stored direction, in a
         field of static triangles alone, takes the aligned path (aligned.py) and leaves the walk
         only the rays that reach past their tiles. same_d: whether every row of d is the same
-        (RayBatch.chunk_with_shared)."""
+        (RayBatch.chunk_with_shared); name: the hits written named (_run's ``named``)."""
         if not self._aligned_batch(d, ray_dir, same_d):
             self._walk_rays(o, d, lo, hi, any_hit, ray_dir, res, with_movers, walk)
+            if name:
+                self._name_hits(res)
             return
         if len(self._aligned_left) < len(d):
             self._aligned_left = np.empty(len(d), np.bool_)
         left = self._aligned_left[:len(d)]
         trace_aligned(o, d[0], lo, hi, any_hit, int(ray_dir[0]), self._basis, self._centre, self._static_grid(), walk,
-                      Answers(*res), left, nb.get_num_threads())
+                      self._static_names(name), Answers(*res), left, nb.get_num_threads())
         rows = np.flatnonzero(left)
         if len(rows):
             sub = _answers(0 if any_hit else len(rows), len(rows) if any_hit else 0)
             self._walk_rays(o[rows], d[rows], lo[rows], hi[rows], any_hit, ray_dir[rows], sub, with_movers, walk)
+            if name:
+                self._name_hits(sub)
             scatter_answers(rows, 0, any_hit, sub, res)
+
+    def _static_names(self, name: bool):
+        """trace_aligned's and trace_bvh's ``names``: every static triangle's mesh and face (the
+        store's first rows are the static triangles), or empty arrays for the store's indices."""
+        if not name:
+            return _NO_NAMES
+        store = self._prototypes
+        return store.mesh, store.prim
+
+    def _name_hits(self, answers) -> None:
+        """The hits of answers (as _answers holds them) named in place, as _hits names them."""
+        tri, inst = answers[1], answers[2]
+        store = self._prototypes
+        hit_ids(tri, inst, store.mesh, store.prim, self._d_mesh, self._d_prim, self._instance_grid.mesh, inst, tri)
 
     def _aligned_batch(self, d, ray_dir, same_d) -> bool:
         """Does the batch take the aligned path: static triangles alone in the field, and every
@@ -678,24 +710,19 @@ class VisibilityField:
         them; given by position, as (t_min, t_max), they still work, with a DeprecationWarning)."""
         t_min, t_max = positional_window("cast_rays", window, ("t_min", "t_max"), t_min, t_max)
         origins, directions, t_min, t_max, shape = flat_batch(origins, directions, t_min, t_max)
-        return self._hits(*self._run(origins, directions, t_min, t_max, False)[:5], shape, in_place=True)
+        t, prim_id, mesh_id, uv, normal = self._run(origins, directions, t_min, t_max, False, named=True)[:5]
+        return _named_hits(t, mesh_id, prim_id, uv, normal, shape)
 
-    def _hits(self, t, tri, inst, uv, normal, shape, in_place: bool = False) -> RayHits:
-        """RayHits of a trace's answers (triangles and instances named as scene mesh and face),
-        shaped ``shape`` (None: flat). in_place: the names overwrite ``inst`` and ``tri`` (each
-        ray's are read before its own are written), for answers made for this query alone: no
-        fresh pages to fault in. Answers kept from call to call (a pencil's scratch) need fresh
-        arrays, or the next query would rewrite what the caller holds."""
-        mesh_id = inst if in_place else np.empty(len(t), np.int64)
-        prim_id = tri if in_place else np.empty(len(t), np.int64)
+    def _hits(self, t, tri, inst, uv, normal, shape) -> RayHits:
+        """RayHits of a trace's answers (triangles and instances named as scene mesh and face, in
+        fresh arrays), shaped ``shape`` (None: flat): for answers kept from call to call (a
+        pencil's scratch), which the next query rewrites. A query's own answers come named
+        from _run(..., named=True), in place."""
+        mesh_id, prim_id = np.empty(len(t), np.int64), np.empty(len(t), np.int64)
         store = self._prototypes
         hit_ids(tri, inst, store.mesh, store.prim, self._d_mesh, self._d_prim, self._instance_grid.mesh,
                 mesh_id, prim_id)
-        if shape is not None:
-            t, mesh_id, prim_id = t.reshape(shape), mesh_id.reshape(shape), prim_id.reshape(shape)
-            uv, normal = uv.reshape(shape + (2,)), normal.reshape(shape + (3,))
-        return RayHits(t=t, mesh_id=mesh_id, prim_id=prim_id,
-                       uv=uv, normal=normal)
+        return _named_hits(t, mesh_id, prim_id, uv, normal, shape)
 
     def occluded(self, origins, directions, *window, t_min=0.0, t_max=np.inf) -> np.ndarray:
         """Is anything hit in [t_min, t_max] along each ray: bool of the rays' shape (see
@@ -919,6 +946,14 @@ def _answers(n_hits: int, n_flags: int):
     flags for n_flags rays."""
     return (np.empty(n_hits), np.empty(n_hits, np.int64), np.empty(n_hits, np.int64), np.empty((n_hits, 2)),
             np.empty((n_hits, 3)), np.zeros(n_flags, np.bool_))
+
+
+def _named_hits(t, mesh_id, prim_id, uv, normal, shape) -> RayHits:
+    """RayHits of named answers, shaped ``shape`` (None: flat)."""
+    if shape is not None:
+        t, mesh_id, prim_id = t.reshape(shape), mesh_id.reshape(shape), prim_id.reshape(shape)
+        uv, normal = uv.reshape(shape + (2,)), normal.reshape(shape + (3,))
+    return RayHits(t=t, mesh_id=mesh_id, prim_id=prim_id, uv=uv, normal=normal)
 
 
 def _rows(answers, a: int, b: int, any_hit: bool):
