@@ -233,7 +233,11 @@ def _tile_candidates(tiles, words, tile, i, j, x0, y0, dx, dy, dsd, q_origin, q_
     lo = a
     hi = b
     if dsd > 0.0:
-        # skip entries wholly before the entry depth: running max far < e_enter
+        # skip entries wholly before the entry depth: running max far < e_enter (none, when the
+        # first entry reaches it: a ray from outside the tile's depth range, the common case,
+        # is spared the search's unpredictable branches)
+        if lo < hi and (words[lo] >> ENTRY_FAR_SHIFT) & ENTRY_Q_MAX >= e_enter:
+            hi = lo
         while lo < hi:
             mid = (lo + hi) >> 1
             if (words[mid] >> ENTRY_FAR_SHIFT) & ENTRY_Q_MAX < e_enter:
@@ -247,7 +251,10 @@ def _tile_candidates(tiles, words, tile, i, j, x0, y0, dx, dy, dsd, q_origin, q_
                                    c0, c1)
             ray_cover = _path_cover(x0, y0, dx, dy, ca, c1, i, j)
     else:
-        # moving against v: skip entries starting beyond the entry depth, walk back
+        # moving against v: skip entries starting beyond the entry depth, walk back (none, when
+        # the last entry starts within it)
+        if lo < hi and words[hi - 1] & ENTRY_Q_MAX <= e_enter:
+            lo = hi
         while lo < hi:
             mid = (lo + hi) >> 1
             if words[mid] & ENTRY_Q_MAX <= e_enter:
