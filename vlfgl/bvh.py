@@ -263,13 +263,11 @@ def _slab(near, far, p, inv, ta, tb):
 
 
 @nb.njit(parallel=True, cache=True)
-def trace_bvh(origins, dirs, t_min, t_max, any_hit, bvh, names, out, n_threads):
+def trace_bvh(origins, dirs, t_min, t_max, any_hit, bvh, out, n_threads):
     """Closest hit (any_hit=False) or occlusion for rays origins[r] + t dirs[r], t in [t_min[r],
-    t_max[r]], through StaticBVH ``bvh``'s arrays (uv and normal from the leaf's copy, the same
-    numbers); ``out``: traversal.Answers. ``names``: (mesh_of, prim_of) over the triangles the
-    hierarchy was made from, and a hit is written as its mesh (in out's instance column) and
-    face (in its triangle column); two empty arrays: as its index among those triangles, and
-    instance -1.
+    t_max[r]], through StaticBVH ``bvh``'s arrays (its hits named by their indices in the
+    triangles it was made from; uv and normal from the leaf's copy, the same numbers);
+    ``out``: traversal.Answers.
 
     At a node every child's box is tested, as traversal._box_window tests the field's: the
     slabs' near and far sides picked by the signs of the direction's reciprocals, a NaN bound
@@ -281,7 +279,6 @@ def trace_bvh(origins, dirs, t_min, t_max, any_hit, bvh, names, out, n_threads):
     window may have shortened since: a ray may read a little more than it must, never less)."""
     wide_box, link, leaf_tris, leaf_ids = bvh
     out_t, out_tri, out_inst, out_uv, out_normal, out_occluded = out
-    mesh_of, prim_of = names
     n_rays = origins.shape[0]
     n_blocks = (n_rays + RAY_BLOCK - 1) // RAY_BLOCK
     order = block_order(n_blocks, n_threads)
@@ -374,13 +371,10 @@ def trace_bvh(origins, dirs, t_min, t_max, any_hit, bvh, names, out, n_threads):
                 out_occluded[r] = hit
             else:
                 nx = ny = nz = 0.0
-                tri, inst = best_i, -1
                 if hit:
                     o = origins[r]
                     d = dirs[r]
                     best_u, best_v, nx, ny, nz = world_surface(leaf_tris, leaf_tris, leaf_tris.shape[0], best_e, o, d,
                                                                best_t)
-                    if mesh_of.shape[0] > 0:
-                        tri, inst = prim_of[best_i], mesh_of[best_i]
-                _write_answer(out_t, out_tri, out_inst, out_uv, out_normal, r, hit, best_t, tri, inst, best_u,
+                _write_answer(out_t, out_tri, out_inst, out_uv, out_normal, r, hit, best_t, best_i, -1, best_u,
                               best_v, nx, ny, nz)

@@ -69,7 +69,7 @@ COINCIDENT_REL = 2.0 ** -36
 RAY_CHUNK = 1 << 20          # rays per traversal call: bounds the temporaries of huge batches
 _NO_BOUND = np.zeros(0)      # trace_movers_from's `near` when the scene's grids get no bound
 _NO_DIRECTIONS = np.zeros(0, np.int64)   # _trace_sorted's ray_dir for the hierarchy, which needs none
-_NO_NAMES = (np.zeros(0, np.int64), np.zeros(0, np.int64))   # trace_aligned, trace_bvh: hits as found
+_NO_NAMES = (np.zeros(0, np.int64), np.zeros(0, np.int64))   # trace_aligned's names: hits as found
 STATIC_NEAR_KEPT = 4         # points (a camera, its point lights) whose static bound a field keeps
 # a chunk of rays from one point gets its movers from an origin map (origin_map.py) when it has
 # at least this many rays: fewer walk the instance grid rather than pay for the map's cells
@@ -608,8 +608,9 @@ class VisibilityField:
             gather_rays(idx, o, d, lo, hi, ray_dir, *view, shared)
             res = _rows(block_out, 0, k, any_hit)
             if grids is None:
-                trace_bvh(*view[:4], any_hit, bvh.arrays, self._static_names(name), Answers(*res),
-                          nb.get_num_threads())
+                trace_bvh(*view[:4], any_hit, bvh.arrays, Answers(*res), nb.get_num_threads())
+                if name:
+                    self._name_hits(res)
             else:
                 self._trace(*view[:4], any_hit, view[4], res, with_movers, walk, shared[0], name)
             scatter_answers(idx, a, any_hit, res, out)
@@ -674,8 +675,8 @@ class VisibilityField:
             scatter_answers(rows, 0, any_hit, sub, res)
 
     def _static_names(self, name: bool):
-        """trace_aligned's and trace_bvh's ``names``: every static triangle's mesh and face (the
-        store's first rows are the static triangles), or empty arrays for the store's indices."""
+        """trace_aligned's ``names``: every static triangle's mesh and face (the store's first
+        rows are the static triangles), or empty arrays for the store's indices."""
         if not name:
             return _NO_NAMES
         store = self._prototypes
