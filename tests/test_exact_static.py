@@ -388,6 +388,23 @@ def test_rays_at_the_bounding_box(distance, backend):
     assert_exact(field, snap, o, d, label=f"box faces/edges/corners from {distance}")
 
 
+@pytest.mark.parametrize("n_threads", [1, 2, 3, 8])
+def test_counting_order_is_a_stable_sort_on_any_number_of_threads(n_threads):
+    """counting_order, counting a share of the rays a thread over the keys' own span, gives the
+    order a stable sort gives: keys spread over their whole range, bunched at its top, all one
+    key; batches too small to share and batches shared unevenly."""
+    from vlfgl.ray_order import COUNT_MIN_RAYS, count_scratch, counting_order
+
+    rng = np.random.default_rng(n_threads)
+    n_keys = 5000
+    counts = count_scratch(n_keys, n_threads)
+    for n in (1, 7, COUNT_MIN_RAYS - 1, 3 * COUNT_MIN_RAYS + 11):
+        for keys in (rng.integers(0, n_keys, n), rng.integers(n_keys - 40, n_keys, n), np.full(n, 17)):
+            order = np.full(n, -1, np.int64)
+            counting_order(keys.astype(np.int64), order, counts, n_threads)
+            assert np.array_equal(order, np.argsort(keys, kind="stable")), (n, keys[:5])
+
+
 @pytest.mark.parametrize("block", [1 << 16, 700])
 def test_incoherent_batches_are_traced_by_direction_with_the_same_answers(backend, block, monkeypatch):
     """A batch whose rays hop between stored directions (random, like AO rays) is traced sorted
@@ -396,7 +413,7 @@ def test_incoherent_batches_are_traced_by_direction_with_the_same_answers(backen
     for bit, and agree with brute force. (block: rays gathered and traced at a time; 700 splits
     the batch unevenly.)"""
     import vlfgl.field
-    from vlfgl.ray_order import counting_order, incoherent, origin_cells
+    from vlfgl.ray_order import count_scratch, counting_order, incoherent, origin_cells
 
     monkeypatch.setattr(vlfgl.field, "SORT_BLOCK", block)
 
@@ -411,7 +428,7 @@ def test_incoherent_batches_are_traced_by_direction_with_the_same_answers(backen
     walk, (cells, n_keys) = field._static_order
     origin_cells(o, ray_dir, field._basis, field._centre, walk, cells, keys)
     order = np.empty(len(d), np.int64)
-    counting_order(keys, n_keys, order)
+    counting_order(keys, order, count_scratch(n_keys, 1), 1)
     assert np.array_equal(order, np.argsort(keys, kind="stable"))
     assert np.all(keys // (n_keys // len(ds)) == ray_dir) and len(np.unique(keys)) > 2 * len(np.unique(ray_dir))
     grouped = np.argsort(ray_dir, kind="stable")

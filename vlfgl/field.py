@@ -45,8 +45,8 @@ from .origin_map import OriginMap, shared_origin, static_near
 from .pencil import Pencil
 from .aligned import is_aligned, trace_aligned
 from .bvh import StaticBVH, trace_bvh
-from .ray_order import (MORTON_KEYS, counting_order, fill_shared, gather_rays, incoherent, incoherent_sampled,
-                        key_cells, origin_cells, origin_morton_keys, scatter_answers, scattered)
+from .ray_order import (MORTON_KEYS, count_scratch, counting_order, fill_shared, gather_rays, incoherent,
+                        incoherent_sampled, key_cells, origin_cells, origin_morton_keys, scatter_answers, scattered)
 from .scene import MOVERS, Scene
 from .tiling import BACKENDS, make_tiler
 from .traversal import (Answers, DynamicGrid, StaticGrid, StaticWalk, hit_ids, keep_mover_hits, trace,
@@ -592,14 +592,15 @@ class VisibilityField:
         hits are put back named (_run's ``named``), each block's while it is in cache."""
         m = len(o)
         keys, order, bufs, block_out = self._sort_buffers(m, any_hit)
+        n_threads = nb.get_num_threads()
         if grids is None:
             bvh = self._static_bvh()
             origin_morton_keys(o, keys)
-            counting_order(keys, MORTON_KEYS, order)
+            n_keys = MORTON_KEYS
         else:
             walk, (cells, n_keys) = grids
             origin_cells(o, ray_dir, self._basis, self._centre, walk, cells, keys)
-            counting_order(keys, n_keys, order)
+        counting_order(keys, order, self._count_scratch(n_keys, n_threads), n_threads)
         fill_shared(shared, d, lo, hi, ray_dir, *bufs[1:])
         for s in range(0, m, SORT_BLOCK):
             idx = order[s:s + SORT_BLOCK]
@@ -614,6 +615,14 @@ class VisibilityField:
             else:
                 self._trace(*view[:4], any_hit, view[4], res, with_movers, walk, shared[0], name)
             scatter_answers(idx, a, any_hit, res, out)
+
+    def _count_scratch(self, n_keys: int, n_threads: int) -> np.ndarray:
+        """counting_order's counts for keys below n_keys and n_threads threads, kept on the
+        field (the largest asked for so far)."""
+        need = len(count_scratch(0, n_threads)) * (n_keys + 1)
+        if len(self._sort_scratch.get("counts", ())) < need:
+            self._sort_scratch["counts"] = count_scratch(n_keys, n_threads)
+        return self._sort_scratch["counts"]
 
     def _sort_buffers(self, m: int, any_hit: bool):
         """_trace_sorted's scratch for a chunk of m rays, kept on the field from call to call

@@ -160,17 +160,67 @@ def scattered(origins, ray_dir, basis, centre, walk, cells):
     return pairs > 0 and jumps > INCOHERENT_FRACTION * pairs
 
 
-@nb.njit(cache=True)
-def counting_order(keys, n_keys, order):
-    """order = the rays sorted by key (stable), by counting."""
-    start = np.zeros(n_keys + 1, np.int64)
-    for r in range(keys.shape[0]):
-        start[keys[r] + 1] += 1
-    for k in range(n_keys):
-        start[k + 1] += start[k]
-    for r in range(keys.shape[0]):
-        order[start[keys[r]]] = r
-        start[keys[r]] += 1
+# rays a thread of counting_order takes at least (fewer are counted by one thread)
+COUNT_MIN_RAYS = 1 << 14
+
+
+def count_scratch(n_keys: int, n_threads: int) -> np.ndarray:
+    """The counts counting_order needs for keys below n_keys sorted by up to n_threads threads
+    (kept by the caller from call to call: fresh pages cost more to fault in than the count)."""
+    return np.empty(max(1, n_threads) * (n_keys + 1), np.int64)
+
+
+@nb.njit(parallel=True, cache=True)
+def counting_order(keys, order, counts, n_threads):
+    """order = the rays sorted by key (stable), by counting: the keys' own span [lo, hi]
+    counted (a batch along one direction holds that direction's keys alone), the rays in one
+    contiguous share a thread (of up to n_threads), so that at every key a thread's rays
+    follow those of the threads before it, as a serial count would place them. ``counts``:
+    count_scratch's, for keys of the range it was made for."""
+    n = keys.shape[0]
+    if n == 0:
+        return
+    n_parts = max(1, min(n_threads, n // COUNT_MIN_RAYS))
+    share = (n + n_parts - 1) // n_parts
+    part_lo = np.empty(n_parts, np.int64)
+    part_hi = np.empty(n_parts, np.int64)
+    for p in nb.prange(n_parts):
+        lo = hi = keys[p * share]
+        for r in range(p * share, min(n, (p + 1) * share)):
+            lo = min(lo, keys[r])
+            hi = max(hi, keys[r])
+        part_lo[p], part_hi[p] = lo, hi
+    lo = part_lo.min()
+    span = part_hi.max() - lo + 1
+    start = counts[:n_parts * span].reshape((n_parts, span))
+    for p in nb.prange(n_parts):
+        start[p, :] = 0
+        for r in range(p * share, min(n, (p + 1) * share)):
+            start[p, keys[r] - lo] += 1
+    # each part's first slot at every key: the keys in ranges (one a part), a range's total
+    # summed first, then each range's running sum from the totals before it
+    width = (span + n_parts - 1) // n_parts
+    before = np.zeros(n_parts + 1, np.int64)
+    for q in nb.prange(n_parts):
+        total = 0
+        for k in range(q * width, min(span, (q + 1) * width)):
+            for p in range(n_parts):
+                total += start[p, k]
+        before[q + 1] = total
+    for q in range(n_parts):
+        before[q + 1] += before[q]
+    for q in nb.prange(n_parts):
+        total = before[q]
+        for k in range(q * width, min(span, (q + 1) * width)):
+            for p in range(n_parts):
+                c = start[p, k]
+                start[p, k] = total
+                total += c
+    for p in nb.prange(n_parts):
+        for r in range(p * share, min(n, (p + 1) * share)):
+            k = keys[r] - lo
+            order[start[p, k]] = r
+            start[p, k] += 1
 
 
 def fill_shared(shared, d, lo, hi, ray_dir, d_out, lo_out, hi_out, ray_dir_out) -> None:
