@@ -141,8 +141,8 @@ def trace_aligned(origins, d, t_min, t_max, any_hit, l, basis, centre, static, w
     ``names``: (mesh_of, prim_of), the scene's mesh and face of every static triangle, and a
     hit is written as its mesh (in out's instance column) and face (in its triangle column),
     as traversal.hit_ids would name it after; two empty arrays: the static triangle's index
-    and instance -1. left[r] = True for a ray whose window reaches past its tile (its answers not written: the
-    walk's to give). The direction's numbers are worked out once a block (a tuple of them made
+    and instance -1. left[r] = True for a ray whose window reaches past its tile (its answers
+    not written: the walk's to give). The direction's numbers are worked out once a block (a tuple of them made
     outside the parallel loop cannot be handed into it); the blocks are dealt to n_threads
     threads by traversal.block_order."""
     s_box, _, _, _, s_tiles, s_ids, s_words, s_tris = static

@@ -619,10 +619,8 @@ class VisibilityField:
     def _count_scratch(self, n_keys: int, n_threads: int) -> np.ndarray:
         """counting_order's counts for keys below n_keys and n_threads threads, kept on the
         field (the largest asked for so far)."""
-        need = len(count_scratch(0, n_threads)) * (n_keys + 1)
-        if len(self._sort_scratch.get("counts", ())) < need:
-            self._sort_scratch["counts"] = count_scratch(n_keys, n_threads)
-        return self._sort_scratch["counts"]
+        counts = self._sort_scratch["counts"] = count_scratch(n_keys, n_threads, self._sort_scratch.get("counts"))
+        return counts
 
     def _sort_buffers(self, m: int, any_hit: bool):
         """_trace_sorted's scratch for a chunk of m rays, kept on the field from call to call

@@ -164,10 +164,12 @@ def scattered(origins, ray_dir, basis, centre, walk, cells):
 COUNT_MIN_RAYS = 1 << 14
 
 
-def count_scratch(n_keys: int, n_threads: int) -> np.ndarray:
-    """The counts counting_order needs for keys below n_keys sorted by up to n_threads threads
-    (kept by the caller from call to call: fresh pages cost more to fault in than the count)."""
-    return np.empty(max(1, n_threads) * (n_keys + 1), np.int64)
+def count_scratch(n_keys: int, n_threads: int, kept=None) -> np.ndarray:
+    """The counts counting_order needs for keys below n_keys sorted by up to n_threads threads:
+    ``kept`` itself when it holds enough (a caller keeps them from call to call: fresh pages
+    cost more to fault in than the count)."""
+    need = max(1, n_threads) * (n_keys + 1)
+    return kept if kept is not None and len(kept) >= need else np.empty(need, np.int64)
 
 
 @nb.njit(parallel=True, cache=True)
