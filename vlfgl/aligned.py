@@ -23,16 +23,20 @@ import numpy as np
 
 from .frames import project_point_in
 from .geometry import ray_shear
-from .lists import Q_MAX
+from .lists import COVER_SHIFT, ENTRY_FAR_SHIFT, ENTRY_Q_MAX, Q_MAX
 from .pencil_cells import world_surface
-from .traversal import (RAY_BLOCK, WALK_EPS, block_order, _box_window, _border_t, _dda_start, _ordered_tile, _slab,
-                        _write_answer)
+from .traversal import (RAY_BLOCK, WALK_EPS, block_order, _box_window, _border_t, _dda_start, _slab, _test_entry,
+                        _tile_candidates, _write_answer)
 
 # A direction counts as aligned with its stored one when its course across the grid's tiles is
 # below this fraction of its course along the beam (a stored direction given back, or scaled,
 # has rounding's share there and no more); the walk takes any other, whose rays would cross
 # tile borders over long windows.
 ALIGNED_SLOPE = 1e-12
+# A ray's candidates are gathered this many entries at a time (the entries whose cover meets
+# the ray's, found without a branch an entry: whether a cover meets is a coin toss a branch
+# mispredicts), then tested in order (bench/README.md, "The aligned path's entries").
+ENTRY_CHUNK = 16
 
 
 def is_aligned(d, l: int, basis: np.ndarray) -> bool:
@@ -70,10 +74,82 @@ def _direction_numbers(d0, d1, d2, l, basis, w_origin, w_inv, w_depth, w_n, w_ba
 
 
 @nb.njit(cache=True, inline="always")
+def _gather_candidates(words, k0, k1, step, ray_cover, cand):
+    """Entries k0, k0 + step, .. (k1 excluded) whose cover meets ray_cover, in that order, into
+    cand: how many (a store an entry and no branch)."""
+    n_cand = 0
+    for k in range(k0, k1, step):
+        cand[n_cand] = k
+        n_cand += (words[k] >> COVER_SHIFT) & ray_cover != 0
+    return n_cand
+
+
+@nb.njit(cache=True, inline="always")
+def _aligned_tile(tiles, words, s_ids, s_tris, tile, i, j, x0, y0, dx, dy, dsd, q_origin, q_slope, c0, c1,
+                  okx, oky, okz, shear, t_lo, best_t, any_hit, cand):
+    """traversal._ordered_tile for a ray along the beam (no hit before it): the same candidates
+    tested in the same order (so the same answers), ray_cover the path's over the whole window
+    (a point), and the entries read ENTRY_CHUNK at a time, their candidates gathered into
+    ``cand`` (ENTRY_CHUNK slots). A chunk is read whole, but its candidates are tested only
+    until one meets _ordered_tile's stop rule: every entry beyond it meets it too, the depths
+    being in order (so is a chunk after one whose last entry meets it). One loop for each
+    course along the beam, as there. Returns (best_t, best_i, best_u, best_v, found)."""
+    best_i = -1
+    best_u = best_v = 0.0
+    found = False
+    lo, a, b, tile_near, e_scale, e_exit, ray_cover = _tile_candidates(tiles, words, tile, i, j, x0, y0, dx, dy, dsd,
+                                                                       q_origin, q_slope, c0, c1, True)
+    if dsd > 0.0:
+        k0 = lo
+        while k0 < b:
+            k1 = min(b, k0 + ENTRY_CHUNK)
+            stop = False
+            for c in range(_gather_candidates(words, k0, k1, 1, ray_cover, cand)):
+                k = cand[c]
+                if words[k] & ENTRY_Q_MAX > e_exit:
+                    stop = True
+                    break
+                best_t, best_i, best_u, best_v, better = _test_entry(k, s_ids, s_tris, okx, oky, okz, shear, 0, t_lo,
+                                                                     best_t, best_i, best_u, best_v)
+                if better:
+                    found = True
+                    if any_hit:
+                        stop = True
+                        break
+                    e_exit = min(e_exit, (q_origin + best_t * q_slope - tile_near) * e_scale)
+            if stop or words[k1 - 1] & ENTRY_Q_MAX > e_exit:
+                break
+            k0 = k1
+    else:
+        k0 = lo - 1
+        while k0 >= a:
+            k1 = max(a - 1, k0 - ENTRY_CHUNK)
+            stop = False
+            for c in range(_gather_candidates(words, k0, k1, -1, ray_cover, cand)):
+                k = cand[c]
+                if (words[k] >> ENTRY_FAR_SHIFT) & ENTRY_Q_MAX < e_exit:
+                    stop = True
+                    break
+                best_t, best_i, best_u, best_v, better = _test_entry(k, s_ids, s_tris, okx, oky, okz, shear, 0, t_lo,
+                                                                     best_t, best_i, best_u, best_v)
+                if better:
+                    found = True
+                    if any_hit:
+                        stop = True
+                        break
+                    e_exit = max(e_exit, (q_origin + best_t * q_slope - tile_near) * e_scale)
+            if stop or (words[k1 + 1] >> ENTRY_FAR_SHIFT) & ENTRY_Q_MAX < e_exit:
+                break
+            k0 = k1
+    return best_t, best_i, best_u, best_v, found
+
+
+@nb.njit(cache=True, inline="always")
 def _aligned_ray(o, d, t_lo, best_t, any_hit, l, basis, cx, cy, cz, s_box, s_tiles, s_words, s_ids, s_tris,
-                 numbers):
+                 numbers, cand):
     """One ray o + t d, t in [t_lo, best_t], along stored direction l, whose direction's numbers
-    are ``numbers`` (_direction_numbers'): (leaves: for the walk; hit, t, triangle, u, v)."""
+    are ``numbers`` (_direction_numbers'), ``cand`` _aligned_tile's scratch: (leaves: for the
+    walk; hit, t, triangle, u, v)."""
     shear, inv_d, grid, course = numbers
     u0, w0, inv_du, inv_dw, s_lo, s_hi, n, tile_base = grid
     dx, dy, dsd, pad_s, qscale, q_slope, inv_dx, inv_dy, pad_t = course
@@ -101,11 +177,10 @@ def _aligned_ray(o, d, t_lo, best_t, any_hit, l, basis, cx, cy, cz, s_box, s_til
                 c1 = min(min(tb, best_t), min(t_x, t_y) + pad_t)
                 if c0 <= c1:
                     kx, ky, kz = shear[0], shear[1], shear[2]
-                    best_t, best_i, best_u, best_v, found = _ordered_tile(
+                    best_t, best_i, best_u, best_v, hit = _aligned_tile(
                         s_tiles, s_words, s_ids, s_tris, tile_base + (l * n + j) * n + i, i, j, x0, y0, dx, dy, dsd,
-                        (s0 - s_lo) * qscale, q_slope, c0, c1, o[kx], o[ky], o[kz], shear, 0, t_lo, best_t, best_i,
-                        best_u, best_v, any_hit)
-                    hit = hit or found
+                        (s0 - s_lo) * qscale, q_slope, c0, c1, o[kx], o[ky], o[kz], shear, t_lo, best_t, any_hit,
+                        cand)
     return leaves, hit, best_t, best_i, best_u, best_v
 
 
@@ -156,9 +231,10 @@ def trace_aligned(origins, d, t_min, t_max, any_hit, l, basis, centre, static, w
     for slot in nb.prange(n_blocks):
         blk = order[slot]
         numbers = _direction_numbers(d[0], d[1], d[2], l, basis, w_origin, w_inv, w_depth, w_n, w_base)
+        cand = np.empty(ENTRY_CHUNK, np.int64)
         for r in range(blk * RAY_BLOCK, min(n_rays, (blk + 1) * RAY_BLOCK)):
             o = origins[r]
             leaves, hit, t, i, u, v = _aligned_ray(o, d, t_min[r], t_max[r], any_hit, l, basis, cx, cy, cz, s_box,
-                                                   s_tiles, s_words, s_ids, s_tris, numbers)
+                                                   s_tiles, s_words, s_ids, s_tris, numbers, cand)
             _aligned_answer(out_t, out_tri, out_inst, out_uv, out_normal, out_occluded, left, r, any_hit, s_tris,
                             mesh_of, prim_of, o, d, leaves, hit, t, i, u, v)

@@ -203,14 +203,17 @@ def _t_at_entry_depth(e, tile_near, e_scale, q_origin, q_slope, c0, c1):
 
 
 @nb.njit(cache=True, inline="always")
-def _tile_candidates(tiles, words, tile, i, j, x0, y0, dx, dy, dsd, q_origin, q_slope, c0, c1):
+def _tile_candidates(tiles, words, tile, i, j, x0, y0, dx, dy, dsd, q_origin, q_slope, c0, c1, whole_window=False):
     """Where the ray's candidates lie among static tile ``tile``'s entries ((i, j) of its grid,
     the ray's window there [c0, c1]; (x0, y0) + t (dx, dy) the ray in tile units, q_origin +
     t q_slope its quantised depth, dsd the sign of its course along the beam): (lo, a, b,
     tile_near, e_scale, e_exit, ray_cover). Moving along v (dsd > 0) the candidates are entries
     lo.. b - 1 in order, moving against it lo - 1 down to a, each while its depth can still
     meet the window (e_exit, on the entries' scale: tile_near + e / e_scale), and only those
-    whose cover meets ray_cover. A tile its occupancy word rejects has none (a = b = lo)."""
+    whose cover meets ray_cover. A tile its occupancy word rejects has none (a = b = lo).
+    whole_window: ray_cover is the path's over the whole window, not from the first
+    candidate's depth on (a ray along the beam, whose path is a point either way, is spared
+    working that depth out)."""
     # the ray's depth window in the tile, as quantised depth (s rises with t when dsd > 0,
     # falls when dsd < 0)
     q_enter = q_origin + c0 * q_slope
@@ -244,7 +247,9 @@ def _tile_candidates(tiles, words, tile, i, j, x0, y0, dx, dy, dsd, q_origin, q_
                 lo = mid + 1
             else:
                 hi = mid
-        if crowded and lo < b:
+        if crowded and lo < b and whole_window:
+            ray_cover = _path_cover(x0, y0, dx, dy, c0, c1, i, j)
+        elif crowded and lo < b:
             # sorted by near: no candidate starts nearer than entry lo, so the path before that
             # depth (one entry unit earlier) meets none and stays out of the ray's cover
             ca = _t_at_entry_depth(np.float64(words[lo] & ENTRY_Q_MAX) - 1.0, tile_near, e_scale, q_origin, q_slope,
@@ -261,7 +266,9 @@ def _tile_candidates(tiles, words, tile, i, j, x0, y0, dx, dy, dsd, q_origin, q_
                 lo = mid + 1
             else:
                 hi = mid
-        if crowded and lo > a:
+        if crowded and lo > a and whole_window:
+            ray_cover = _path_cover(x0, y0, dx, dy, c0, c1, i, j)
+        elif crowded and lo > a:
             # no candidate reaches farther than the running maximum at lo - 1: the path before
             # (above) that depth meets none
             ca = _t_at_entry_depth(np.float64((words[lo - 1] >> ENTRY_FAR_SHIFT) & ENTRY_Q_MAX) + 1.0, tile_near,
@@ -271,21 +278,32 @@ def _tile_candidates(tiles, words, tile, i, j, x0, y0, dx, dy, dsd, q_origin, q_
 
 
 @nb.njit(cache=True, inline="always")
+def _test_entry(k, s_ids, s_tris, okx, oky, okz, shear, tri_base, t_lo, best_t, best_i, best_u, best_v):
+    """Entry k's triangle tested for a hit closer than best_t: the updated (best_t, best_i,
+    best_u, best_v) and whether it is this one. A hit at the best t so far (a hit has t <=
+    best_t, the window's end) wins only with a lower triangle index: a tie goes to the lowest
+    index, as in brute force and bvh.trace_bvh, whatever path a ray takes."""
+    kx, ky, kz, sx, sy, sz = shear
+    t, u, v = intersect_sheared_at(okx, oky, okz, kx, ky, kz, sx, sy, sz, s_tris, s_ids[k], t_lo, best_t)
+    if t < np.inf and (t < best_t or best_i < 0 or tri_base + s_ids[k] < best_i):
+        return t, tri_base + s_ids[k], u, v, True
+    return best_t, best_i, best_u, best_v, False
+
+
+@nb.njit(cache=True, inline="always")
 def _ordered_tile(tiles, words, s_ids, s_tris, tile, i, j, x0, y0, dx, dy, dsd, q_origin, q_slope, c0, c1,
                   okx, oky, okz, shear, tri_base, t_lo, best_t, best_i, best_u, best_v, any_hit):
     """Search static tile ``tile`` over the ray's window [c0, c1] there for hits closer than
     best_t (the candidates as _tile_candidates finds them, in depth order): the walk's step in
-    an ordered grid, and the whole of the aligned path's (aligned.py). Returns the updated
+    an ordered grid (aligned.py's _aligned_tile takes the same candidates a chunk at a time).
+    Returns the updated
     (best_t, best_i, best_u, best_v, found); with any_hit, stops at the first hit in [t_lo,
     best_t]. (It returns once, at the end, its loops ending on break: the callers inline it.)"""
-    kx, ky, kz, sx, sy, sz = shear
     found = False
     lo, a, b, tile_near, e_scale, e_exit, ray_cover = _tile_candidates(tiles, words, tile, i, j, x0, y0, dx, dy,
                                                                        dsd, q_origin, q_slope, c0, c1)
     # e_exit shrinks to the best hit as hits are found. One loop for each course along the
-    # beam: a single loop would test the course at every entry. A hit at the best t so far (a
-    # hit has t <= best_t, the window's end) wins only with a lower triangle index: a tie goes
-    # to the lowest index, as in brute force and bvh.trace_bvh, whatever path a ray takes
+    # beam: a single loop would test the course at every entry
     if dsd > 0.0:
         for k in range(lo, b):
             word = words[k]
@@ -293,12 +311,13 @@ def _ordered_tile(tiles, words, s_ids, s_tris, tile, i, j, x0, y0, dx, dy, dsd, 
                 break
             if (word >> COVER_SHIFT) & ray_cover == 0:
                 continue
-            t, u, v = intersect_sheared_at(okx, oky, okz, kx, ky, kz, sx, sy, sz, s_tris, s_ids[k], t_lo, best_t)
-            if t < np.inf and (t < best_t or best_i < 0 or tri_base + s_ids[k] < best_i):
-                best_t, best_i, best_u, best_v, found = t, tri_base + s_ids[k], u, v, True
+            best_t, best_i, best_u, best_v, better = _test_entry(k, s_ids, s_tris, okx, oky, okz, shear, tri_base,
+                                                                 t_lo, best_t, best_i, best_u, best_v)
+            if better:
+                found = True
                 if any_hit:
                     break
-                e_exit = min(e_exit, (q_origin + t * q_slope - tile_near) * e_scale)
+                e_exit = min(e_exit, (q_origin + best_t * q_slope - tile_near) * e_scale)
     else:
         for k in range(lo - 1, a - 1, -1):
             word = words[k]
@@ -306,12 +325,13 @@ def _ordered_tile(tiles, words, s_ids, s_tris, tile, i, j, x0, y0, dx, dy, dsd, 
                 break
             if (word >> COVER_SHIFT) & ray_cover == 0:
                 continue
-            t, u, v = intersect_sheared_at(okx, oky, okz, kx, ky, kz, sx, sy, sz, s_tris, s_ids[k], t_lo, best_t)
-            if t < np.inf and (t < best_t or best_i < 0 or tri_base + s_ids[k] < best_i):
-                best_t, best_i, best_u, best_v, found = t, tri_base + s_ids[k], u, v, True
+            best_t, best_i, best_u, best_v, better = _test_entry(k, s_ids, s_tris, okx, oky, okz, shear, tri_base,
+                                                                 t_lo, best_t, best_i, best_u, best_v)
+            if better:
+                found = True
                 if any_hit:
                     break
-                e_exit = max(e_exit, (q_origin + t * q_slope - tile_near) * e_scale)
+                e_exit = max(e_exit, (q_origin + best_t * q_slope - tile_near) * e_scale)
     return best_t, best_i, best_u, best_v, found
 
 
