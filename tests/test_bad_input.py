@@ -248,6 +248,11 @@ def test_not_a_scene_or_direction_set(scene):
     _raises(lambda: vlfgl.VisibilityField(scene, directions=np.eye(3), backend="cpu"), "directions")
 
 
+@pytest.mark.parametrize("bad", ["yes", 1, 0, None, "False"])
+def test_bad_hierarchy(scene, bad):
+    _raises(lambda: vlfgl.VisibilityField(scene, level=1, resolution=8, backend="cpu", hierarchy=bad), "hierarchy")
+
+
 @pytest.mark.parametrize("bad", ["fine", 0, -4, 5000, 2.5, None])
 def test_bad_extra_resolution(scene, bad):
     _raises(lambda: vlfgl.VisibilityField(scene, level=1, resolution=8, backend="cpu", extra_directions=[[0, 0, 1]],

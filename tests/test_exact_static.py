@@ -76,11 +76,13 @@ def get_scene(name):
     return _scene_cache[name]
 
 
-def get_field(name, backend, level=LEVEL, n=RES):
-    key = (name, backend, level, n)
+def get_field(name, backend, level=LEVEL, n=RES, hierarchy=False):
+    """The cached field of scene ``name``: without the static triangles' hierarchy unless asked
+    (these tests are the walk's; the hierarchy's ask for it, and test_scene_is_exact runs both)."""
+    key = (name, backend, level, n, hierarchy)
     if key not in _field_cache:
         _field_cache[key] = vlfgl.VisibilityField(get_scene(name), level=level, resolution=n,
-                                                  backend=backend)
+                                                  backend=backend, hierarchy=hierarchy)
     return _field_cache[key]
 
 
@@ -95,14 +97,16 @@ def assert_standard_cases_exact(field, scene, seed, label, n=1500):
     return snap, rng
 
 
-def field_and_snapshot(name, backend):
-    """The cached field of scene ``name`` and the brute-force snapshot of that scene."""
-    return get_field(name, backend), Snapshot(get_scene(name))
+def field_and_snapshot(name, backend, hierarchy=False):
+    """The cached field of scene ``name`` (get_field's) and the brute-force snapshot of that
+    scene."""
+    return get_field(name, backend, hierarchy=hierarchy), Snapshot(get_scene(name))
 
 
+@pytest.mark.parametrize("hierarchy", [False, True])
 @pytest.mark.parametrize("name", SCENES)
-def test_scene_is_exact(name, backend):
-    field, snap = field_and_snapshot(name, backend)
+def test_scene_is_exact(name, backend, hierarchy):
+    field, snap = field_and_snapshot(name, backend, hierarchy)
     tris = snap.tris
     n_rays = 800 if len(tris) > 5000 else 2000
     rng = np.random.default_rng(zlib.crc32(name.encode()))
@@ -451,18 +455,16 @@ def test_sorted_batches_fill_the_columns_every_ray_shares(backend, odd, route, m
     gathered. With one ray, the last (past the first block), differing from the rest in one of
     them, that column is gathered ray by ray (and so with every 97th). Exact against brute force either way, and the
     same answers as the rays traced in any order. The sun is not a stored direction: in a field
-    of static triangles alone the rays go through the static triangles' hierarchy; with the
-    field taken as holding movers (route "walk"), through the sorted walk."""
+    of static triangles alone the rays go through the static triangles' hierarchy; in one
+    without it (route "walk"), through the sorted walk."""
     import vlfgl.field
 
     monkeypatch.setattr(vlfgl.field, "SORT_BLOCK", 700)
     calls = _hierarchy_spy(monkeypatch)
-    if route == "walk":
-        monkeypatch.setattr(vlfgl.field.VisibilityField, "_static_alone", lambda self: False)
     seen = []
     fill_shared = vlfgl.field.fill_shared
     monkeypatch.setattr(vlfgl.field, "fill_shared", lambda shared, *a: seen.append(tuple(shared)) or fill_shared(shared, *a))
-    field, snap = field_and_snapshot("procedural_torus", backend)
+    field, snap = field_and_snapshot("procedural_torus", backend, hierarchy=route == "hierarchy")
     rng = np.random.default_rng(5)
     tris = snap.tris
     k = rng.integers(0, len(tris), 2000)
@@ -764,7 +766,7 @@ def test_scattered_rays_through_the_hierarchy_are_exact(name, backend, monkeypat
     brute force: closest hits, occlusion, windows from below 0 and cut short; the grazing rays
     and the rays through edges and vertices among them."""
     calls = _hierarchy_spy(monkeypatch)
-    field, snap = field_and_snapshot(name, backend)
+    field, snap = field_and_snapshot(name, backend, hierarchy=True)
     rng = np.random.default_rng(zlib.crc32(name.encode()) + 7)
     cases = standard_ray_cases(snap.tris, field.directions, rng, 1200)
     o = np.concatenate([c[0] for c in cases.values()])
@@ -787,7 +789,7 @@ def test_rays_on_the_hierarchy_boxes_planes_are_exact(monkeypatch):
     and a subnormal's reciprocal overflows), in a batch that hops between directions: exact
     against brute force, closest hits and occlusion."""
     calls = _hierarchy_spy(monkeypatch)
-    field, snap = field_and_snapshot("soup", "cpu")
+    field, snap = field_and_snapshot("soup", "cpu", hierarchy=True)
     rng = np.random.default_rng(23)
     corners = snap.tris.reshape(-1, 3)
     n = 1500
@@ -807,6 +809,52 @@ def test_rays_on_the_hierarchy_boxes_planes_are_exact(monkeypatch):
     calls.clear()
     assert_exact(field, snap, o, d, label="soup/hierarchy planes", check_geometry=False)
     assert sum(calls) >= 2 * n, "the batch did not go through the hierarchy"
+
+
+@pytest.mark.parametrize("name", ["soup", "room", "bunny.ply"])
+def test_coherent_batches_take_the_hierarchy_with_the_walks_answers(name, backend, monkeypatch):
+    """In a field of static triangles alone, a camera's rays go through the static triangles'
+    hierarchy in their own order (one origin: not sorted), and so do shadow rays from its hits
+    toward a point light (sorted or not, as their origins' jumps say: this image is coarse),
+    with the walk's answers bit for bit (a field without the hierarchy), exact against brute
+    force; a field without it never makes one."""
+    import vlfgl.field
+
+    calls = _hierarchy_spy(monkeypatch)
+    sorts = []
+    counting_order = vlfgl.field.counting_order
+    monkeypatch.setattr(vlfgl.field, "counting_order", lambda *a: sorts.append(len(a[0])) or counting_order(*a))
+    walk, snap = field_and_snapshot(name, backend)
+    routed = get_field(name, backend, hierarchy=True)
+    lo, hi = snap.tris.reshape(-1, 3).min(axis=0), snap.tris.reshape(-1, 3).max(axis=0)
+    eye = hi + 0.6 * (hi - lo) if name != "room" else np.array([0.3, 0.2, -2.5])
+    # a 64 x 48 image's rays (row by row) towards the scene's box, from one eye
+    u, v = np.meshgrid(np.linspace(0, 1, 64), np.linspace(0, 1, 48))
+    target = lo + np.stack([u.ravel(), v.ravel(), np.full(u.size, 0.5)], axis=1) * (hi - lo)
+    d = target - eye
+    o = np.broadcast_to(eye, d.shape)
+    hits = {}
+    for label, field in (("walk", walk), ("hierarchy", routed)):
+        calls.clear()
+        sorts.clear()
+        hits[label] = field.cast_rays(o, d)
+        assert (sum(calls) > 0) == (label == "hierarchy") and not (sorts and label == "hierarchy"), (label, sorts)
+    for key in ("t", "mesh_id", "prim_id", "uv", "normal"):
+        assert np.array_equal(getattr(hits["walk"], key), getattr(hits["hierarchy"], key)), key
+    assert_exact(routed, snap, o, d, label=f"{name}/camera through the hierarchy")
+    # shadow rays from the hits towards a point light, windows short of it
+    h = hits["walk"]
+    seen = np.isfinite(h.t)
+    p = (o + d * h.t[:, None])[seen] + 1e-9 * h.normal[seen]
+    to_light = (lo + hi) / 2 + np.array([0.1, 0.9, 0.2]) * (hi - lo) - p
+    shadowed = walk.occluded(p, to_light, t_min=1e-6, t_max=1.0 - 1e-6)
+    calls.clear()
+    sorts.clear()
+    assert np.array_equal(shadowed, routed.occluded(p, to_light, t_min=1e-6, t_max=1.0 - 1e-6))
+    assert sum(calls) > 0, "the shadow rays did not go through the hierarchy"
+    assert_exact(routed, snap, p, to_light, t_min=1e-6, t_max=1.0 - 1e-6,
+                 label=f"{name}/shadows through the hierarchy")
+    assert walk.stats()["bvh_bytes"] == 0 and routed.stats()["bvh_bytes"] > 0
 
 
 def test_the_hierarchy_holds_every_triangle_once_inside_nested_boxes():

@@ -46,7 +46,8 @@ from .pencil import Pencil
 from .aligned import is_aligned, trace_aligned
 from .bvh import StaticBVH, trace_bvh
 from .ray_order import (MORTON_KEYS, count_scratch, counting_order, fill_shared, gather_rays, incoherent,
-                        incoherent_sampled, key_cells, origin_cells, origin_morton_keys, scatter_answers, scattered)
+                        incoherent_sampled, key_cells, origin_cells, origin_morton_keys, origins_scattered,
+                        scatter_answers, scattered)
 from .scene import MOVERS, Scene
 from .tiling import BACKENDS, make_tiler
 from .traversal import (Answers, DynamicGrid, StaticGrid, StaticWalk, hit_ids, keep_mover_hits, trace,
@@ -95,7 +96,7 @@ class VisibilityField:
     def __init__(self, scene: Scene, level: int = 3, resolution: int | str = "auto", backend: str = "gl",
                  directions: DirectionSet | None = None, progress: bool | None = None, gl_options=None,
                  movers: str = "instanced", extra_directions=None, extra_resolution: int | str = "auto",
-                 _saved=None):
+                 hierarchy: bool = True, _saved=None):
         if not isinstance(scene, Scene):
             raise ValueError(f"scene: expected a vlfgl.Scene, got {type(scene).__name__}")
         if backend not in BACKENDS + ("auto",):
@@ -104,7 +105,12 @@ class VisibilityField:
             backend = _auto_backend()
         if movers not in MOVERS:
             raise ValueError(f"movers: expected one of {MOVERS}, got {movers!r}")
+        if not isinstance(hierarchy, (bool, np.bool_)):
+            raise ValueError(f"hierarchy: expected True or False, got {hierarchy!r}")
         self.movers = movers
+        # a scene of static triangles alone answers the rays not along a stored direction
+        # through a hierarchy of boxes over them (bvh.py), made at the first such query
+        self.hierarchy = bool(hierarchy)
         self.scene = scene
         if isinstance(resolution, str):
             if resolution != "auto":
@@ -299,7 +305,7 @@ class VisibilityField:
 
     @classmethod
     def load(cls, path, scene: Scene | None = None, *, backend: str | None = None, mmap: bool = True,
-             progress=None, gl_options=None) -> "VisibilityField":
+             progress=None, gl_options=None, hierarchy: bool = True) -> "VisibilityField":
         """The field saved at ``path`` for ``scene`` (whose static triangles must be those it was
         saved with; None: the scene saved with it, geometry and poses without materials): the
         static lists read (memory-mapped with ``mmap``), the dynamic meshes built from the scene
@@ -323,7 +329,7 @@ class VisibilityField:
                              "vlfgl makes for its level and extra directions")
         field = cls(scene, resolution=header["resolution"], backend=backend or header["backend"],
                     directions=directions, progress=progress, gl_options=gl_options, movers=header["movers"],
-                    extra_resolution=header["extra_resolution"], _saved=(header, arrays))
+                    extra_resolution=header["extra_resolution"], hierarchy=hierarchy, _saved=(header, arrays))
         field._timing["load_seconds"] = time.perf_counter() - t0
         return field
 
@@ -454,9 +460,15 @@ class VisibilityField:
             # the movers' answers join the chunk's after its trace, as found: then it is named
             # once they have (the static routes that name their hits hold no movers anyway)
             name = named and not any_hit and with_movers
-            if not shared[0] and self._static_alone() and incoherent_sampled(d, ds.lookup):
-                # through the static triangles' hierarchy, which needs no ray's stored direction
-                self._trace_sorted(o, d, lo, hi, any_hit, _NO_DIRECTIONS, out, a, with_movers, None, shared, name)
+            if self._hierarchy_serves(d, shared[0]):
+                # through the static triangles' hierarchy, which needs no ray's stored direction:
+                # in the Morton order of the origins when the rays hop between directions or
+                # their origins jump about (AO, bounces, shadow rays from points everywhere),
+                # in their own order otherwise (a camera's, shadow rays from an image's hits)
+                if (not shared[0] and incoherent_sampled(d, ds.lookup)) or origins_scattered(o):
+                    self._trace_sorted(o, d, lo, hi, any_hit, _NO_DIRECTIONS, out, a, with_movers, None, shared, name)
+                else:
+                    self._trace_hierarchy(o, d, lo, hi, any_hit, _rows(out, a, b, any_hit), name)
                 continue
             ray_dir = np.empty(b - a, np.int64)
             if shared[0]:
@@ -478,14 +490,7 @@ class VisibilityField:
                 self._trace_sorted(o, d, lo, hi, any_hit, ray_dir, out, a, with_movers, self._static_order, shared,
                                    name)
             elif scattered(o, ray_dir, self._basis, self._centre, self._extra_order[0], self._extra_order[1][0]):
-                if self._static_alone() and not self._aligned_batch(d, ray_dir, shared[0]):
-                    # from points everywhere along directions no stored one matches (a sun the
-                    # field does not store): each ray crosses tiles that no ray before it read,
-                    # and the hierarchy's upper nodes serve every ray
-                    self._trace_sorted(o, d, lo, hi, any_hit, _NO_DIRECTIONS, out, a, with_movers, None, shared, name)
-                else:
-                    self._trace_sorted(o, d, lo, hi, any_hit, ray_dir, out, a, with_movers, self._extra_order, shared,
-                                       name)
+                self._trace_sorted(o, d, lo, hi, any_hit, ray_dir, out, a, with_movers, self._extra_order, shared, name)
             else:
                 self._trace(o, d, lo, hi, any_hit, ray_dir, _rows(out, a, b, any_hit), with_movers,
                             self._static_order[0], shared[0], name)
@@ -594,7 +599,6 @@ class VisibilityField:
         keys, order, bufs, block_out = self._sort_buffers(m, any_hit)
         n_threads = nb.get_num_threads()
         if grids is None:
-            bvh = self._static_bvh()
             origin_morton_keys(o, keys)
             n_keys = MORTON_KEYS
         else:
@@ -609,9 +613,7 @@ class VisibilityField:
             gather_rays(idx, o, d, lo, hi, ray_dir, *view, shared)
             res = _rows(block_out, 0, k, any_hit)
             if grids is None:
-                trace_bvh(*view[:4], any_hit, bvh.arrays, Answers(*res), nb.get_num_threads())
-                if name:
-                    self._name_hits(res)
+                self._trace_hierarchy(*view[:4], any_hit, res, name)
             else:
                 self._trace(*view[:4], any_hit, view[4], res, with_movers, walk, shared[0], name)
             scatter_answers(idx, a, any_hit, res, out)
@@ -640,9 +642,26 @@ class VisibilityField:
         return scratch["keys"][:m], scratch["order"][:m], scratch["rays"], answers
 
     def _static_alone(self) -> bool:
-        """Does the field hold static triangles alone (no movers, no re-tiled meshes)? Then an
-        incoherent batch goes through the static triangles' hierarchy (bvh.py)."""
+        """Does the field hold static triangles alone (no movers, no re-tiled meshes)? Then a
+        batch along one stored direction takes the aligned path, and the others the static
+        triangles' hierarchy (bvh.py) when the field keeps one."""
         return not len(self._d_tris) and not len(self._instance_grid.mesh)
+
+    def _hierarchy_serves(self, d, same_d) -> bool:
+        """Does the static triangles' hierarchy answer a chunk of rays with directions d: a
+        field of static triangles alone that keeps one (``hierarchy``), and rays that are not
+        all along one stored direction (those take the aligned path)? same_d: whether every row
+        of d is the same (RayBatch.chunk_with_shared)."""
+        if not (self.hierarchy and self._static_alone()):
+            return False
+        return not same_d or not is_aligned(d[0], int(self.directions.nearest(d[:1])[0]), self._basis)
+
+    def _trace_hierarchy(self, o, d, lo, hi, any_hit, res, name) -> None:
+        """trace_bvh over rays in the order given into ``res`` (as _answers holds them), the
+        hits named when ``name`` (_run's ``named``)."""
+        trace_bvh(o, d, lo, hi, any_hit, self._static_bvh().arrays, Answers(*res), nb.get_num_threads())
+        if name:
+            self._name_hits(res)
 
     def _static_bvh(self) -> StaticBVH:
         """The static triangles' hierarchy, made at the first batch that takes it (kept while
