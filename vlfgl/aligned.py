@@ -85,6 +85,53 @@ def _gather_candidates(words, k0, k1, step, ray_cover, cand):
 
 
 @nb.njit(cache=True, inline="always")
+def _beyond(word, e_exit, forward):
+    """Does entry ``word`` meet _ordered_tile's stop rule: moving along v (forward), no entry
+    from here on starts before e_exit; against it, none reaches back to it (the running
+    maximum of far)?"""
+    if forward:
+        return word & ENTRY_Q_MAX > e_exit
+    return (word >> ENTRY_FAR_SHIFT) & ENTRY_Q_MAX < e_exit
+
+
+@nb.njit(cache=True, inline="always")
+def _search_chunks(forward, lo, a, b, words, s_ids, s_tris, ray_cover, tile_near, e_scale, e_exit, q_origin, q_slope,
+                   okx, oky, okz, shear, t_lo, best_t, any_hit, cand):
+    """_aligned_tile's search along one course (``forward``: along v, entries lo.. b - 1;
+    otherwise lo - 1 down to a). Each caller passes ``forward`` as a constant, so that each
+    inlined copy is a loop of its own course (one loop testing the course at every entry
+    measured slower)."""
+    best_i = -1
+    best_u = best_v = 0.0
+    found = False
+    step = 1 if forward else -1
+    k0 = lo if forward else lo - 1
+    end = b if forward else a - 1
+    while k0 != end:
+        k1 = min(b, k0 + ENTRY_CHUNK) if forward else max(a - 1, k0 - ENTRY_CHUNK)
+        stop = False
+        for c in range(_gather_candidates(words, k0, k1, step, ray_cover, cand)):
+            k = cand[c]
+            if _beyond(words[k], e_exit, forward):
+                stop = True
+                break
+            best_t, best_i, best_u, best_v, better = _test_entry(k, s_ids, s_tris, okx, oky, okz, shear, 0, t_lo,
+                                                                 best_t, best_i, best_u, best_v)
+            if better:
+                found = True
+                if any_hit:
+                    stop = True
+                    break
+                e_hit = (q_origin + best_t * q_slope - tile_near) * e_scale
+                e_exit = min(e_exit, e_hit) if forward else max(e_exit, e_hit)
+        # every entry beyond the chunk's last meets the stop rule when that one does
+        if stop or _beyond(words[k1 - step], e_exit, forward):
+            break
+        k0 = k1
+    return best_t, best_i, best_u, best_v, found
+
+
+@nb.njit(cache=True, inline="always")
 def _aligned_tile(tiles, words, s_ids, s_tris, tile, i, j, x0, y0, dx, dy, dsd, q_origin, q_slope, c0, c1,
                   okx, oky, okz, shear, t_lo, best_t, any_hit, cand):
     """traversal._ordered_tile for a ray along the beam (no hit before it): the same candidates
@@ -92,56 +139,14 @@ def _aligned_tile(tiles, words, s_ids, s_tris, tile, i, j, x0, y0, dx, dy, dsd, 
     (a point), and the entries read ENTRY_CHUNK at a time, their candidates gathered into
     ``cand`` (ENTRY_CHUNK slots). A chunk is read whole, but its candidates are tested only
     until one meets _ordered_tile's stop rule: every entry beyond it meets it too, the depths
-    being in order (so is a chunk after one whose last entry meets it). One loop for each
-    course along the beam, as there. Returns (best_t, best_i, best_u, best_v, found)."""
-    best_i = -1
-    best_u = best_v = 0.0
-    found = False
+    being in order. Returns (best_t, best_i, best_u, best_v, found)."""
     lo, a, b, tile_near, e_scale, e_exit, ray_cover = _tile_candidates(tiles, words, tile, i, j, x0, y0, dx, dy, dsd,
                                                                        q_origin, q_slope, c0, c1, True)
     if dsd > 0.0:
-        k0 = lo
-        while k0 < b:
-            k1 = min(b, k0 + ENTRY_CHUNK)
-            stop = False
-            for c in range(_gather_candidates(words, k0, k1, 1, ray_cover, cand)):
-                k = cand[c]
-                if words[k] & ENTRY_Q_MAX > e_exit:
-                    stop = True
-                    break
-                best_t, best_i, best_u, best_v, better = _test_entry(k, s_ids, s_tris, okx, oky, okz, shear, 0, t_lo,
-                                                                     best_t, best_i, best_u, best_v)
-                if better:
-                    found = True
-                    if any_hit:
-                        stop = True
-                        break
-                    e_exit = min(e_exit, (q_origin + best_t * q_slope - tile_near) * e_scale)
-            if stop or words[k1 - 1] & ENTRY_Q_MAX > e_exit:
-                break
-            k0 = k1
-    else:
-        k0 = lo - 1
-        while k0 >= a:
-            k1 = max(a - 1, k0 - ENTRY_CHUNK)
-            stop = False
-            for c in range(_gather_candidates(words, k0, k1, -1, ray_cover, cand)):
-                k = cand[c]
-                if (words[k] >> ENTRY_FAR_SHIFT) & ENTRY_Q_MAX < e_exit:
-                    stop = True
-                    break
-                best_t, best_i, best_u, best_v, better = _test_entry(k, s_ids, s_tris, okx, oky, okz, shear, 0, t_lo,
-                                                                     best_t, best_i, best_u, best_v)
-                if better:
-                    found = True
-                    if any_hit:
-                        stop = True
-                        break
-                    e_exit = max(e_exit, (q_origin + best_t * q_slope - tile_near) * e_scale)
-            if stop or (words[k1 + 1] >> ENTRY_FAR_SHIFT) & ENTRY_Q_MAX < e_exit:
-                break
-            k0 = k1
-    return best_t, best_i, best_u, best_v, found
+        return _search_chunks(True, lo, a, b, words, s_ids, s_tris, ray_cover, tile_near, e_scale, e_exit, q_origin,
+                              q_slope, okx, oky, okz, shear, t_lo, best_t, any_hit, cand)
+    return _search_chunks(False, lo, a, b, words, s_ids, s_tris, ray_cover, tile_near, e_scale, e_exit, q_origin,
+                          q_slope, okx, oky, okz, shear, t_lo, best_t, any_hit, cand)
 
 
 @nb.njit(cache=True, inline="always")
