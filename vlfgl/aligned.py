@@ -5,16 +5,17 @@ its origin projects into. A batch whose rays all share one direction (a sun's sh
 orthographic view's), stored by the field to rounding (is_aligned), is traced here while the
 field holds static triangles alone: the direction's numbers (the watertight test's shear, the
 ray's course in the grid's frame and along the beam, the slabs' reciprocals) are worked out once,
-and each ray goes from its projected origin to its tile's ordered list (traversal._ordered_tile,
-the walk's own search: binary search to the origin's depth, then the entries in depth order with
-early exit). No DDA, no movers, no dynamic grid.
+and each ray goes from its projected origin to its tile's ordered list (_aligned_tile: the
+walk's own search, binary search to the origin's depth, then the candidates in depth order with
+early exit, gathered a chunk of entries at a time). No DDA, no movers, no dynamic grid.
 
 Exact as the walk is, by being the walk's first step to the bit: the same projection, slabs and
-tile, the same window in it. A ray whose window would reach past its tile's borders (an origin
-within rounding of one) is flagged and left to the walk (the field traces the flagged rays
-through traversal.trace). AO rays drawn among the stored directions are aligned too, one
-direction a ray; they walk, as they wait on memory rather than on the walk's setup
-(bench/README.md, "The aligned path"). This module knows nothing of OpenGL.
+tile, the same window in it, the same triangles tested in the same order. A ray whose window
+would reach past its tile's borders (an origin within rounding of one) is flagged and left to
+the walk (the field traces the flagged rays through traversal.trace). AO rays drawn among the
+stored directions are aligned too, one direction a ray; they go through the static triangles'
+hierarchy, as they wait on memory rather than on the walk's setup (bench/README.md, "The
+aligned path"). This module knows nothing of OpenGL.
 """
 from __future__ import annotations
 
