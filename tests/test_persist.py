@@ -97,6 +97,11 @@ def test_memory_mapped_or_read_whole(saved):
     _same_answers(f, mapped, o, d)
     _same_answers(f, whole, o, d)
     assert mapped.stats()["load_seconds"] > 0
+    # loaded without the static triangles' hierarchy: the tile lists answer, the same answers
+    lists_only = vlfgl.VisibilityField.load(path.parent / "static", static_only, hierarchy=False)
+    assert mapped.hierarchy and not lists_only.hierarchy
+    _same_answers(f, lists_only, o, d)
+    assert lists_only.stats()["bvh_bytes"] == 0 < mapped.stats()["bvh_bytes"]
 
 
 def test_a_field_is_for_its_own_static_triangles(saved):
