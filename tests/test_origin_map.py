@@ -222,14 +222,21 @@ def _skipped(field, o, d):
     return int(np.sum(on_mover & (h.t * np.linalg.norm(d, axis=1) < near[cells])))
 
 
+@pytest.mark.parametrize("hierarchy", [True, False])
 @pytest.mark.parametrize("where", ["outside", "inside", "hair", "among"])
-def test_camera_batches_through_the_origin_map_are_exact(backend, where):
+def test_camera_batches_through_the_origin_map_are_exact(backend, where, hierarchy, monkeypatch):
     """A batch of >= ORIGIN_MAP_MIN_RAYS rays from one point is answered through the origin map
     (stats: origin_map_entries > 0) and agrees with brute force: closest hit, occlusion, and
-    t windows, after two updates of the movers' poses."""
+    t windows, after two updates of the movers' poses. Its movers traced apart, the static
+    triangles go through their hierarchy (a field that keeps one) or the walk."""
+    import vlfgl.field
+
+    calls = []
+    trace_bvh = vlfgl.field.trace_bvh
+    monkeypatch.setattr(vlfgl.field, "trace_bvh", lambda o, *a: calls.append(len(o)) or trace_bvh(o, *a))
     rng = np.random.default_rng({"outside": 11, "inside": 12, "hair": 13, "among": 14}[where])
     scene, ids = _scene(rng)
-    field = vlfgl.VisibilityField(scene, level=LEVEL, resolution=RES, backend=backend)
+    field = vlfgl.VisibilityField(scene, level=LEVEL, resolution=RES, backend=backend, hierarchy=hierarchy)
     for step in range(2):
         if step:
             for k, mid in enumerate(ids):
@@ -260,6 +267,7 @@ def test_camera_batches_through_the_origin_map_are_exact(backend, where):
         t_max = np.where(finite, 0.5 * t, 1.0)
         assert_exact(field, snap, o, d, t_min=0.1 * np.where(finite, t, 0.0), t_max=t_max,
                      label=f"{where} step {step} windows")
+    assert (sum(calls) >= len(o)) == hierarchy, calls
 
 
 def test_origin_map_answers_agree_with_the_instance_grid_walk(backend):

@@ -458,9 +458,9 @@ class VisibilityField:
                 shared = (shared[0], shared[1], False)
             with_movers = movers is None
             # the movers' answers join the chunk's after its trace, as found: then it is named
-            # once they have (the static routes that name their hits hold no movers anyway)
+            # once they have
             name = named and not any_hit and with_movers
-            if self._hierarchy_serves(d, shared[0]):
+            if self._hierarchy_serves(d, shared[0], movers is not None):
                 # through the static triangles' hierarchy, which needs no ray's stored direction:
                 # in the Morton order of the origins when the rays hop between directions or
                 # their origins jump about (AO, bounces, shadow rays from points everywhere),
@@ -469,31 +469,32 @@ class VisibilityField:
                     self._trace_sorted(o, d, lo, hi, any_hit, _NO_DIRECTIONS, out, a, with_movers, None, shared, name)
                 else:
                     self._trace_hierarchy(o, d, lo, hi, any_hit, _rows(out, a, b, any_hit), name)
-                continue
-            ray_dir = np.empty(b - a, np.int64)
-            if shared[0]:
-                # one direction: one look-up
-                nearest_many(d[:1], *ds.lookup, ray_dir[:1])
-                ray_dir[1:] = ray_dir[0]
             else:
-                nearest_many(d, *ds.lookup, ray_dir)
-            # rays that change direction or jump between origin cells often (AO and bounce rays,
-            # shadow rays from points scattered over the surfaces) read the lists of a new tile
-            # nearly every ray, and are traced in key order; camera rays, and rays from the hits
-            # of an image in its order (which step to neighbouring cells), keep their own
-            # (the extra directions' own grids serve the rays of the latter, along one direction
-            # from everywhere; in a batch of every direction, a ray along an extra direction is
-            # a chance, and one leaning off it would cross more of the finer tiles; a coherent
-            # batch reads each tile for several rays running, and coarser tiles keep more of them
-            # in cache)
-            if incoherent(ray_dir):
-                self._trace_sorted(o, d, lo, hi, any_hit, ray_dir, out, a, with_movers, self._static_order, shared,
-                                   name)
-            elif scattered(o, ray_dir, self._basis, self._centre, self._extra_order[0], self._extra_order[1][0]):
-                self._trace_sorted(o, d, lo, hi, any_hit, ray_dir, out, a, with_movers, self._extra_order, shared, name)
-            else:
-                self._trace(o, d, lo, hi, any_hit, ray_dir, _rows(out, a, b, any_hit), with_movers,
-                            self._static_order[0], shared[0], name)
+                ray_dir = np.empty(b - a, np.int64)
+                if shared[0]:
+                    # one direction: one look-up
+                    nearest_many(d[:1], *ds.lookup, ray_dir[:1])
+                    ray_dir[1:] = ray_dir[0]
+                else:
+                    nearest_many(d, *ds.lookup, ray_dir)
+                # rays that change direction or jump between origin cells often (AO and bounce rays,
+                # shadow rays from points scattered over the surfaces) read the lists of a new tile
+                # nearly every ray, and are traced in key order; camera rays, and rays from the hits
+                # of an image in its order (which step to neighbouring cells), keep their own
+                # (the extra directions' own grids serve the rays of the latter, along one direction
+                # from everywhere; in a batch of every direction, a ray along an extra direction is
+                # a chance, and one leaning off it would cross more of the finer tiles; a coherent
+                # batch reads each tile for several rays running, and coarser tiles keep more of them
+                # in cache)
+                if incoherent(ray_dir):
+                    self._trace_sorted(o, d, lo, hi, any_hit, ray_dir, out, a, with_movers, self._static_order, shared,
+                                       name)
+                elif scattered(o, ray_dir, self._basis, self._centre, self._extra_order[0], self._extra_order[1][0]):
+                    self._trace_sorted(o, d, lo, hi, any_hit, ray_dir, out, a, with_movers, self._extra_order, shared,
+                                       name)
+                else:
+                    self._trace(o, d, lo, hi, any_hit, ray_dir, _rows(out, a, b, any_hit), with_movers,
+                                self._static_order[0], shared[0], name)
             if movers is not None:
                 rows = _rows(out, a, b, any_hit)
                 if any_hit:
@@ -647,12 +648,18 @@ class VisibilityField:
         triangles' hierarchy (bvh.py) when the field keeps one."""
         return not len(self._d_tris) and not len(self._instance_grid.mesh)
 
-    def _hierarchy_serves(self, d, same_d) -> bool:
+    def _hierarchy_serves(self, d, same_d, movers_apart: bool) -> bool:
         """Does the static triangles' hierarchy answer a chunk of rays with directions d: a
-        field of static triangles alone that keeps one (``hierarchy``), and rays that are not
-        all along one stored direction (those take the aligned path)? same_d: whether every row
-        of d is the same (RayBatch.chunk_with_shared)."""
-        if not (self.hierarchy and self._static_alone()):
+        field that keeps one (``hierarchy``) and holds no re-tiled triangles (the walk's to
+        search), whose movers are none or were traced apart (``movers_apart``: an origin map's,
+        leaving the static triangles alone to trace), and rays that are not all along one
+        stored direction in a field of static triangles alone (those take the aligned path)?
+        same_d: whether every row of d is the same (RayBatch.chunk_with_shared)."""
+        if not self.hierarchy or len(self._d_tris):
+            return False
+        if movers_apart:
+            return True
+        if len(self._instance_grid.mesh):
             return False
         return not same_d or not is_aligned(d[0], int(self.directions.nearest(d[:1])[0]), self._basis)
 
