@@ -622,8 +622,8 @@ class VisibilityField:
     def _count_scratch(self, n_keys: int, n_threads: int) -> np.ndarray:
         """counting_order's counts for keys below n_keys and n_threads threads, kept on the
         field (the largest asked for so far)."""
-        counts = self._sort_scratch["counts"] = count_scratch(n_keys, n_threads, self._sort_scratch.get("counts"))
-        return counts
+        self._sort_scratch["counts"] = count_scratch(n_keys, n_threads, self._sort_scratch.get("counts"))
+        return self._sort_scratch["counts"]
 
     def _sort_buffers(self, m: int, any_hit: bool):
         """_trace_sorted's scratch for a chunk of m rays, kept on the field from call to call
@@ -715,11 +715,13 @@ class VisibilityField:
         store = self._prototypes
         return store.mesh, store.prim
 
-    def _name_hits(self, answers) -> None:
-        """The hits of answers (as _answers holds them) named in place, as _hits names them."""
+    def _name_hits(self, answers, mesh_id=None, prim_id=None) -> None:
+        """The hits of answers (as _answers holds them) named as scene mesh and face: into
+        mesh_id and prim_id, or in place (over the instance and triangle columns) without them."""
         tri, inst = answers[1], answers[2]
         store = self._prototypes
-        hit_ids(tri, inst, store.mesh, store.prim, self._d_mesh, self._d_prim, self._instance_grid.mesh, inst, tri)
+        hit_ids(tri, inst, store.mesh, store.prim, self._d_mesh, self._d_prim, self._instance_grid.mesh,
+                inst if mesh_id is None else mesh_id, tri if prim_id is None else prim_id)
 
     def _aligned_batch(self, d, ray_dir, same_d) -> bool:
         """Does the batch take the aligned path: static triangles alone in the field, and every
@@ -753,9 +755,7 @@ class VisibilityField:
         pencil's scratch), which the next query rewrites. A query's own answers come named
         from _run(..., named=True), in place."""
         mesh_id, prim_id = np.empty(len(t), np.int64), np.empty(len(t), np.int64)
-        store = self._prototypes
-        hit_ids(tri, inst, store.mesh, store.prim, self._d_mesh, self._d_prim, self._instance_grid.mesh,
-                mesh_id, prim_id)
+        self._name_hits((t, tri, inst), mesh_id, prim_id)
         return _named_hits(t, mesh_id, prim_id, uv, normal, shape)
 
     def occluded(self, origins, directions, *window, t_min=0.0, t_max=np.inf) -> np.ndarray:

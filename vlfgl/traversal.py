@@ -247,13 +247,11 @@ def _tile_candidates(tiles, words, tile, i, j, x0, y0, dx, dy, dsd, q_origin, q_
                 lo = mid + 1
             else:
                 hi = mid
-        if crowded and lo < b and whole_window:
-            ray_cover = _path_cover(x0, y0, dx, dy, c0, c1, i, j)
-        elif crowded and lo < b:
+        if crowded and lo < b:
             # sorted by near: no candidate starts nearer than entry lo, so the path before that
             # depth (one entry unit earlier) meets none and stays out of the ray's cover
-            ca = _t_at_entry_depth(np.float64(words[lo] & ENTRY_Q_MAX) - 1.0, tile_near, e_scale, q_origin, q_slope,
-                                   c0, c1)
+            ca = c0 if whole_window else _t_at_entry_depth(np.float64(words[lo] & ENTRY_Q_MAX) - 1.0, tile_near,
+                                                           e_scale, q_origin, q_slope, c0, c1)
             ray_cover = _path_cover(x0, y0, dx, dy, ca, c1, i, j)
     else:
         # moving against v: skip entries starting beyond the entry depth, walk back (none, when
@@ -266,13 +264,12 @@ def _tile_candidates(tiles, words, tile, i, j, x0, y0, dx, dy, dsd, q_origin, q_
                 lo = mid + 1
             else:
                 hi = mid
-        if crowded and lo > a and whole_window:
-            ray_cover = _path_cover(x0, y0, dx, dy, c0, c1, i, j)
-        elif crowded and lo > a:
+        if crowded and lo > a:
             # no candidate reaches farther than the running maximum at lo - 1: the path before
             # (above) that depth meets none
-            ca = _t_at_entry_depth(np.float64((words[lo - 1] >> ENTRY_FAR_SHIFT) & ENTRY_Q_MAX) + 1.0, tile_near,
-                                   e_scale, q_origin, q_slope, c0, c1)
+            ca = c0 if whole_window else _t_at_entry_depth(
+                np.float64((words[lo - 1] >> ENTRY_FAR_SHIFT) & ENTRY_Q_MAX) + 1.0, tile_near, e_scale, q_origin,
+                q_slope, c0, c1)
             ray_cover = _path_cover(x0, y0, dx, dy, ca, c1, i, j)
     return lo, a, b, tile_near, e_scale, e_exit, ray_cover
 
@@ -296,9 +293,8 @@ def _ordered_tile(tiles, words, s_ids, s_tris, tile, i, j, x0, y0, dx, dy, dsd, 
     """Search static tile ``tile`` over the ray's window [c0, c1] there for hits closer than
     best_t (the candidates as _tile_candidates finds them, in depth order): the walk's step in
     an ordered grid (aligned.py's _aligned_tile takes the same candidates a chunk at a time).
-    Returns the updated
-    (best_t, best_i, best_u, best_v, found); with any_hit, stops at the first hit in [t_lo,
-    best_t]. (It returns once, at the end, its loops ending on break: the callers inline it.)"""
+    Returns the updated (best_t, best_i, best_u, best_v, found); with any_hit, stops at the
+    first hit in [t_lo, best_t]. (It returns once, at the end, its loops ending on break: the callers inline it.)"""
     found = False
     lo, a, b, tile_near, e_scale, e_exit, ray_cover = _tile_candidates(tiles, words, tile, i, j, x0, y0, dx, dy,
                                                                        dsd, q_origin, q_slope, c0, c1)
