@@ -398,39 +398,74 @@ def test_entry_cover_holds_every_point_of_its_triangle(backend):
     tiles (where the traversal filters by cover) and sparse ones. A missing bit would make a ray
     skip a triangle it hits."""
     skip_unless_gl(backend)
-    rng = np.random.default_rng(31)
+    with vlfgl.VisibilityField(_cover_scene(), level=1, resolution=8, backend=backend, progress=False) as field:
+        offsets = field._s_offsets
+        assert (np.diff(offsets) > 8).any(), "no crowded tile: the cover filter is never used"
+        _assert_covers_hold_points(field._static_frames, field._s_tris, offsets, field._s_ids, field._s_words)
+
+
+@pytest.mark.parametrize("n", [5, 24])
+def test_trimmed_covers_hold_every_point_of_their_triangle(n):
+    """The extra directions' grids trim each entry's cover to the sub-cells its triangle itself
+    meets (order_static_lists(..., trim_covers=True)): every point of the triangle, corners and
+    edges above all, still lies in a sub-cell of its entry's cover, and trimming drops bits (it
+    is not the box's cover again)."""
+    from vlfgl.directions import DirectionSet
+    from vlfgl.lists import order_static_lists
+
+    scene = _cover_scene()
+    tris = np.concatenate([m.world_triangles() for m in scene.meshes])
+    frames = frames_for(DirectionSet(1), tris, n)
+    offsets, ids = tile_cpu(tris, frames)
+    box = order_static_lists(tris, frames, offsets, ids)
+    tiles, t_ids, words = order_static_lists(tris, frames, offsets, ids, trim_covers=True)
+    assert np.array_equal(tiles, box[0]) and np.array_equal(t_ids, box[1])
+    bits = lambda w: np.unpackbits((w >> 16).astype(np.uint16).view(np.uint8)).reshape(-1, 16).sum(1)  # noqa: E731
+    assert bits(words).sum() < bits(box[2]).sum()
+    assert np.all((words >> 16) & ~(box[2] >> 16) == 0), "a trimmed cover holds a sub-cell the box's does not"
+    _assert_covers_hold_points(frames, tris, (tiles[:, 0] & np.uint64(0xFFFFFFFF)).astype(np.int64), t_ids, words)
+
+
+def _cover_scene():
     scene = vlfgl.Scene()
     scene.add(soup(400, 32, size=0.03))          # small triangles: crowded tiles
     scene.add(soup(30, 33, size=0.6))            # large ones: many tiles each
-    with vlfgl.VisibilityField(scene, level=1, resolution=8, backend=backend, progress=False) as field:
-        frames = field._static_frames
-        tris = field._s_tris
-        T, n = len(tris), frames.n
-        offsets = field._s_offsets
-        tile_of_entry = np.repeat(np.arange(frames.n_tiles), np.diff(offsets))
-        keys = tile_of_entry * T + field._s_ids
-        order = np.argsort(keys)
-        keys, words = keys[order], field._s_words[order]
-        assert (np.diff(offsets) > 8).any(), "no crowded tile: the cover filter is never used"
-        # points on every triangle: corners, edge points and interior barycentric samples
-        bary = np.concatenate([np.eye(3), [[0.5, 0.5, 0], [0, 0.5, 0.5], [0.5, 0, 0.5]],
-                               rng.dirichlet(np.ones(3), 24)])
-        pts = np.einsum("kc,tcj->tkj", bary, tris)                       # (T, K, 3)
-        K = len(bary)
-        P = project_all(frames, pts.reshape(-1, 3, 3)).reshape(-1, T, K, 2)  # (L, T, K, 2)
-        x, y = P[..., 0], P[..., 1]
-        i = np.clip(np.floor(x), 0, n - 1).astype(np.int64)
-        j = np.clip(np.floor(y), 0, n - 1).astype(np.int64)
-        bit = (np.clip(np.floor((y - j) * 4), 0, 3) * 4 + np.clip(np.floor((x - i) * 4), 0, 3)).astype(np.int64)
-        L = len(frames.basis)
-        tile = (np.arange(L)[:, None, None] * n + j) * n + i
-        want = (tile * T + np.arange(T)[None, :, None]).ravel()
-        at = np.searchsorted(keys, want)
-        found = (at < len(keys)) & (keys[np.minimum(at, len(keys) - 1)] == want)
-        assert found.all(), f"{(~found).sum()} triangle points lie in tiles whose list lacks the triangle"
-        cover = (words[at].astype(np.int64) >> 16) & 0xFFFF
-        missing = (cover >> bit.ravel()) & 1 == 0
-        assert not missing.any(), f"{missing.sum()} of {missing.size} points outside their entry's cover"
+    return scene
+
+
+def _assert_covers_hold_points(frames, tris, offsets, ids, words):
+    """Every corner, edge point and interior point of every triangle lies, in every direction
+    of ``frames``, in a tile whose list (CSR offsets, ids, words) holds the triangle, in a
+    sub-cell of that entry's cover."""
+    rng = np.random.default_rng(31)
+    T, n = len(tris), frames.n
+    tile_of_entry = np.repeat(np.arange(frames.n_tiles), np.diff(offsets))
+    keys = tile_of_entry * T + ids
+    order = np.argsort(keys)
+    keys, words = keys[order], words[order]
+    # points on every triangle: corners, edge points (where a trimmed cover is tightest) and
+    # interior barycentric samples
+    along = rng.uniform(0, 1, 8)
+    edges = np.concatenate([np.stack([along, 1 - along, 0 * along], 1), np.stack([0 * along, along, 1 - along], 1),
+                            np.stack([1 - along, 0 * along, along], 1)])
+    bary = np.concatenate([np.eye(3), [[0.5, 0.5, 0], [0, 0.5, 0.5], [0.5, 0, 0.5]], edges,
+                           rng.dirichlet(np.ones(3), 24)])
+    pts = np.einsum("kc,tcj->tkj", bary, tris)                       # (T, K, 3)
+    K = len(bary)
+    P = project_all(frames, pts.reshape(-1, 3, 3)).reshape(-1, T, K, 2)  # (L, T, K, 2)
+    x, y = P[..., 0], P[..., 1]
+    i = np.clip(np.floor(x), 0, n - 1).astype(np.int64)
+    j = np.clip(np.floor(y), 0, n - 1).astype(np.int64)
+    bit = (np.clip(np.floor((y - j) * 4), 0, 3) * 4 + np.clip(np.floor((x - i) * 4), 0, 3)).astype(np.int64)
+    L = len(frames.basis)
+    tile = (np.arange(L)[:, None, None] * n + j) * n + i
+    want = (tile * T + np.arange(T)[None, :, None]).ravel()
+    at = np.searchsorted(keys, want)
+    found = (at < len(keys)) & (keys[np.minimum(at, len(keys) - 1)] == want)
+    assert found.all(), f"{(~found).sum()} triangle points lie in tiles whose list lacks the triangle"
+    cover = (words[at].astype(np.int64) >> 16) & 0xFFFF
+    missing = (cover >> bit.ravel()) & 1 == 0
+    assert not missing.any(), f"{missing.sum()} of {missing.size} points outside their entry's cover"
 
 
 @pytest.mark.parametrize("backend", ["cpu", "gl"])

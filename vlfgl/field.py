@@ -252,7 +252,10 @@ class VisibilityField:
             frames = GridFrames.fit(np.ascontiguousarray(self._basis[fine_ids]), self._centre, tris.reshape(-1, 3),
                                     nf, self._scale)
             f_offsets, f_ids = self._tiler.tile(tris, frames, what="static", progress=progress, ascending=False)
-            f_tiles, f_ids, f_words = order_static_lists(tris, frames, f_offsets, f_ids)
+            # the covers trimmed to the triangle's own sub-cells: these grids are few and small
+            # beside the static one, and their rays (one direction, from anywhere) test fewer
+            # triangles for it
+            f_tiles, f_ids, f_words = order_static_lists(tris, frames, f_offsets, f_ids, trim_covers=True)
             if n_entries + len(f_ids) >= 2 ** 32:
                 raise MemoryError(f"{n_entries + len(f_ids)} static entries exceed the 2^32 a field can index; "
                                   "lower level, resolution or extra_resolution")

@@ -20,8 +20,9 @@ Besides its depths, an entry's word holds the triangle's *cover*: which of the t
 sub-cells its bounding box touches. A ray tests an entry only where its own path through the
 tile touches one of those sub-cells: in a crowded tile (a dense mesh, many small triangles) a ray
 nearly parallel to the beam passes through one or two sub-cells and skips most of the tile's
-triangles at the cost of an AND. 8 bytes an entry: an int32 id and a uint32 word (near 8 bits,
-running-max far 8, cover 16).
+triangles at the cost of an AND. The extra directions' own grids (few, and small beside the
+static one) trim each cover to the sub-cells the triangle itself meets. 8 bytes an entry: an
+int32 id and a uint32 word (near 8 bits, running-max far 8, cover 16).
 
 Entries whose triangle misses the widened tile (a GPU entry that only touched it within float32
 slack) are dropped here: the same float64 separating-axis test decides for both backends, so
@@ -98,6 +99,33 @@ def _separated(ex, ey, xs, ys, cx, cy, hx, hy):
 
 
 @nb.njit(cache=True, inline="always")
+def _trimmed_cover(cover, xs, ys, i, j):
+    """``cover`` less each sub-cell that one of the triangle's edges holds apart from it (the
+    sub-cell widened by COVER_EPS, those on the tile's border reaching a quarter tile beyond
+    it, where _quarter clamps a ray's path): a ray's point in a dropped sub-cell lies outside
+    the triangle."""
+    out = cover
+    for r in range(4):
+        for c in range(4):
+            bit = 1 << (4 * r + c)
+            if cover & bit == 0:
+                continue
+            x0 = i + 0.25 * c - (0.25 if c == 0 else COVER_EPS)
+            x1 = i + 0.25 * (c + 1) + (0.25 if c == 3 else COVER_EPS)
+            y0 = j + 0.25 * r - (0.25 if r == 0 else COVER_EPS)
+            y1 = j + 0.25 * (r + 1) + (0.25 if r == 3 else COVER_EPS)
+            cx = 0.5 * (x0 + x1)
+            cy = 0.5 * (y0 + y1)
+            hx = 0.5 * (x1 - x0)
+            hy = 0.5 * (y1 - y0)
+            if (_separated(xs[1] - xs[0], ys[1] - ys[0], xs, ys, cx, cy, hx, hy)
+                    or _separated(xs[2] - xs[1], ys[2] - ys[1], xs, ys, cx, cy, hx, hy)
+                    or _separated(xs[0] - xs[2], ys[0] - ys[2], xs, ys, cx, cy, hx, hy)):
+                out &= ~bit
+    return out
+
+
+@nb.njit(cache=True, inline="always")
 def _tile_depth(xs, ys, ss, i, j, eps, steep):
     """(near, far) bounds of the depth of triangle (xs, ys, ss) inside tile (i, j) widened by
     eps; near > far when the triangle misses that square.
@@ -150,7 +178,7 @@ def _tile_depth(xs, ys, ss, i, j, eps, steep):
 
 
 @nb.njit(parallel=True, cache=True)
-def _clip_depths(tris, basis, centre, origin, inv_size, depth, n, offsets, ids, eps, near, far, cover):
+def _clip_depths(tris, basis, centre, origin, inv_size, depth, n, offsets, ids, eps, near, far, cover, trim_covers):
     L = basis.shape[0]
     for l in nb.prange(L):
         xs = np.empty(3)
@@ -167,8 +195,9 @@ def _clip_depths(tris, basis, centre, origin, inv_size, depth, n, offsets, ids, 
                 for k in range(3):
                     xs[k], ys[k], ss[k] = project_point(basis, centre, origin, inv_size, l, tris[t, k])
                 near[e], far[e] = _tile_depth(xs, ys, ss, i, j, eps, steep)
-                cover[e] = sub_cover(min(xs[0], min(xs[1], xs[2])), max(xs[0], max(xs[1], xs[2])),
-                                     min(ys[0], min(ys[1], ys[2])), max(ys[0], max(ys[1], ys[2])), i, j)
+                box = sub_cover(min(xs[0], min(xs[1], xs[2])), max(xs[0], max(xs[1], xs[2])),
+                                min(ys[0], min(ys[1], ys[2])), max(ys[0], max(ys[1], ys[2])), i, j)
+                cover[e] = _trimmed_cover(box, xs, ys, i, j) if trim_covers else box
 
 
 @nb.njit(parallel=True, cache=True)
@@ -286,15 +315,18 @@ def pack_tiles(offsets, tile_near, tile_far, occupancy) -> np.ndarray:
     return tiles
 
 
-def order_static_lists(tris: np.ndarray, frames: GridFrames, offsets: np.ndarray, ids: np.ndarray):
-    """Raw CSR lists -> (tiles (T + 1, 2) uint64, ids int32, words uint32), ordered per tile."""
+def order_static_lists(tris: np.ndarray, frames: GridFrames, offsets: np.ndarray, ids: np.ndarray,
+                       trim_covers: bool = False):
+    """Raw CSR lists -> (tiles (T + 1, 2) uint64, ids int32, words uint32), ordered per tile.
+    trim_covers: each entry's cover is its triangle's own sub-cells (_trimmed_cover), not its
+    box's: fewer tests for rays in the tile, at a separating-axis test a sub-cell in the build."""
     E = len(ids)
     near = np.empty(E)
     far = np.empty(E)
     cover = np.empty(E, np.uint16)
     if E:
         _clip_depths(tris, frames.basis, frames.centre, frames.origin, frames.inv_size, frames.depth,
-                     frames.n, offsets, ids, LIST_EPS, near, far, cover)
+                     frames.n, offsets, ids, LIST_EPS, near, far, cover, trim_covers)
     counts = np.zeros(frames.n_tiles, np.int64)
     _count_kept(offsets, near, far, counts)
     new_offsets = np.zeros(frames.n_tiles + 1, np.int64)
