@@ -722,6 +722,10 @@ def test_aligned_kernel_is_exact_along_any_direction(backend, monkeypatch):
         d = np.tile(field.directions.vectors[5] + lean * field._basis[5, 0], (len(o), 1))
         assert_exact(field, snap, o, d, label=f"leaning {lean}")
         assert_exact(field, snap, o, d, t_max=rng.uniform(0.0, 0.3, len(o)), label=f"leaning {lean}, short")
+        # windows reaching behind the origins, where a ray may lie off the grid
+        assert_exact(field, snap, o, d, t_min=-np.inf, label=f"leaning {lean}, from behind")
+        assert_exact(field, snap, o, d, t_min=-rng.uniform(0.0, 2.0, len(o)), t_max=rng.uniform(0.0, 0.3, len(o)),
+                     label=f"leaning {lean}, around the origin")
     assert seen["batches"] > 0 and seen["left"] > 0, seen
 
 

@@ -9,10 +9,11 @@ and each ray goes from its projected origin to its tile's ordered list (_aligned
 walk's own search, binary search to the origin's depth, then the candidates in depth order with
 early exit, gathered a chunk of entries at a time). No DDA, no movers, no dynamic grid.
 
-Exact as the walk is, by being the walk's first step to the bit: the same projection, slabs and
-tile, the same window in it, the same triangles tested in the same order. A ray whose window
-would reach past its tile's borders (an origin within rounding of one) is flagged and left to
-the walk (the field traces the flagged rays through traversal.trace). AO rays drawn among the
+Exact as the walk is, by being the walk's first step: the same projection and tile, the same
+window in it (or a longer one, where the ray lies off the grid and no triangle does: an origin
+over the grid skips the lateral slabs), the same triangles tested in the same order. A ray
+whose window would reach past its tile's borders (an origin within rounding of one) is flagged
+and left to the walk (the field traces the flagged rays through traversal.trace). AO rays drawn among the
 stored directions are aligned too, one direction a ray; they go through the static triangles'
 hierarchy, as they wait on memory rather than on the walk's setup (bench/README.md, "The
 aligned path"). This module knows nothing of OpenGL.
@@ -26,7 +27,7 @@ from .frames import project_point_in
 from .geometry import ray_shear
 from .lists import COVER_SHIFT, ENTRY_FAR_SHIFT, ENTRY_Q_MAX, Q_MAX
 from .pencil_cells import world_surface
-from .traversal import (RAY_BLOCK, WALK_EPS, block_order, _box_window, _border_t, _dda_start, _slab, _test_entry,
+from .traversal import (RAY_BLOCK, WALK_EPS, block_order, _border_t, _dda_start, _slab, _test_entry,
                         _tile_candidates, _write_answer)
 
 # A direction counts as aligned with its stored one when its course across the grid's tiles is
@@ -52,14 +53,11 @@ def is_aligned(d, l: int, basis: np.ndarray) -> bool:
 @nb.njit(cache=True)
 def _direction_numbers(d0, d1, d2, l, basis, w_origin, w_inv, w_depth, w_n, w_base):
     """What every ray along (d0, d1, d2), stored direction l, shares on its way to its tile (each
-    as _walk works it out for a ray): the watertight test's shear, the reciprocals the box
-    slabs take, l's grid in ``walk``'s arrays (u0, w0, tiles per unit, depth range, tiles a
-    side, first tile), the course across the grid and along the beam, the depth's padding,
-    scale and slope, and the DDA's reciprocals and padding."""
+    as _walk works it out for a ray): the watertight test's shear, l's grid in ``walk``'s
+    arrays (u0, w0, tiles per unit, depth range, tiles a side, first tile), the course across
+    the grid and along the beam, the depth's padding, scale and slope, and the DDA's
+    reciprocals and padding."""
     kx, ky, kz, sx, sy, sz = ray_shear(d0, d1, d2)
-    inv_d0 = 1.0 / d0 if d0 != 0.0 else 0.0
-    inv_d1 = 1.0 / d1 if d1 != 0.0 else 0.0
-    inv_d2 = 1.0 / d2 if d2 != 0.0 else 0.0
     u0, w0, inv_du, inv_dw = w_origin[l, 0], w_origin[l, 1], w_inv[l, 0], w_inv[l, 1]
     s_lo, s_hi, n, tile_base = w_depth[l, 0], w_depth[l, 1], w_n[l], w_base[l]
     dx = (basis[l, 0, 0] * d0 + basis[l, 0, 1] * d1 + basis[l, 0, 2] * d2) * inv_du
@@ -69,7 +67,7 @@ def _direction_numbers(d0, d1, d2, l, basis, w_origin, w_inv, w_depth, w_n, w_ba
     pad_s = 1e-9 * span + 1e-300
     qscale = Q_MAX / span if span > 0.0 else 0.0
     inv_dx, inv_dy, pad_t, _, _, _, _ = _dda_start(0.0, 0.0, dx, dy, 0.0, n)
-    return ((kx, ky, kz, sx, sy, sz), (inv_d0, inv_d1, inv_d2),
+    return ((kx, ky, kz, sx, sy, sz),
             (u0, w0, inv_du, inv_dw, s_lo, s_hi, n, tile_base),
             (dx, dy, dsd, pad_s, qscale, dsd * qscale, inv_dx, inv_dy, pad_t))
 
@@ -151,12 +149,12 @@ def _aligned_tile(tiles, words, s_ids, s_tris, tile, i, j, x0, y0, dx, dy, dsd, 
 
 
 @nb.njit(cache=True, inline="always")
-def _aligned_ray(o, d, t_lo, best_t, any_hit, l, basis, cx, cy, cz, s_box, s_tiles, s_words, s_ids, s_tris,
+def _aligned_ray(o, t_lo, best_t, any_hit, l, basis, cx, cy, cz, s_tiles, s_words, s_ids, s_tris,
                  numbers, cand):
     """One ray o + t d, t in [t_lo, best_t], along stored direction l, whose direction's numbers
     are ``numbers`` (_direction_numbers'), ``cand`` _aligned_tile's scratch: (leaves: for the
     walk; hit, t, triangle, u, v)."""
-    shear, inv_d, grid, course = numbers
+    shear, grid, course = numbers
     u0, w0, inv_du, inv_dw, s_lo, s_hi, n, tile_base = grid
     dx, dy, dsd, pad_s, qscale, q_slope, inv_dx, inv_dy, pad_t = course
     best_i = -1
@@ -164,11 +162,22 @@ def _aligned_ray(o, d, t_lo, best_t, any_hit, l, basis, cx, cy, cz, s_box, s_til
     best_v = 0.0
     hit = False
     leaves = False
-    if s_tris.shape[0] > 0 and _box_window(o, d, inv_d, s_box, t_lo, best_t):
+    # (no test against the scene's box: the grid's slabs reject the rays it would, and they
+    # are worked out anyway)
+    if s_tris.shape[0] > 0:
         x0, y0, s0 = project_point_in(basis, cx, cy, cz, u0, w0, inv_du, inv_dw, l, o)
-        ta, tb = _slab(x0, dx, -WALK_EPS, n + WALK_EPS, t_lo, best_t)
-        ta, tb = _slab(y0, dy, -WALK_EPS, n + WALK_EPS, ta, tb)
-        ta, tb = _slab(s0, dsd, s_lo - pad_s, s_hi + pad_s, ta, tb)
+        if -WALK_EPS <= x0 <= n + WALK_EPS and -WALK_EPS <= y0 <= n + WALK_EPS:
+            # an origin over the grid: the lateral slabs could cut the window only where the
+            # ray is off the grid, ahead of its origin (past its tile's borders: the ray is left
+            # to the walk) or behind it (where no triangle lies; a tile the window's start
+            # finds there is another than the walk's only if the ray crosses its borders on
+            # its way to the walk's, and is left to the walk too). The depth's slab alone
+            # bounds it
+            ta, tb = _slab(s0, dsd, s_lo - pad_s, s_hi + pad_s, t_lo, best_t)
+        else:
+            ta, tb = _slab(x0, dx, -WALK_EPS, n + WALK_EPS, t_lo, best_t)
+            ta, tb = _slab(y0, dy, -WALK_EPS, n + WALK_EPS, ta, tb)
+            ta, tb = _slab(s0, dsd, s_lo - pad_s, s_hi + pad_s, ta, tb)
         if ta <= tb:
             # the walk's first tile and its window there (t_cur = ta); the walk would step on
             # only if the ray left that tile before tb
@@ -226,7 +235,7 @@ def trace_aligned(origins, d, t_min, t_max, any_hit, l, basis, centre, static, w
     not written: the walk's to give). The direction's numbers are worked out once a block (a tuple of them made
     outside the parallel loop cannot be handed into it); the blocks are dealt to n_threads
     threads by traversal.block_order."""
-    s_box, _, _, _, s_tiles, s_ids, s_words, s_tris = static
+    _, _, _, _, s_tiles, s_ids, s_words, s_tris = static
     w_origin, w_inv, w_depth, w_n, w_base = walk
     out_t, out_tri, out_inst, out_uv, out_normal, out_occluded = out
     mesh_of, prim_of = names
@@ -240,7 +249,7 @@ def trace_aligned(origins, d, t_min, t_max, any_hit, l, basis, centre, static, w
         cand = np.empty(ENTRY_CHUNK, np.int64)
         for r in range(blk * RAY_BLOCK, min(n_rays, (blk + 1) * RAY_BLOCK)):
             o = origins[r]
-            leaves, hit, t, i, u, v = _aligned_ray(o, d, t_min[r], t_max[r], any_hit, l, basis, cx, cy, cz, s_box,
+            leaves, hit, t, i, u, v = _aligned_ray(o, t_min[r], t_max[r], any_hit, l, basis, cx, cy, cz,
                                                    s_tiles, s_words, s_ids, s_tris, numbers, cand)
             _aligned_answer(out_t, out_tri, out_inst, out_uv, out_normal, out_occluded, left, r, any_hit, s_tris,
                             mesh_of, prim_of, o, d, leaves, hit, t, i, u, v)
