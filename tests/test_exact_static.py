@@ -640,9 +640,12 @@ def test_aligned_batches_are_exact(backend, name, monkeypatch):
         cam = OrthographicCamera.frame_bounds(np.stack([lo, hi]), v, 40, 30)
         oc, dc = cam.generate_rays()
         assert np.all(ds.nearest(dc.reshape(-1, 3)) == l)
+        # the same points moved back along the rays by far more than the grid's depth (its
+        # slab then taken by division)
+        afar = scattered - 1e7 * diag * v / np.linalg.norm(v)
         cases = (("scattered", scattered, None), ("borders, own grid", on_borders[0], None),
                  ("borders, static grid", on_borders[1], None),
-                 ("orthographic", oc.reshape(-1, 3), dc.reshape(-1, 3)))
+                 ("orthographic", oc.reshape(-1, 3), dc.reshape(-1, 3)), ("from afar", afar, None))
         for label, o, d in cases:
             d = np.tile(v, (len(o), 1)) if d is None else d
             t = field.cast_rays(o, d).t

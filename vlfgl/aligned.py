@@ -39,6 +39,10 @@ ALIGNED_SLOPE = 1e-12
 # the ray's, found without a branch an entry: whether a cover meets is a coin toss a branch
 # mispredicts), then tested in order (bench/README.md, "The aligned path's entries").
 ENTRY_CHUNK = 16
+# _depth_slab takes the reciprocal of a ray's course along the beam for origins within this
+# many depth spans of the grid: there a t rounded twice (the reciprocal, the product) errs by
+# less than the 1e-9 of the span the slab is padded by
+DEPTH_NEAR = 1e6
 
 
 def is_aligned(d, l: int, basis: np.ndarray) -> bool:
@@ -55,8 +59,8 @@ def _direction_numbers(d0, d1, d2, l, basis, w_origin, w_inv, w_depth, w_n, w_ba
     """What every ray along (d0, d1, d2), stored direction l, shares on its way to its tile (each
     as _walk works it out for a ray): the watertight test's shear, l's grid in ``walk``'s
     arrays (u0, w0, tiles per unit, depth range, tiles a side, first tile), the course across
-    the grid and along the beam, the depth's padding, scale and slope, and the DDA's
-    reciprocals and padding."""
+    the grid and along the beam, the depth's padding, scale and slope, the DDA's reciprocals
+    and padding, and the reciprocal of the course along the beam."""
     kx, ky, kz, sx, sy, sz = ray_shear(d0, d1, d2)
     u0, w0, inv_du, inv_dw = w_origin[l, 0], w_origin[l, 1], w_inv[l, 0], w_inv[l, 1]
     s_lo, s_hi, n, tile_base = w_depth[l, 0], w_depth[l, 1], w_n[l], w_base[l]
@@ -67,9 +71,13 @@ def _direction_numbers(d0, d1, d2, l, basis, w_origin, w_inv, w_depth, w_n, w_ba
     pad_s = 1e-9 * span + 1e-300
     qscale = Q_MAX / span if span > 0.0 else 0.0
     inv_dx, inv_dy, pad_t, _, _, _, _ = _dda_start(0.0, 0.0, dx, dy, 0.0, n)
+    # _depth_slab's reciprocal (0: none, where dsd is 0 or so small that 1 / dsd overflows)
+    inv_dsd = 1.0 / dsd if dsd != 0.0 else 0.0
+    if not abs(inv_dsd) < np.inf:
+        inv_dsd = 0.0
     return ((kx, ky, kz, sx, sy, sz),
             (u0, w0, inv_du, inv_dw, s_lo, s_hi, n, tile_base),
-            (dx, dy, dsd, pad_s, qscale, dsd * qscale, inv_dx, inv_dy, pad_t))
+            (dx, dy, dsd, pad_s, qscale, dsd * qscale, inv_dx, inv_dy, pad_t, inv_dsd))
 
 
 @nb.njit(cache=True, inline="always")
@@ -149,6 +157,24 @@ def _aligned_tile(tiles, words, s_ids, s_tris, tile, i, j, x0, y0, dx, dy, dsd, 
 
 
 @nb.njit(cache=True, inline="always")
+def _depth_slab(s0, dsd, inv_dsd, lo, hi, ta, tb):
+    """_slab's [ta, tb] clipped to lo <= s0 + t dsd <= hi, by the reciprocal inv_dsd (0 where
+    it would not serve: _slab's division then). Within DEPTH_NEAR spans of the slab the
+    product's rounding stays below the pad the bounds carry (_direction_numbers' pad_s), so
+    the window is never cut short of a triangle; beyond, or for a gap of 0, the division."""
+    g0 = lo - s0
+    g1 = hi - s0
+    near = DEPTH_NEAR * (hi - lo)
+    if inv_dsd == 0.0 or not (abs(g0) <= near and abs(g1) <= near):
+        return _slab(s0, dsd, lo, hi, ta, tb)
+    t0 = g0 * inv_dsd
+    t1 = g1 * inv_dsd
+    if dsd < 0.0:
+        t0, t1 = t1, t0
+    return max(ta, t0), min(tb, t1)
+
+
+@nb.njit(cache=True, inline="always")
 def _aligned_ray(o, t_lo, best_t, any_hit, l, basis, cx, cy, cz, s_tiles, s_words, s_ids, s_tris,
                  numbers, cand):
     """One ray o + t d, t in [t_lo, best_t], along stored direction l, whose direction's numbers
@@ -156,7 +182,7 @@ def _aligned_ray(o, t_lo, best_t, any_hit, l, basis, cx, cy, cz, s_tiles, s_word
     walk; hit, t, triangle, u, v)."""
     shear, grid, course = numbers
     u0, w0, inv_du, inv_dw, s_lo, s_hi, n, tile_base = grid
-    dx, dy, dsd, pad_s, qscale, q_slope, inv_dx, inv_dy, pad_t = course
+    dx, dy, dsd, pad_s, qscale, q_slope, inv_dx, inv_dy, pad_t, inv_dsd = course
     best_i = -1
     best_u = 0.0
     best_v = 0.0
@@ -173,7 +199,7 @@ def _aligned_ray(o, t_lo, best_t, any_hit, l, basis, cx, cy, cz, s_tiles, s_word
             # finds there is another than the walk's only if the ray crosses its borders on
             # its way to the walk's, and is left to the walk too). The depth's slab alone
             # bounds it
-            ta, tb = _slab(s0, dsd, s_lo - pad_s, s_hi + pad_s, t_lo, best_t)
+            ta, tb = _depth_slab(s0, dsd, inv_dsd, s_lo - pad_s, s_hi + pad_s, t_lo, best_t)
         else:
             ta, tb = _slab(x0, dx, -WALK_EPS, n + WALK_EPS, t_lo, best_t)
             ta, tb = _slab(y0, dy, -WALK_EPS, n + WALK_EPS, ta, tb)
