@@ -99,6 +99,15 @@ def _separated(ex, ey, xs, ys, cx, cy, hx, hy):
 
 
 @nb.njit(cache=True, inline="always")
+def _edges_apart(xs, ys, cx, cy, hx, hy):
+    """Does one of the triangle's edges hold it apart from the square (centre cx, cy; half sizes
+    hx, hy)? (With the square's own axes, the whole separating-axis test.)"""
+    return (_separated(xs[1] - xs[0], ys[1] - ys[0], xs, ys, cx, cy, hx, hy)
+            or _separated(xs[2] - xs[1], ys[2] - ys[1], xs, ys, cx, cy, hx, hy)
+            or _separated(xs[0] - xs[2], ys[0] - ys[2], xs, ys, cx, cy, hx, hy))
+
+
+@nb.njit(cache=True, inline="always")
 def _trimmed_cover(cover, xs, ys, i, j):
     """``cover`` less each sub-cell that one of the triangle's edges holds apart from it (the
     sub-cell widened by COVER_EPS, those on the tile's border reaching a quarter tile beyond
@@ -114,13 +123,7 @@ def _trimmed_cover(cover, xs, ys, i, j):
             x1 = i + 0.25 * (c + 1) + (0.25 if c == 3 else COVER_EPS)
             y0 = j + 0.25 * r - (0.25 if r == 0 else COVER_EPS)
             y1 = j + 0.25 * (r + 1) + (0.25 if r == 3 else COVER_EPS)
-            cx = 0.5 * (x0 + x1)
-            cy = 0.5 * (y0 + y1)
-            hx = 0.5 * (x1 - x0)
-            hy = 0.5 * (y1 - y0)
-            if (_separated(xs[1] - xs[0], ys[1] - ys[0], xs, ys, cx, cy, hx, hy)
-                    or _separated(xs[2] - xs[1], ys[2] - ys[1], xs, ys, cx, cy, hx, hy)
-                    or _separated(xs[0] - xs[2], ys[0] - ys[2], xs, ys, cx, cy, hx, hy)):
+            if _edges_apart(xs, ys, 0.5 * (x0 + x1), 0.5 * (y0 + y1), 0.5 * (x1 - x0), 0.5 * (y1 - y0)):
                 out &= ~bit
     return out
 
@@ -154,9 +157,7 @@ def _tile_depth(xs, ys, ss, i, j, eps, steep):
     cy = 0.5 * (y0 + y1)
     hx = 0.5 * (x1 - x0)
     hy = 0.5 * (y1 - y0)
-    if (_separated(xs[1] - xs[0], ys[1] - ys[0], xs, ys, cx, cy, hx, hy)
-            or _separated(xs[2] - xs[1], ys[2] - ys[1], xs, ys, cx, cy, hx, hy)
-            or _separated(xs[0] - xs[2], ys[0] - ys[2], xs, ys, cx, cy, hx, hy)):
+    if _edges_apart(xs, ys, cx, cy, hx, hy):
         return np.inf, -np.inf
     ax = xs[1] - xs[0]
     ay = ys[1] - ys[0]
