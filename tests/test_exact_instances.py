@@ -555,3 +555,43 @@ def test_unknown_movers_mode_is_refused():
     for bad in ("nonsense", None, "Instanced", ""):
         with pytest.raises(ValueError, match="movers"):
             vlfgl.VisibilityField(scene, level=1, resolution=8, backend="cpu", movers=bad)
+
+
+def test_batches_from_anywhere_trace_their_movers_apart(backend, monkeypatch):
+    """A batch of rays that do not share an origin, in a scene of static triangles and instanced
+    movers: the movers go first, by trace with the static grid left out, and the static
+    triangles through their hierarchy over windows cut at the mover hits (a field that keeps
+    one); a field without it, and a batch along one stored direction, walk as before. Exact
+    either way, a static copy of a mover's triangles where the mover stands included (a tie in
+    t, which the static triangle wins), closest hit and occlusion, windows ending short of and
+    on the hits."""
+    import vlfgl.field
+
+    seen = []
+    real = vlfgl.field.trace
+
+    def spy(*args):
+        seen.append(bool(args[13]))                   # (..., instances, with_static, out, n_threads)
+        return real(*args)
+
+    monkeypatch.setattr(vlfgl.field, "trace", spy)
+    scene, ids = _static_scene_with_three_movers()
+    twin = scene.add(tc.icosphere(subdivisions=2, radius=0.4), pose=translate((1.0, 1.0, 0.5)), name="a's twin")
+    rng = np.random.default_rng(131)
+    for hierarchy in (True, False):
+        seen.clear()
+        field = vlfgl.VisibilityField(scene, level=LEVEL, resolution=RES, backend=backend, hierarchy=hierarchy)
+        snap, o, d = _rays_for(scene, rng, 1000, ids + (twin,), 300)
+        assert_exact(field, snap, o, d, label=f"hierarchy={hierarchy}")
+        t = field.cast_rays(o, d).t
+        end = np.where(np.isfinite(t), t, 1.0)
+        assert_exact(field, snap, o, d, t_max=np.where(rng.random(len(o)) < 0.5, end, 0.5 * end),
+                     label=f"hierarchy={hierarchy}, windows")
+        hit = field.cast_rays(o, d).mesh_id
+        assert np.any(hit == twin) and np.any(np.isin(hit, ids)), "the rays should meet the movers and the twin"
+        assert (False in seen) == hierarchy and (True in seen) == (not hierarchy), seen
+        # along one stored direction: the walk, movers and all
+        seen.clear()
+        v = field.directions.vectors[3]
+        assert_exact(field, snap, o, np.tile(v, (len(o), 1)), label=f"hierarchy={hierarchy}, one stored direction")
+        assert seen and all(seen), seen

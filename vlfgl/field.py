@@ -51,7 +51,7 @@ from .ray_order import (MORTON_KEYS, count_scratch, counting_order, fill_shared,
 from .scene import MOVERS, Scene
 from .tiling import BACKENDS, make_tiler
 from .traversal import (Answers, DynamicGrid, StaticGrid, StaticWalk, hit_ids, keep_mover_hits, trace,
-                        trace_movers_from, world_box)
+                        trace_movers_from, window_ends, world_box)
 
 log = logging.getLogger("vlfgl")
 
@@ -459,6 +459,12 @@ class VisibilityField:
                 # scene's grids with each window cut at the ray's mover hit
                 movers, hi = self._trace_movers_from(omap, d, lo, hi, any_hit)
                 shared = (shared[0], shared[1], False)
+            elif self._movers_apart(d, shared[0]):
+                # any other batch that the static triangles' hierarchy would take in a scene of
+                # them alone: the movers first, by the walk of the instance grid alone, then
+                # the hierarchy with each window cut at the ray's mover hit
+                movers, hi = self._trace_movers_alone(o, d, lo, hi, any_hit)
+                shared = (shared[0], shared[1], False)
             with_movers = movers is None
             # the movers' answers join the chunk's after its trace, as found: then it is named
             # once they have
@@ -525,6 +531,33 @@ class VisibilityField:
                           self._static_near_for(omap), self._pencils_for(omap).arrays,
                           self._instance_grid.trace_arrays(self._prototypes, walk=False), self._static_grid(),
                           Answers(*res), cut, nb.get_num_threads())
+        return res, cut
+
+    def _movers_apart(self, d, same_d) -> bool:
+        """Are a chunk's movers traced apart from its static triangles (_trace_movers_alone):
+        movers held as instances alone (no re-tiled triangles: the walk's to search), a field
+        that keeps the static triangles' hierarchy, and rays that are not all along one stored
+        direction (those walk, as they did before the aligned path had a field of static
+        triangles alone to serve)?"""
+        if not self.hierarchy or len(self._d_tris) or not len(self._instance_grid.mesh):
+            return False
+        return not same_d or not is_aligned(d[0], int(self.directions.nearest(d[:1])[0]), self._basis)
+
+    def _trace_movers_alone(self, o, d, lo, hi, any_hit):
+        """As _trace_movers_from, for rays from anywhere: the movers' answers by traversal.trace
+        with the static grid left out (the instance grid's walk and each mover's own field),
+        and the ends of the windows the static triangles are then searched over (the ray's
+        mover hit, -inf where a mover occludes it). Scratch kept on the field."""
+        n = len(d)
+        scratch = self._mover_scratch.get(any_hit)
+        if scratch is None or len(scratch[1]) < n:
+            scratch = (_answers(0 if any_hit else n, n if any_hit else 0), np.empty(n))
+            self._mover_scratch[any_hit] = scratch
+        res = _rows(scratch[0], 0, n, any_hit)
+        cut = scratch[1][:n]
+        # (no stored directions: trace looks up those of the rays that meet the movers' box)
+        self._walk_rays(o, d, lo, hi, any_hit, _NO_DIRECTIONS, res, True, self._static_order[0], with_static=False)
+        window_ends(any_hit, res[0], res[5], hi, cut)
         return res, cut
 
     def _pencils_for(self, omap):
@@ -732,15 +765,15 @@ class VisibilityField:
         rounding?"""
         return bool(same_d) and self._static_alone() and is_aligned(d[0], int(ray_dir[0]), self._basis)
 
-    def _walk_rays(self, o, d, lo, hi, any_hit, ray_dir, res, with_movers, walk):
+    def _walk_rays(self, o, d, lo, hi, any_hit, ray_dir, res, with_movers, walk, with_static=True):
         """traversal.trace over the rays in the order given (``walk``: the StaticWalk of the
-        static triangles)."""
+        static triangles; with_static=False: the movers alone)."""
         df = self._dynamic_frames
         dynamic = DynamicGrid(self._d_box, df.n, df.origin, df.inv_size, df.depth, self._dyn_offsets, self._dyn_counts,
                               self._dyn_ids, self._dyn_stamps, self.generation, self._d_tris)
         trace(o, d, lo, hi, any_hit, ray_dir, self._basis, self._centre, self.directions.lookup,
               self._static_grid(), walk, dynamic, self._instance_grid.trace_arrays(self._prototypes, with_movers),
-              Answers(*res), nb.get_num_threads())
+              with_static, Answers(*res), nb.get_num_threads())
 
     def cast_rays(self, origins, directions, *window, t_min=0.0, t_max=np.inf) -> RayHits:
         """The nearest hit in [t_min, t_max] of every ray. origins, directions: (N, 3), or

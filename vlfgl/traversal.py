@@ -635,10 +635,11 @@ def _write_answer(out_t, out_tri, out_inst, out_uv, out_normal, r, hit, t, i, in
 
 
 @nb.njit(parallel=True, cache=True)
-def trace(origins, dirs, t_min, t_max, any_hit, ray_dir, basis, centre, lookup, static, walk, dynamic, instances, out,
-          n_threads):
+def trace(origins, dirs, t_min, t_max, any_hit, ray_dir, basis, centre, lookup, static, walk, dynamic, instances,
+          with_static, out, n_threads):
     """Closest hit (any_hit=False) or occlusion (any_hit=True) for every ray; ray_dir[r] is ray
-    r's stored direction (nearest_many).
+    r's stored direction (nearest_many), or ray_dir is empty and each ray's is looked up where
+    it is needed (a pass over the movers alone, which most rays skip at their grid's box).
 
     Per ray: the nearest of the movers held as instances whose boxes it meets, the static grid,
     the dynamic grid (triangles re-tiled at every update), then the other movers
@@ -648,8 +649,10 @@ def trace(origins, dirs, t_min, t_max, any_hit, ray_dir, basis, centre, lookup, 
     own, then the dynamic ones). ``static``: a StaticGrid, ``dynamic``: a DynamicGrid,
     ``instances``: instances.InstanceGrid.trace_arrays, ``out``: Answers. The static
     triangles are walked through ``walk`` (StaticWalk): an extra direction's rays through its
-    own finer grid, the same triangles ordered the same way in smaller tiles. n_threads: the
-    threads the loop runs on (numba.get_num_threads()), dealt its blocks by block_order."""
+    own finer grid, the same triangles ordered the same way in smaller tiles; with_static=False
+    leaves the static grid out (a pass over the movers alone, the static triangles' hierarchy
+    answering the rest). n_threads: the threads the loop runs on (numba.get_num_threads()),
+    dealt its blocks by block_order."""
     s_box, _, _, _, s_tiles, s_ids, s_words, s_tris = static
     w_origin, w_inv, w_depth, w_n, w_base = walk
     d_box, d_n, d_origin, d_inv, d_depth, d_offsets, d_counts, d_ids, d_stamps, generation, d_tris = dynamic
@@ -659,6 +662,7 @@ def trace(origins, dirs, t_min, t_max, any_hit, ray_dir, basis, centre, lookup, 
     grid, cell_offsets, cell_items, vectors = lookup
     n_inst = inst_sign.shape[0]
     n_static = s_tris.shape[0]
+    n_dir = ray_dir.shape[0]
     cx, cy, cz = centre[0], centre[1], centre[2]
     n_rays = origins.shape[0]
     n_blocks = (n_rays + RAY_BLOCK - 1) // RAY_BLOCK
@@ -673,7 +677,8 @@ def trace(origins, dirs, t_min, t_max, any_hit, ray_dir, basis, centre, lookup, 
         for r in range(blk * RAY_BLOCK, min(n_rays, (blk + 1) * RAY_BLOCK)):
             o = origins[r]
             d = dirs[r]
-            l = ray_dir[r]
+            # (no stored directions given: each ray's looked up where it is needed)
+            l = ray_dir[r] if n_dir > 0 else -1
             shear = ray_shear(d[0], d[1], d[2])
             inv_d = (1.0 / d[0] if d[0] != 0.0 else 0.0, 1.0 / d[1] if d[1] != 0.0 else 0.0,
                      1.0 / d[2] if d[2] != 0.0 else 0.0)
@@ -689,6 +694,8 @@ def trace(origins, dirs, t_min, t_max, any_hit, ray_dir, basis, centre, lookup, 
             ot = (o[0], o[1], o[2])
             dt = (d[0], d[1], d[2])
             if n_inst > 0 and _box_window(o, d, inv_d, i_box, t_lo, best_t):
+                if l < 0:
+                    l = nearest_direction(d[0], d[1], d[2], grid, cell_offsets, cell_items, vectors)
                 i_frame = (i_origin[l, 0], i_origin[l, 1], i_inv[l, 0], i_inv[l, 1], i_depth[l, 0], i_depth[l, 1],
                            i_n, 0, 0, cx, cy, cz)
                 n_cand = _instance_candidates(ot, dt, l, basis, i_frame, i_offsets, i_counts, i_ids, i_stamps,
@@ -715,8 +722,10 @@ def trace(origins, dirs, t_min, t_max, any_hit, ray_dir, basis, centre, lookup, 
                     if any_hit and hit:
                         break
                     if g == 0:
-                        if n_static == 0 or not _box_window(o, d, inv_d, s_box, t_lo, best_t):
+                        if not with_static or n_static == 0 or not _box_window(o, d, inv_d, s_box, t_lo, best_t):
                             continue
+                        if l < 0:
+                            l = nearest_direction(d[0], d[1], d[2], grid, cell_offsets, cell_items, vectors)
                         frame = (w_origin[l, 0], w_origin[l, 1], w_inv[l, 0], w_inv[l, 1], w_depth[l, 0],
                                  w_depth[l, 1], w_n[l], 0, w_base[l], cx, cy, cz)
                     else:
@@ -860,6 +869,19 @@ def keep_mover_hits(m_t, m_tri, m_inst, m_uv, m_normal, out_t, out_tri, out_inst
     for r in nb.prange(out_t.shape[0]):
         if out_tri[r] < 0 and m_tri[r] >= 0:
             copy_answer(m_t, m_tri, m_inst, m_uv, m_normal, r, out_t, out_tri, out_inst, out_uv, out_normal, r)
+
+
+@nb.njit(parallel=True, cache=True)
+def window_ends(any_hit, m_t, m_occluded, t_max, out):
+    """The ends of the windows a scene's grids are searched over once a batch's movers were
+    traced apart (m_t, m_occluded: their answers, as trace writes them): each ray's t_max cut at
+    its mover hit (a world triangle at the same t still wins, as in trace), -inf where a mover
+    occludes it (nothing left to search)."""
+    for r in nb.prange(out.shape[0]):
+        if any_hit:
+            out[r] = -np.inf if m_occluded[r] else t_max[r]
+        else:
+            out[r] = min(t_max[r], m_t[r])
 
 
 @nb.njit(parallel=True, cache=True)
