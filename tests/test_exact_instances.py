@@ -557,14 +557,8 @@ def test_unknown_movers_mode_is_refused():
             vlfgl.VisibilityField(scene, level=1, resolution=8, backend="cpu", movers=bad)
 
 
-def test_batches_from_anywhere_trace_their_movers_apart(backend, monkeypatch):
-    """A batch of rays that do not share an origin, in a scene of static triangles and instanced
-    movers: the movers go first, by trace with the static grid left out, and the static
-    triangles through their hierarchy over windows cut at the mover hits (a field that keeps
-    one); a field without it, and a batch along one stored direction, walk as before. Exact
-    either way, a static copy of a mover's triangles where the mover stands included (a tie in
-    t, which the static triangle wins), closest hit and occlusion, windows ending short of and
-    on the hits."""
+def _trace_spy(monkeypatch):
+    """Each call of traversal.trace from the field, as whether it searched the static grid."""
     import vlfgl.field
 
     seen = []
@@ -575,8 +569,25 @@ def test_batches_from_anywhere_trace_their_movers_apart(backend, monkeypatch):
         return real(*args)
 
     monkeypatch.setattr(vlfgl.field, "trace", spy)
+    return seen
+
+
+def test_batches_from_anywhere_trace_their_movers_apart(backend, monkeypatch):
+    """A batch of rays that do not share an origin, in a scene of static triangles and instanced
+    movers (fewer of theirs than static ones): the movers go first, by trace with the static
+    grid left out, then the static triangles through their hierarchy (a field that keeps one)
+    over windows cut at the mover hits; a field without the hierarchy, and a batch along one
+    stored direction, walk as before. Exact either way, a static copy of a mover's triangles
+    where the mover stands included (a tie in t, which the static triangle wins), closest hit
+    and occlusion, windows ending short of and on the hits."""
+    seen = _trace_spy(monkeypatch)
     scene, ids = _static_scene_with_three_movers()
-    twin = scene.add(tc.icosphere(subdivisions=2, radius=0.4), pose=translate((1.0, 1.0, 0.5)), name="a's twin")
+    # a mover at the identity pose and a static twin of it: the same t to the bit (the ray
+    # mapped into an identity frame is the ray), a tie the static triangle must win
+    ball = tc.icosphere(subdivisions=2, radius=0.3)
+    ids += (scene.add(ball, dynamic=True, pose=np.eye(4), name="e"),)
+    twin = scene.add(ball, name="e's twin")
+    scene.add(plane_grid(20, size=6.0), pose=translate((1.5, 1.5, -1.0)), name="more static triangles")
     rng = np.random.default_rng(131)
     for hierarchy in (True, False):
         seen.clear()
@@ -588,10 +599,22 @@ def test_batches_from_anywhere_trace_their_movers_apart(backend, monkeypatch):
         assert_exact(field, snap, o, d, t_max=np.where(rng.random(len(o)) < 0.5, end, 0.5 * end),
                      label=f"hierarchy={hierarchy}, windows")
         hit = field.cast_rays(o, d).mesh_id
-        assert np.any(hit == twin) and np.any(np.isin(hit, ids)), "the rays should meet the movers and the twin"
+        assert np.any(hit == twin) and np.any(np.isin(hit, ids[:3])), "the rays should meet the movers and the twin"
         assert (False in seen) == hierarchy and (True in seen) == (not hierarchy), seen
         # along one stored direction: the walk, movers and all
         seen.clear()
         v = field.directions.vectors[3]
         assert_exact(field, snap, o, np.tile(v, (len(o), 1)), label=f"hierarchy={hierarchy}, one stored direction")
         assert seen and all(seen), seen
+
+
+def test_batches_walk_where_the_movers_outnumber_the_static_triangles(backend, monkeypatch):
+    """More instanced triangles than static ones: a batch from anywhere walks movers and tiles
+    together (the movers' own walk is most of its time, and runs faster in the walk's order),
+    exact as ever."""
+    seen = _trace_spy(monkeypatch)
+    scene, ids = _static_scene_with_three_movers()
+    field = vlfgl.VisibilityField(scene, level=LEVEL, resolution=RES, backend=backend)
+    assert field.stats()["instances"] == 3
+    _check(field, scene, np.random.default_rng(137), "movers outnumber the statics", ids, n=600, must_hit=ids)
+    assert seen and all(seen), seen

@@ -535,11 +535,16 @@ class VisibilityField:
 
     def _movers_apart(self, d, same_d) -> bool:
         """Are a chunk's movers traced apart from its static triangles (_trace_movers_alone):
-        movers held as instances alone (no re-tiled triangles: the walk's to search), a field
-        that keeps the static triangles' hierarchy, and rays that are not all along one stored
-        direction (those walk, as they did before the aligned path had a field of static
-        triangles alone to serve)?"""
-        if not self.hierarchy or len(self._d_tris) or not len(self._instance_grid.mesh):
+        movers held as instances alone (no re-tiled triangles: the walk's to search), no more
+        of their triangles than static ones (beyond, the movers' own walk is most of a ray's
+        time, and it runs faster in the walk's order: bench/README.md, "the scene table at
+        `9a380cb`"), a field that keeps the static triangles' hierarchy, and rays that are not
+        all along one stored direction (those walk, as they did before the aligned path had a
+        field of static triangles alone to serve)?"""
+        grid = self._instance_grid
+        if not self.hierarchy or len(self._d_tris) or not len(grid.mesh):
+            return False
+        if int(self._prototypes.tri_count[grid.proto].sum()) > len(self._s_tris):
             return False
         return not same_d or not is_aligned(d[0], int(self.directions.nearest(d[:1])[0]), self._basis)
 
