@@ -517,21 +517,23 @@ class VisibilityField:
     def _trace_movers_from(self, omap, d, lo, hi, any_hit):
         """Answers (as _answers holds them) of the movers alone for rays d from omap's origin,
         and the ends of the windows the scene's grids are then searched over (-inf: nothing
-        left to search). Both are scratch kept on the field from call to call: fresh pages cost
-        more to fault in than this pass takes (the same reason _run allocates only the answers
-        a query returns)."""
-        n = len(d)
-        scratch = self._mover_scratch.get(any_hit)
-        if scratch is None or len(scratch[1]) < n:
-            scratch = (_answers(0 if any_hit else n, n if any_hit else 0), np.empty(n))
-            self._mover_scratch[any_hit] = scratch
-        res = _rows(scratch[0], 0, n, any_hit)
-        cut = scratch[1][:n]
+        left to search), both _movers_scratch's (the same reason _run allocates only the
+        answers a query returns)."""
+        res, cut = self._movers_scratch(len(d), any_hit)
         trace_movers_from(omap.origin, d, lo, hi, any_hit, self._basis, self.directions.lookup, omap.cells,
                           self._static_near_for(omap), self._pencils_for(omap).arrays,
                           self._instance_grid.trace_arrays(self._prototypes, walk=False), self._static_grid(),
                           Answers(*res), cut, nb.get_num_threads())
         return res, cut
+
+    def _movers_scratch(self, n: int, any_hit: bool):
+        """(answers, windows' ends) for n rays, as the movers' first pass writes them: scratch
+        kept on the field from call to call (fresh pages cost more to fault in than the pass)."""
+        scratch = self._mover_scratch.get(any_hit)
+        if scratch is None or len(scratch[1]) < n:
+            scratch = (_answers(0 if any_hit else n, n if any_hit else 0), np.empty(n))
+            self._mover_scratch[any_hit] = scratch
+        return _rows(scratch[0], 0, n, any_hit), scratch[1][:n]
 
     def _movers_apart(self, d, same_d) -> bool:
         """Are a chunk's movers traced apart from its static triangles (_trace_movers_alone):
@@ -552,14 +554,8 @@ class VisibilityField:
         """As _trace_movers_from, for rays from anywhere: the movers' answers by traversal.trace
         with the static grid left out (the instance grid's walk and each mover's own field),
         and the ends of the windows the static triangles are then searched over (the ray's
-        mover hit, -inf where a mover occludes it). Scratch kept on the field."""
-        n = len(d)
-        scratch = self._mover_scratch.get(any_hit)
-        if scratch is None or len(scratch[1]) < n:
-            scratch = (_answers(0 if any_hit else n, n if any_hit else 0), np.empty(n))
-            self._mover_scratch[any_hit] = scratch
-        res = _rows(scratch[0], 0, n, any_hit)
-        cut = scratch[1][:n]
+        mover hit, -inf where a mover occludes it), both _movers_scratch's."""
+        res, cut = self._movers_scratch(len(d), any_hit)
         # (no stored directions: trace looks up those of the rays that meet the movers' box)
         self._walk_rays(o, d, lo, hi, any_hit, _NO_DIRECTIONS, res, True, self._static_order[0], with_static=False)
         window_ends(any_hit, res[0], res[5], hi, cut)
