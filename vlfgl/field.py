@@ -12,6 +12,10 @@ Data flow::
     rays --traversal.trace(static, movers' own, instance, dynamic lists)--> RayHits / occluded
     rays from one point --OriginMap(movers' boxes)--> traversal.trace_movers_from, then
                       traversal.trace(static, dynamic lists) with windows cut at the movers' hits
+    static triangles --bvh.StaticBVH (at the first batch that takes it)--> the hierarchy, which
+                      answers the static part of the batches not along one stored direction
+                      (aligned.trace_aligned takes those), the movers traced apart first
+                      (trace_movers_from, or traversal.trace with the static grid left out)
 
 The static part is built once, and each distinct geometry that moves rigidly gets its own
 ordered field once (shared by all its instances), stored after the static lists in the same
