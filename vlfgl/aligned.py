@@ -13,10 +13,10 @@ Exact as the walk is, by being the walk's first step: the same projection and ti
 window in it (or a longer one, where the ray lies off the grid and no triangle does: an origin
 over the grid skips the lateral slabs), the same triangles tested in the same order. A ray
 whose window would reach past its tile's borders (an origin within rounding of one) is flagged
-and left to the walk (the field traces the flagged rays through traversal.trace). AO rays drawn among the
-stored directions are aligned too, one direction a ray; they go through the static triangles'
-hierarchy, as they wait on memory rather than on the walk's setup (bench/README.md, "The
-aligned path"). This module knows nothing of OpenGL.
+and left to the walk (the field traces the flagged rays through traversal.trace). AO rays
+drawn among the stored directions are aligned too, one direction a ray; they go through the
+static triangles' hierarchy, as they wait on memory rather than on the walk's setup
+(bench/README.md, "The aligned path"). This module knows nothing of OpenGL.
 """
 from __future__ import annotations
 
@@ -161,7 +161,8 @@ def _depth_slab(s0, dsd, inv_dsd, lo, hi, ta, tb):
     """_slab's [ta, tb] clipped to lo <= s0 + t dsd <= hi, by the reciprocal inv_dsd (0 where
     it would not serve: _slab's division then). Within DEPTH_NEAR spans of the slab the
     product's rounding stays below the pad the bounds carry (_direction_numbers' pad_s), so
-    the window is never cut short of a triangle; beyond, or for a gap of 0, the division."""
+    the window is never cut short of a triangle; beyond, the division. (A gap of 0 gives t = 0
+    either way: inv_dsd is finite.)"""
     g0 = lo - s0
     g1 = hi - s0
     near = DEPTH_NEAR * (hi - lo)
@@ -258,9 +259,9 @@ def trace_aligned(origins, d, t_min, t_max, any_hit, l, basis, centre, static, w
     hit is written as its mesh (in out's instance column) and face (in its triangle column),
     as traversal.hit_ids would name it after; two empty arrays: the static triangle's index
     and instance -1. left[r] = True for a ray whose window reaches past its tile (its answers
-    not written: the walk's to give). The direction's numbers are worked out once a block (a tuple of them made
-    outside the parallel loop cannot be handed into it); the blocks are dealt to n_threads
-    threads by traversal.block_order."""
+    not written: the walk's to give). The direction's numbers are worked out once a block (a
+    tuple of them made outside the parallel loop cannot be handed into it); the blocks are
+    dealt to n_threads threads by traversal.block_order."""
     _, _, _, _, s_tiles, s_ids, s_words, s_tris = static
     w_origin, w_inv, w_depth, w_n, w_base = walk
     out_t, out_tri, out_inst, out_uv, out_normal, out_occluded = out

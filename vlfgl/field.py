@@ -552,7 +552,7 @@ class VisibilityField:
             return False
         if int(self._prototypes.tri_count[grid.proto].sum()) > len(self._s_tris):
             return False
-        return not same_d or not is_aligned(d[0], int(self.directions.nearest(d[:1])[0]), self._basis)
+        return not self._along_one_stored(d, same_d)
 
     def _trace_movers_alone(self, o, d, lo, hi, any_hit):
         """As _trace_movers_from, for rays from anywhere: the movers' answers by traversal.trace
@@ -692,17 +692,23 @@ class VisibilityField:
     def _hierarchy_serves(self, d, same_d, movers_apart: bool) -> bool:
         """Does the static triangles' hierarchy answer a chunk of rays with directions d: a
         field that keeps one (``hierarchy``) and holds no re-tiled triangles (the walk's to
-        search), whose movers are none or were traced apart (``movers_apart``: an origin map's,
-        leaving the static triangles alone to trace), and rays that are not all along one
-        stored direction in a field of static triangles alone (those take the aligned path)?
-        same_d: whether every row of d is the same (RayBatch.chunk_with_shared)."""
+        search), whose movers are none or were traced apart (``movers_apart``: by the origin
+        map or _trace_movers_alone, leaving the static triangles alone to trace), and rays that
+        are not all along one stored direction in a field of static triangles alone (those
+        take the aligned path)? same_d: whether every row of d is the same
+        (RayBatch.chunk_with_shared)."""
         if not self.hierarchy or len(self._d_tris):
             return False
         if movers_apart:
             return True
         if len(self._instance_grid.mesh):
             return False
-        return not same_d or not is_aligned(d[0], int(self.directions.nearest(d[:1])[0]), self._basis)
+        return not self._along_one_stored(d, same_d)
+
+    def _along_one_stored(self, d, same_d) -> bool:
+        """Do the rays of directions d all lie along one stored direction, to rounding (every
+        row the same, ``same_d``, and is_aligned with its nearest stored one)?"""
+        return bool(same_d) and is_aligned(d[0], int(self.directions.nearest(d[:1])[0]), self._basis)
 
     def _trace_hierarchy(self, o, d, lo, hi, any_hit, res, name) -> None:
         """trace_bvh over rays in the order given into ``res`` (as _answers holds them), the

@@ -160,33 +160,21 @@ def scattered(origins, ray_dir, basis, centre, walk, cells):
     return pairs > 0 and jumps > INCOHERENT_FRACTION * pairs
 
 
-@nb.njit(cache=True)
-def origins_scattered(origins):
+def origins_scattered(origins) -> bool:
     """scattered() without stored directions, for a trace through a hierarchy of boxes: does
-    more than INCOHERENT_FRACTION of SCATTER_SAMPLES pairs of consecutive rays, spread over the
-    batch, have origins farther apart along some axis than a cell of origin_morton_keys' grid
-    over the sampled origins' box?"""
-    n_rays = origins.shape[0]
-    pairs = min(SCATTER_SAMPLES, n_rays - 1)
-    if pairs <= 0:
+    more than INCOHERENT_FRACTION of sampled_pairs' pairs of consecutive rays have origins
+    farther apart along some axis than a cell of origin_morton_keys' grid over the sampled
+    origins' box? (An extent of 0 or inf: no jump along that axis; a NaN origin is refused
+    before.)"""
+    rows = sampled_pairs(len(origins))
+    if len(rows) == 0:
         return False
-    lo = np.full(3, np.inf)
-    hi = np.full(3, -np.inf)
-    for k in range(pairs):
-        r = 1 + (k * (n_rays - 1)) // pairs
-        for c in range(3):
-            lo[c] = min(lo[c], min(origins[r - 1, c], origins[r, c]))
-            hi[c] = max(hi[c], max(origins[r - 1, c], origins[r, c]))
-    jumps = 0
-    for k in range(pairs):
-        r = 1 + (k * (n_rays - 1)) // pairs
-        far = False
-        for c in range(3):
-            # (an extent of 0 or inf: no jump along that axis; a NaN origin is refused before)
-            cell = (hi[c] - lo[c]) / (1 << MORTON_BITS)
-            far = far or abs(origins[r, c] - origins[r - 1, c]) > cell
-        jumps += far
-    return jumps > INCOHERENT_FRACTION * pairs
+    p = origins[rows]
+    # (origins near +-1e308: an extent or a gap that overflows compares as no jump)
+    with np.errstate(over="ignore", invalid="ignore"):
+        cell = (p.max(axis=0) - p.min(axis=0)) / (1 << MORTON_BITS)
+        jumps = np.count_nonzero((np.abs(p[1::2] - p[0::2]) > cell).any(axis=1))
+    return bool(jumps > INCOHERENT_FRACTION * (len(rows) // 2))
 
 
 # rays a thread of counting_order takes at least (fewer are counted by one thread)

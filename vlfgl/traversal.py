@@ -294,7 +294,8 @@ def _ordered_tile(tiles, words, s_ids, s_tris, tile, i, j, x0, y0, dx, dy, dsd, 
     best_t (the candidates as _tile_candidates finds them, in depth order): the walk's step in
     an ordered grid (aligned.py's _aligned_tile takes the same candidates a chunk at a time).
     Returns the updated (best_t, best_i, best_u, best_v, found); with any_hit, stops at the
-    first hit in [t_lo, best_t]. (It returns once, at the end, its loops ending on break: the callers inline it.)"""
+    first hit in [t_lo, best_t]. (It returns once, at the end, its loops ending on break: the
+    callers inline it.)"""
     found = False
     lo, a, b, tile_near, e_scale, e_exit, ray_cover = _tile_candidates(tiles, words, tile, i, j, x0, y0, dx, dy,
                                                                        dsd, q_origin, q_slope, c0, c1)
